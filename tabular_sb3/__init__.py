@@ -1,0 +1,6 @@
+"""Tabular Q-learning as a first-class Stable-Baselines3 algorithm."""
+
+from tabular_sb3.tabular_q import TabularPolicy, TabularQ
+from tabular_sb3.version import __version__
+
+__all__ = ["TabularPolicy", "TabularQ", "__version__"]

@@ -1,0 +1,185 @@
+"""Small schedule classes that can be saved as plain JSON.
+
+A schedule maps SB3's ``progress_remaining`` (1 at the start of ``learn``, 0 at the end) to a value.
+TabularQ saves its schedules inside the model file, and that file never holds pickled objects, so
+only the classes below (and SB3's ``ConstantSchedule``, ``LinearSchedule`` and ``FloatSchedule``)
+are accepted. Each one is described by its class name and a few numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
+
+__all__ = [
+    "ExponentialSchedule",
+    "SerializableSchedule",
+    "check_schedule",
+    "schedule_from_json",
+    "schedule_to_json",
+]
+
+# SB3's own schedule classes and the attributes that fully describe them.
+_SB3_SCHEDULES: dict[str, tuple[type, tuple[str, ...]]] = {
+    "ConstantSchedule": (ConstantSchedule, ("val",)),
+    "LinearSchedule": (LinearSchedule, ("start", "end", "end_fraction")),
+}
+
+
+class SerializableSchedule:
+    """Base class of the package's schedules: every field is a number, so it saves as JSON.
+
+    Subclasses list their constructor arguments in ``json_fields``; ``to_json`` and
+    ``schedule_from_json`` rely on nothing else.
+    """
+
+    json_fields: ClassVar[tuple[str, ...]] = ()
+    registry: ClassVar[dict[str, type[SerializableSchedule]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        SerializableSchedule.registry[cls.__name__] = cls
+
+    def __call__(self, progress_remaining: float) -> float:
+        raise NotImplementedError
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": type(self).__name__, **{name: getattr(self, name) for name in self.json_fields}}
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{name}={getattr(self, name)!r}" for name in self.json_fields)
+        return f"{type(self).__name__}({args})"
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and self.to_json() == other.to_json()  # type: ignore[attr-defined]
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+class ExponentialSchedule(SerializableSchedule):
+    """Decay geometrically from ``start`` to ``end`` over the first ``end_fraction`` of training.
+
+    :param start: value when ``progress_remaining`` is 1
+    :param end: value reached once a fraction ``end_fraction`` of training has passed; must be > 0,
+        since a geometric decay never reaches 0
+    :param end_fraction: fraction of training over which the value decays, in (0, 1]
+
+    >>> schedule = ExponentialSchedule(1.0, 0.01, end_fraction=0.5)
+    >>> round(schedule(1.0), 6), round(schedule(0.75), 6), round(schedule(0.0), 6)
+    (1.0, 0.1, 0.01)
+    """
+
+    json_fields = ("start", "end", "end_fraction")
+
+    def __init__(self, start: float, end: float, end_fraction: float = 1.0) -> None:
+        self.start = _number("start", start, low=0.0, low_open=True)
+        self.end = _number("end", end, low=0.0, low_open=True)
+        self.end_fraction = _number("end_fraction", end_fraction, low=0.0, high=1.0, low_open=True)
+
+    def __call__(self, progress_remaining: float) -> float:
+        elapsed = min(1.0 - progress_remaining, self.end_fraction) / self.end_fraction
+        return self.start * (self.end / self.start) ** elapsed
+
+
+def _number(
+    name: str,
+    value: Any,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+) -> float:
+    """Check that ``value`` is a finite real number in range, and return it as a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if value < low or value > high or (low_open and value == low):
+        bracket = "(" if low_open else "["
+        raise ValueError(f"{name} must lie in {bracket}{low}, {high}], got {value}")
+    return value
+
+
+def _accepted_types() -> str:
+    own = ", ".join(sorted(SerializableSchedule.registry))
+    return (
+        "a float, or one of stable_baselines3.common.utils.ConstantSchedule, LinearSchedule, FloatSchedule, "
+        f"or a tabular_sb3.schedules class ({own})"
+    )
+
+
+def check_schedule(name: str, value: Any) -> None:
+    """Raise a ``TypeError`` unless ``value`` is a number or a schedule the model file can store.
+
+    :param name: the argument's name, used in the error message
+    :param value: the number or schedule to check
+    """
+    try:
+        schedule_to_json(value)
+    except TypeError as error:
+        raise TypeError(f"{name} must be {_accepted_types()}; got {value!r} ({error})") from None
+
+
+def schedule_to_json(schedule: float | Callable[[float], float]) -> float | dict[str, Any]:
+    """Describe a number or a supported schedule as JSON-ready data.
+
+    :param schedule: a number, an SB3 schedule or one of the package's schedules
+    :return: the number itself, or a dict with a ``type`` key and the schedule's fields
+    """
+    if isinstance(schedule, (int, float)) and not isinstance(schedule, bool):
+        return float(schedule)
+    if isinstance(schedule, SerializableSchedule):
+        return schedule.to_json()
+    if isinstance(schedule, FloatSchedule):
+        return {"type": "FloatSchedule", "value_schedule": schedule_to_json(schedule.value_schedule)}
+    for type_name, (cls, fields) in _SB3_SCHEDULES.items():
+        if type(schedule) is cls:
+            return {"type": type_name, **{field: float(getattr(schedule, field)) for field in fields}}
+    raise TypeError(f"{type(schedule).__name__} cannot be stored in a model file")
+
+
+def schedule_from_json(data: Any, name: str = "schedule") -> float | Callable[[float], float]:
+    """Rebuild a number or a schedule from :func:`schedule_to_json`'s output.
+
+    Anything malformed raises a ``ValueError`` naming ``name``; no other class is ever looked up.
+
+    :param data: the JSON data
+    :param name: the field being read, used in error messages
+    :return: the number or schedule object
+    """
+    if isinstance(data, (int, float)) and not isinstance(data, bool):
+        return _as_value(name, data)
+    if not isinstance(data, dict) or not isinstance(data.get("type"), str):
+        raise ValueError(f"{name} must be a number or a schedule object, got {data!r}")
+    type_name = data["type"]
+    fields = {key: value for key, value in data.items() if key != "type"}
+    if type_name == "FloatSchedule":
+        _expect_fields(name, type_name, fields, ("value_schedule",))
+        return FloatSchedule(schedule_from_json(fields["value_schedule"], f"{name}.value_schedule"))
+    if type_name in _SB3_SCHEDULES:
+        cls, expected = _SB3_SCHEDULES[type_name]
+        _expect_fields(name, type_name, fields, expected)
+        return cls(**{key: _as_value(f"{name}.{key}", fields[key]) for key in expected})
+    own = SerializableSchedule.registry.get(type_name)
+    if own is None:
+        raise ValueError(f"{name} has an unknown schedule type {type_name!r}")
+    _expect_fields(name, type_name, fields, own.json_fields)
+    try:
+        return own(**fields)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} ({type_name}) is invalid: {error}") from None
+
+
+def _expect_fields(name: str, type_name: str, fields: dict[str, Any], expected: tuple[str, ...]) -> None:
+    if set(fields) != set(expected):
+        raise ValueError(f"{name} ({type_name}) must have the fields {sorted(expected)}, got {sorted(fields)}")
+
+
+def _as_value(name: str, value: Any) -> float:
+    try:
+        return _number(name, value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(str(error)) from None

@@ -1,0 +1,726 @@
+"""The pickle-free model file: a zip of one JSON ``data`` member and ``.npy`` arrays.
+
+SB3's zip stores every non-JSON value with cloudpickle, and unpickles it on load, so a planted
+payload runs during ``DQN.load()``. A tabular model is plain numbers, so this format stores only
+JSON and ``.npy`` arrays (read with ``allow_pickle=False``), checks every field before using it, and
+never imports or calls anything named in the file. Every problem raises
+:class:`InvalidModelFile`, a ``ValueError`` whose message starts with
+"not a valid TabularQ model file".
+
+Members of a model file:
+
+- ``data``: JSON. Keys use SB3's names where they mean the same thing (``observation_space``,
+  ``num_timesteps``, ``learning_rate``, ``exploration_rate``, ...), plus ``format_version``,
+  ``file_kind`` and ``checksums`` (SHA-256 of every other member).
+- ``q_table.npy``, ``visits.npy``: the table and its visit counts.
+- ``pending_draws.npy``: random draws already taken from the model's generator but not yet used.
+- ``_stable_baselines3_version`` and ``system_info.txt``, as SB3 writes them, for tools that read them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import pathlib
+import platform
+import tempfile
+import zipfile
+from collections import deque
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any, BinaryIO
+
+import gymnasium as gym
+import numpy as np
+import stable_baselines3 as sb3
+from gymnasium import spaces
+
+from tabular_sb3.schedules import schedule_from_json, schedule_to_json
+from tabular_sb3.version import __version__
+
+if TYPE_CHECKING:
+    from tabular_sb3.tabular_q.tabular_q import TabularQ
+
+__all__ = [
+    "FORMAT_VERSION",
+    "ModelState",
+    "check_table_arrays",
+    "model_state_from_data",
+    "policy_arguments_from_data",
+    "OPTIONAL_FIELDS",
+    "InvalidModelFile",
+    "model_to_data",
+    "read_archive",
+    "space_from_json",
+    "space_to_json",
+    "system_info",
+    "write_archive",
+]
+
+#: The version of the file layout this library writes. Files with a newer version are refused.
+FORMAT_VERSION = 1
+#: Fields that ``save(exclude=...)`` may leave out; the others are needed to rebuild the model.
+OPTIONAL_FIELDS = frozenset({"_last_obs", "ep_info_buffer", "ep_success_buffer", "system_info", "tensorboard_log"})
+#: The ``data`` member is small (hyperparameters, counters, a few episode stats); cap it anyway.
+MAX_DATA_BYTES = 64 * 2**20
+# Room for a .npy header beyond the array's own bytes.
+_NPY_HEADER_SLACK = 4096
+_ARRAY_DTYPES = {"q_table": ("float64", "float32"), "visits": ("int64",), "pending_draws": ("float64",)}
+_SB3_MEMBERS = ("policy.pth", "pytorch_variables.pth", "policy.optimizer.pth")
+
+
+class InvalidModelFile(ValueError):
+    """A file that is not a valid TabularQ model (or policy) file, with the reason."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(f"not a valid TabularQ model file: {reason}")
+
+
+# ===================================================================== archive I/O
+def write_archive(
+    path: str | pathlib.Path | io.BufferedIOBase,
+    data: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    kind: str,
+) -> None:
+    """Write ``data`` (JSON) and ``arrays`` (``.npy``) to a zip, atomically for paths.
+
+    :param path: a path (``.zip`` is appended when it has no suffix, as in SB3) or a binary file
+    :param data: JSON-ready fields
+    :param arrays: named arrays; none may hold objects
+    :param kind: ``"model"`` or ``"policy"``, checked again on load
+    """
+    members = {f"{name}.npy": _npy_bytes(array) for name, array in arrays.items()}
+    data = {
+        **data,
+        "format_version": FORMAT_VERSION,
+        "file_kind": kind,
+        "tabular_sb3_version": __version__,
+        "checksums": {name: hashlib.sha256(content).hexdigest() for name, content in members.items()},
+    }
+    try:
+        encoded = json.dumps(data, indent=2, allow_nan=False).encode()
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"cannot save the model as JSON: {error}") from None
+    members = {"data": encoded, **members, "_stable_baselines3_version": sb3.__version__.encode()}
+    members["system_info.txt"] = system_info().encode()
+    if isinstance(path, (str, os.PathLike)):
+        _write_atomically(_with_zip_suffix(pathlib.Path(path)), members)
+    else:
+        _write_zip(path, members)
+
+
+def _write_zip(file: Any, members: dict[str, bytes]) -> None:
+    with zipfile.ZipFile(file, mode="w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, content in members.items():
+            archive.writestr(name, content)
+
+
+def _write_atomically(path: pathlib.Path, members: dict[str, bytes]) -> None:
+    """Write to a temporary file beside ``path``, then rename it over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(descriptor, "wb") as file:
+            _write_zip(file, members)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+
+
+def _with_zip_suffix(path: pathlib.Path) -> pathlib.Path:
+    return path if path.suffix else path.with_name(f"{path.name}.zip")
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+@contextlib.contextmanager
+def _open_for_reading(path: str | pathlib.Path | io.BufferedIOBase) -> Iterator[BinaryIO]:
+    if not isinstance(path, (str, os.PathLike)):
+        yield path  # type: ignore[misc]
+        return
+    candidate = pathlib.Path(path)
+    if not candidate.exists() and pathlib.Path(f"{candidate}.zip").exists():
+        candidate = pathlib.Path(f"{candidate}.zip")
+    if not candidate.exists():
+        raise FileNotFoundError(f"no model file at {path} (nor {path}.zip)")
+    with candidate.open("rb") as file:
+        yield file
+
+
+def read_archive(
+    path: str | pathlib.Path | io.BufferedIOBase,
+    kind: str,
+    max_table_bytes: int | None = None,
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read and check a file written by :func:`write_archive`.
+
+    Nothing is unpickled, imported or called. Checked: the zip itself, member sizes (against the
+    table-size limit, before decompressing), the JSON, ``format_version``, ``file_kind``, the
+    checksums, and each array's dtype.
+
+    :param path: a path (``path.zip`` is tried too) or a readable binary file
+    :param kind: the expected ``file_kind``
+    :param max_table_bytes: the largest table accepted (default: the library's table-size limit)
+    :return: the ``data`` fields and the arrays by name
+    """
+    from tabular_sb3.tabular_q.policies import DEFAULT_MAX_TABLE_BYTES
+
+    array_cap = (max_table_bytes or DEFAULT_MAX_TABLE_BYTES) + _NPY_HEADER_SLACK
+    with _open_for_reading(path) as file:
+        try:
+            archive = zipfile.ZipFile(file)
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError) as error:
+            raise InvalidModelFile(f"it is not a zip archive ({error})") from None
+        with archive:
+            names = set(archive.namelist())
+            if any(name in names for name in _SB3_MEMBERS):
+                raise InvalidModelFile(
+                    "it is a Stable-Baselines3 model file (DQN, PPO, ...), not a TabularQ one; load it with "
+                    "that algorithm's load(). tabular_sb3 read its member names only and unpickled nothing"
+                )
+            if "data" not in names:
+                raise InvalidModelFile("the 'data' member is missing")
+            data = _parse_data(_read_member(archive, "data", MAX_DATA_BYTES))
+            _check_header(data, kind)
+            checksums = data["checksums"]
+            arrays = {}
+            for member, digest in checksums.items():
+                if member not in names:
+                    raise InvalidModelFile(f"the member {member!r} is missing")
+                content = _read_member(archive, member, array_cap)
+                if hashlib.sha256(content).hexdigest() != digest:
+                    raise InvalidModelFile(f"the checksum of {member!r} does not match its contents")
+                arrays[member.removesuffix(".npy")] = _load_array(member, content)
+            unexpected = names - set(checksums) - {"data", "_stable_baselines3_version", "system_info.txt"}
+            if unexpected:
+                raise InvalidModelFile(f"unexpected members {sorted(unexpected)}")
+    return data, arrays
+
+
+def _read_member(archive: zipfile.ZipFile, name: str, cap: int) -> bytes:
+    try:
+        info = archive.getinfo(name)
+    except KeyError:
+        raise InvalidModelFile(f"the member {name!r} is missing") from None
+    if info.file_size > cap:
+        raise InvalidModelFile(f"the member {name!r} declares {info.file_size} bytes, over the cap of {cap}")
+    try:
+        with archive.open(info) as member:
+            # Never trust the declared size: stop reading one byte past the cap.
+            content = member.read(cap + 1)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError) as error:
+        raise InvalidModelFile(f"the member {name!r} cannot be read ({error})") from None
+    if len(content) > cap:
+        raise InvalidModelFile(f"the member {name!r} holds more than the cap of {cap} bytes")
+    return content
+
+
+def _parse_data(content: bytes) -> dict[str, Any]:
+    def refuse_constant(name: str) -> Any:
+        raise InvalidModelFile(f"'data' holds the non-JSON constant {name}")
+
+    try:
+        data = json.loads(content.decode("utf-8"), parse_constant=refuse_constant)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
+        raise InvalidModelFile(f"'data' is not JSON ({error})") from None
+    if not isinstance(data, dict):
+        raise InvalidModelFile("'data' is not a JSON object")
+    return data
+
+
+def _check_header(data: dict[str, Any], kind: str) -> None:
+    version = data.get("format_version")
+    if version is None:
+        if any(isinstance(value, dict) and ":serialized:" in value for value in data.values()):
+            raise InvalidModelFile(
+                "it is a Stable-Baselines3 model file (its 'data' holds cloudpickled values), not a TabularQ "
+                "one; tabular_sb3 unpickled nothing"
+            )
+        raise InvalidModelFile("'format_version' is missing")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise InvalidModelFile(f"'format_version' must be a positive int, got {version!r}")
+    if version > FORMAT_VERSION:
+        raise InvalidModelFile(
+            f"format_version {version} is newer than this tabular_sb3 ({__version__}) reads "
+            f"(up to {FORMAT_VERSION}); upgrade tabular-sb3"
+        )
+    if data.get("file_kind") != kind:
+        raise InvalidModelFile(f"it holds a {data.get('file_kind')!r}, expected a {kind!r}")
+    checksums = data.get("checksums")
+    if not isinstance(checksums, dict) or not all(
+        isinstance(name, str) and name.endswith(".npy") and name.removesuffix(".npy") in _ARRAY_DTYPES
+        and isinstance(digest, str)
+        for name, digest in checksums.items()
+    ):
+        raise InvalidModelFile("'checksums' must map the .npy members to SHA-256 digests")
+
+
+def _load_array(member: str, content: bytes) -> np.ndarray:
+    try:
+        array = np.load(io.BytesIO(content), allow_pickle=False)
+    except ValueError as error:
+        raise InvalidModelFile(f"{member!r} is not a plain numeric array ({error})") from None
+    except (OSError, EOFError) as error:
+        raise InvalidModelFile(f"{member!r} is not a .npy array ({error})") from None
+    if not isinstance(array, np.ndarray):
+        raise InvalidModelFile(f"{member!r} is not a .npy array")
+    allowed = _ARRAY_DTYPES[member.removesuffix(".npy")]
+    if array.dtype.name not in allowed:
+        raise InvalidModelFile(f"{member!r} has dtype {array.dtype}, expected one of {list(allowed)}")
+    return array
+
+
+def system_info() -> str:
+    """The versions that matter for a model file, in SB3's ``system_info.txt`` layout."""
+    versions = {
+        "OS": platform.platform(),
+        "Python": platform.python_version(),
+        "tabular_sb3": __version__,
+        "Stable-Baselines3": sb3.__version__,
+        "Numpy": np.__version__,
+        "Gymnasium": gym.__version__,
+    }
+    return "".join(f"- {key}: {value}\n" for key, value in versions.items())
+
+
+# =========================================================================== spaces
+def space_to_json(space: spaces.Space) -> dict[str, Any]:
+    """Describe a ``Discrete``, 1-D ``MultiDiscrete`` or ``Tuple`` of them as JSON-ready data."""
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start), "dtype": space.dtype.name}
+    if isinstance(space, spaces.MultiDiscrete):
+        return {
+            "type": "MultiDiscrete",
+            "nvec": space.nvec.tolist(),
+            "start": space.start.tolist(),
+            "dtype": space.dtype.name,  # type: ignore[union-attr]
+        }
+    if isinstance(space, spaces.Tuple):
+        return {"type": "Tuple", "spaces": [space_to_json(sub) for sub in space.spaces]}
+    raise TypeError(f"cannot store {space} in a model file")
+
+
+def space_from_json(data: Any, name: str) -> spaces.Space:
+    """Rebuild a space from :func:`space_to_json`'s output; anything else is refused.
+
+    :param data: the JSON data
+    :param name: the field being read, for error messages
+    :return: the space
+    """
+    fields = _fields(data, name)
+    kind = fields.get("type")
+    if kind == "Discrete":
+        _exact_keys(name, fields, {"type", "n", "start", "dtype"})
+        return spaces.Discrete(
+            _int(f"{name}.n", fields["n"], low=1), start=_int(f"{name}.start", fields["start"]),
+            dtype=_integer_dtype(f"{name}.dtype", fields["dtype"]),
+        )
+    if kind == "MultiDiscrete":
+        _exact_keys(name, fields, {"type", "nvec", "start", "dtype"})
+        nvec = _int_list(f"{name}.nvec", fields["nvec"], low=1)
+        start = _int_list(f"{name}.start", fields["start"])
+        if len(nvec) != len(start) or not nvec:
+            raise InvalidModelFile(f"{name}.nvec and {name}.start must be non-empty lists of one length")
+        return spaces.MultiDiscrete(nvec, start=start, dtype=_integer_dtype(f"{name}.dtype", fields["dtype"]))
+    if kind == "Tuple":
+        _exact_keys(name, fields, {"type", "spaces"})
+        parts = fields["spaces"]
+        if not isinstance(parts, list) or not parts:
+            raise InvalidModelFile(f"{name}.spaces must be a non-empty list")
+        subspaces = [space_from_json(part, f"{name}.spaces[{i}]") for i, part in enumerate(parts)]
+        if not all(isinstance(sub, spaces.Discrete) for sub in subspaces):
+            raise InvalidModelFile(f"{name} must be a Tuple of Discrete spaces")
+        return spaces.Tuple(subspaces)
+    raise InvalidModelFile(f"{name} has an unsupported space type {kind!r}")
+
+
+# ====================================================================== model data
+def model_to_data(model: TabularQ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Everything needed to rebuild ``model`` exactly, as JSON fields and arrays.
+
+    :param model: the model to describe
+    :return: the ``data`` fields and the arrays
+    """
+    if not np.all(np.isfinite(model.policy.q_table)):
+        raise ValueError("cannot save a q_table that holds NaN or inf")
+    policy_class = type(model.policy)
+    data: dict[str, Any] = {
+        "policy_class": {"__module__": policy_class.__module__, "__name__": policy_class.__name__},
+        "observation_space": space_to_json(model.observation_space),
+        "action_space": space_to_json(model.action_space),
+        "n_envs": int(model.n_envs),
+        "num_timesteps": int(model.num_timesteps),
+        "_total_timesteps": int(model._total_timesteps),
+        "_num_timesteps_at_start": int(model._num_timesteps_at_start),
+        "_episode_num": int(model._episode_num),
+        "_n_updates": int(model._n_updates),
+        "_current_progress_remaining": float(model._current_progress_remaining),
+        "seed": model.seed,
+        "learning_rate": schedule_to_json(model.learning_rate),
+        "gamma": model.gamma,
+        "exploration_fraction": model.exploration_fraction,
+        "exploration_initial_eps": model.exploration_initial_eps,
+        "exploration_final_eps": model.exploration_final_eps,
+        "exploration_rate": float(model.exploration_rate),
+        "exploration_schedule": schedule_to_json(model.exploration_schedule),
+        "q_init": list(model.q_init) if isinstance(model.q_init, tuple) else model.q_init,
+        "_stats_window_size": int(model._stats_window_size),
+        "policy_kwargs": dict(model.policy_kwargs),
+        "verbose": int(model.verbose),
+        "tensorboard_log": model.tensorboard_log,
+        "rng_state": model._rng.bit_generator.state,
+        "system_info": system_info(),
+    }
+    if model._last_obs is not None:
+        data["_last_obs"] = _obs_to_json(model._last_obs)
+    if model.ep_info_buffer is not None:
+        data["ep_info_buffer"] = [_episode_to_json(info) for info in model.ep_info_buffer]
+    if model.ep_success_buffer is not None:
+        data["ep_success_buffer"] = [bool(success) for success in model.ep_success_buffer]
+    arrays = {
+        "q_table": model.policy.q_table,
+        "visits": model.policy.visits,
+        "pending_draws": np.asarray(model._pending_draws, dtype=np.float64),
+    }
+    return data, arrays
+
+
+@dataclasses.dataclass
+class ModelState:
+    """A checked ``data`` member, split into constructor arguments and the rest of the state."""
+
+    constructor_arguments: dict[str, Any]
+    observation_space: spaces.Space
+    action_space: spaces.Space
+    n_envs: int
+    attributes: dict[str, Any]
+    rng_state: dict[str, Any]
+    pending_draws: list[float]
+
+    def apply(self, model: TabularQ) -> None:
+        """Set the counters, exploration state, buffers and generator state on ``model``."""
+        for name, value in self.attributes.items():
+            setattr(model, name, value)
+        model._rng.bit_generator.state = self.rng_state
+        model._pending_draws = list(self.pending_draws)
+
+
+_REQUIRED_FIELDS = frozenset(
+    {
+        "policy_class", "observation_space", "action_space", "n_envs", "num_timesteps", "_total_timesteps",
+        "_num_timesteps_at_start", "_episode_num", "_n_updates", "_current_progress_remaining", "seed",
+        "learning_rate", "gamma", "exploration_fraction", "exploration_initial_eps", "exploration_final_eps",
+        "exploration_rate", "exploration_schedule", "q_init", "_stats_window_size", "policy_kwargs", "verbose",
+        "rng_state",
+    }
+)
+_HEADER_FIELDS = frozenset({"format_version", "file_kind", "tabular_sb3_version", "checksums"})
+
+
+def model_state_from_data(
+    data: dict[str, Any], arrays: dict[str, np.ndarray], custom_objects: dict[str, Any]
+) -> ModelState:
+    """Check every field of a model file's ``data`` and turn it into a :class:`ModelState`.
+
+    :param data: the parsed ``data`` member
+    :param arrays: the file's arrays (``pending_draws`` is taken from here)
+    :param custom_objects: fields to take from the caller instead of the file (SB3's meaning)
+    :return: the checked state
+    """
+    missing = _REQUIRED_FIELDS - set(data) - set(custom_objects)
+    if missing:
+        raise InvalidModelFile(f"'data' lacks the fields {sorted(missing)}")
+    unknown = set(data) - _REQUIRED_FIELDS - OPTIONAL_FIELDS - _HEADER_FIELDS
+    if unknown:
+        raise InvalidModelFile(f"'data' has fields unknown to format_version {data['format_version']}: {sorted(unknown)}")
+    if "pending_draws" not in arrays:
+        raise InvalidModelFile("the member 'pending_draws.npy' is missing")
+
+    trusted = dict(custom_objects)
+
+    def field(name: str, check: Callable[[str, Any], Any]) -> Any:
+        return trusted[name] if name in trusted else check(name, data[name])
+
+    field("policy_class", _policy_class)
+    observation_space = field("observation_space", lambda n, v: space_from_json(v, n))
+    action_space = field("action_space", lambda n, v: space_from_json(v, n))
+    policy_kwargs = field("policy_kwargs", _policy_kwargs)
+    check_table_arrays(observation_space, action_space, policy_kwargs.get("dtype", "float64"), arrays)
+    constructor_arguments = {
+        "learning_rate": field("learning_rate", _schedule),
+        "gamma": field("gamma", _unit_float),
+        "exploration_fraction": field("exploration_fraction", _unit_float),
+        "exploration_initial_eps": field("exploration_initial_eps", _unit_float),
+        "exploration_final_eps": field("exploration_final_eps", _unit_float),
+        "q_init": field("q_init", _q_init),
+        "stats_window_size": field("_stats_window_size", lambda n, v: _int(n, v, low=1)),
+        "policy_kwargs": policy_kwargs,
+        "verbose": field("verbose", lambda n, v: _int(n, v, low=0)),
+        "seed": field("seed", _optional_int),
+        "tensorboard_log": field("tensorboard_log", _optional_str) if "tensorboard_log" in data else None,
+    }
+    if isinstance(constructor_arguments["learning_rate"], float) and constructor_arguments["learning_rate"] <= 0:
+        raise InvalidModelFile("learning_rate must be positive")
+    n_envs = field("n_envs", lambda n, v: _int(n, v, low=1))
+    attributes: dict[str, Any] = {
+        name: field(name, lambda n, v: _int(n, v, low=0))
+        for name in ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates")
+    }
+    attributes["_current_progress_remaining"] = field("_current_progress_remaining", _finite_float)
+    attributes["exploration_rate"] = field("exploration_rate", _unit_float)
+    attributes["exploration_schedule"] = field("exploration_schedule", _schedule)
+    attributes["_last_obs"] = (
+        field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space)) if "_last_obs" in data else None
+    )
+    window = constructor_arguments["stats_window_size"]
+    if "ep_info_buffer" in data:
+        episodes = field("ep_info_buffer", _episode_list)
+        attributes["ep_info_buffer"] = deque(episodes, maxlen=window)
+    if "ep_success_buffer" in data:
+        successes = field("ep_success_buffer", _bool_list)
+        attributes["ep_success_buffer"] = deque(successes, maxlen=window)
+    pending = arrays["pending_draws"]
+    if pending.ndim != 1 or not np.all((pending >= 0.0) & (pending < 1.0)):
+        raise InvalidModelFile("pending_draws must be a 1-D array of uniforms in [0, 1)")
+    return ModelState(
+        constructor_arguments=constructor_arguments,
+        observation_space=observation_space,
+        action_space=action_space,
+        n_envs=n_envs,
+        attributes=attributes,
+        rng_state=field("rng_state", _rng_state),
+        pending_draws=pending.tolist(),
+    )
+
+
+def check_table_arrays(
+    observation_space: Any, action_space: Any, dtype: str, arrays: dict[str, np.ndarray]
+) -> None:
+    """Check that the stored table and visit counts have the shape the stored spaces imply.
+
+    Done before any table is allocated, so a file cannot make the loader allocate more memory than
+    the (size-capped) arrays it holds.
+    """
+    from tabular_sb3.tabular_q.policies import check_spaces, table_shape
+
+    try:
+        check_spaces(observation_space, action_space)
+    except TypeError as error:
+        raise InvalidModelFile(str(error)) from None
+    expected = table_shape(observation_space, action_space)
+    for name, expected_dtype in (("q_table", dtype), ("visits", "int64")):
+        if name not in arrays:
+            raise InvalidModelFile(f"the member '{name}.npy' is missing")
+        if arrays[name].shape != expected:
+            raise InvalidModelFile(
+                f"{name} has shape {arrays[name].shape} but the stored spaces need {expected}"
+            )
+        if arrays[name].dtype.name != expected_dtype:
+            raise InvalidModelFile(f"{name} has dtype {arrays[name].dtype}, expected {expected_dtype}")
+    if not np.all(np.isfinite(arrays["q_table"])):
+        raise InvalidModelFile("q_table holds NaN or inf")
+    if np.any(arrays["visits"] < 0):
+        raise InvalidModelFile("visits holds negative counts")
+
+
+def policy_arguments_from_data(data: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Check a policy file's ``data`` and return :class:`TabularPolicy`'s constructor arguments.
+
+    :param data: the parsed ``data`` member
+    :param arrays: the file's arrays
+    :return: the keyword arguments
+    """
+    _exact_keys("data", data, {"observation_space", "action_space", "dtype", "max_table_bytes"} | _HEADER_FIELDS)
+    arguments = {
+        "observation_space": space_from_json(data["observation_space"], "observation_space"),
+        "action_space": space_from_json(data["action_space"], "action_space"),
+        **_policy_kwargs("data", {"dtype": data["dtype"], "max_table_bytes": data["max_table_bytes"]}),
+    }
+    check_table_arrays(arguments["observation_space"], arguments["action_space"], arguments["dtype"], arrays)
+    return arguments
+
+
+# ====================================================================== validators
+def _fields(data: Any, name: str) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        raise InvalidModelFile(f"{name} must be a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _exact_keys(name: str, fields: dict[str, Any], expected: set[str]) -> None:
+    if set(fields) != expected:
+        raise InvalidModelFile(f"{name} must have the keys {sorted(expected)}, got {sorted(fields)}")
+
+
+def _int(name: str, value: Any, low: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InvalidModelFile(f"{name} must be an int, got {type(value).__name__} {value!r:.80}")
+    if low is not None and value < low:
+        raise InvalidModelFile(f"{name} must be >= {low}, got {value}")
+    return value
+
+
+def _optional_int(name: str, value: Any) -> int | None:
+    return None if value is None else _int(name, value)
+
+
+def _optional_str(name: str, value: Any) -> str | None:
+    if value is not None and not isinstance(value, str):
+        raise InvalidModelFile(f"{name} must be a string or null, got {type(value).__name__}")
+    return value
+
+
+def _finite_float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InvalidModelFile(f"{name} must be a finite number, got {value!r:.80}")
+    return float(value)
+
+
+def _unit_float(name: str, value: Any) -> float:
+    value = _finite_float(name, value)
+    if not 0.0 <= value <= 1.0:
+        raise InvalidModelFile(f"{name} must lie in [0, 1], got {value}")
+    return value
+
+
+def _int_list(name: str, value: Any, low: int | None = None) -> list[int]:
+    if not isinstance(value, list):
+        raise InvalidModelFile(f"{name} must be a list of ints")
+    return [_int(f"{name}[{i}]", item, low) for i, item in enumerate(value)]
+
+
+def _integer_dtype(name: str, value: Any) -> np.dtype:
+    if value not in ("int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64"):
+        raise InvalidModelFile(f"{name} must name an integer dtype, got {value!r:.80}")
+    return np.dtype(value)
+
+
+def _schedule(name: str, value: Any) -> Any:
+    try:
+        return schedule_from_json(value, name)
+    except ValueError as error:
+        raise InvalidModelFile(str(error)) from None
+
+
+def _q_init(name: str, value: Any) -> float | tuple[float, float]:
+    if isinstance(value, list):
+        if len(value) != 2:
+            raise InvalidModelFile(f"{name} must be a number or a [low, high] pair")
+        low, high = (_finite_float(f"{name}[{i}]", item) for i, item in enumerate(value))
+        if low > high:
+            raise InvalidModelFile(f"{name} must have low <= high")
+        return low, high
+    return _finite_float(name, value)
+
+
+def _policy_class(name: str, value: Any) -> None:
+    # The class is never imported from the file: only TabularPolicy itself is accepted.
+    expected = {"__module__": "tabular_sb3.tabular_q.policies", "__name__": "TabularPolicy"}
+    if value != expected:
+        raise InvalidModelFile(f"{name} must be {expected}, got {value!r:.200}")
+
+
+def _policy_kwargs(name: str, value: Any) -> dict[str, Any]:
+    fields = _fields(value, name)
+    unknown = set(fields) - {"dtype", "max_table_bytes"}
+    if unknown:
+        raise InvalidModelFile(f"{name} has unknown keys {sorted(unknown)}")
+    if "dtype" in fields and fields["dtype"] not in ("float64", "float32"):
+        raise InvalidModelFile(f"{name}.dtype must be 'float64' or 'float32', got {fields['dtype']!r:.80}")
+    if "max_table_bytes" in fields:
+        _int(f"{name}.max_table_bytes", fields["max_table_bytes"], low=1)
+    return dict(fields)
+
+
+def _rng_state(name: str, value: Any) -> dict[str, Any]:
+    fields = _fields(value, name)
+    _exact_keys(name, fields, {"bit_generator", "state", "has_uint32", "uinteger"})
+    if fields["bit_generator"] != "PCG64":
+        raise InvalidModelFile(f"{name}.bit_generator must be 'PCG64', got {fields['bit_generator']!r:.80}")
+    inner = _fields(fields["state"], f"{name}.state")
+    _exact_keys(f"{name}.state", inner, {"state", "inc"})
+    for key in ("state", "inc"):
+        number = _int(f"{name}.state.{key}", inner[key], low=0)
+        if number >= 2**128:
+            raise InvalidModelFile(f"{name}.state.{key} must be below 2**128")
+    _int(f"{name}.has_uint32", fields["has_uint32"], low=0)
+    _int(f"{name}.uinteger", fields["uinteger"], low=0)
+    return fields
+
+
+def _obs_to_json(observation: Any) -> list[list[int]]:
+    """A VecEnv observation as one list of ints per component."""
+    if isinstance(observation, tuple):
+        return [np.asarray(part).tolist() for part in observation]
+    array = np.asarray(observation)
+    return [array.tolist()] if array.ndim == 1 else array.T.tolist()
+
+
+def _obs_from_json(name: str, value: Any, space: spaces.Space) -> Any:
+    if not isinstance(value, list) or not value:
+        raise InvalidModelFile(f"{name} must be a non-empty list of components")
+    components = [np.asarray(_int_list(f"{name}[{i}]", part), dtype=np.int64) for i, part in enumerate(value)]
+    if len({len(part) for part in components}) != 1:
+        raise InvalidModelFile(f"{name} components must have one length")
+    if isinstance(space, spaces.Tuple):
+        observation: Any = tuple(components)
+    elif isinstance(space, spaces.Discrete):
+        observation = components[0]
+    else:
+        observation = np.stack(components, axis=1)
+    low, high = _component_bounds(space)
+    if len(components) != len(low):
+        raise InvalidModelFile(f"{name} has {len(components)} components, the observation space has {len(low)}")
+    for i, part in enumerate(components):
+        if np.any(part < low[i]) or np.any(part >= high[i]):
+            raise InvalidModelFile(f"{name} holds values outside {space}")
+    return observation
+
+
+def _component_bounds(space: spaces.Space) -> tuple[list[int], list[int]]:
+    if isinstance(space, spaces.Discrete):
+        return [int(space.start)], [int(space.start + space.n)]
+    if isinstance(space, spaces.MultiDiscrete):
+        return space.start.tolist(), (space.start + space.nvec).tolist()
+    parts = space.spaces  # type: ignore[attr-defined]
+    return [int(p.start) for p in parts], [int(p.start + p.n) for p in parts]
+
+
+def _episode_to_json(info: dict[str, Any]) -> dict[str, float]:
+    # Monitor's "r", "l", "t", plus any numeric info_keywords; other values cannot be stored.
+    return {
+        key: float(value)
+        for key, value in info.items()
+        if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    }
+
+
+def _episode_list(name: str, value: Any) -> list[dict[str, Any]]:
+    if not isinstance(value, list):
+        raise InvalidModelFile(f"{name} must be a list")
+    episodes = []
+    for i, item in enumerate(value):
+        fields = _fields(item, f"{name}[{i}]")
+        for key, number in fields.items():
+            _finite_float(f"{name}[{i}].{key}", number)
+        episodes.append(fields)
+    return episodes
+
+
+def _bool_list(name: str, value: Any) -> list[bool]:
+    if not isinstance(value, list) or not all(isinstance(item, bool) for item in value):
+        raise InvalidModelFile(f"{name} must be a list of booleans")
+    return value

@@ -1,0 +1,324 @@
+"""The Q-table policy: the table itself, how observations index it, and the greedy action."""
+
+from __future__ import annotations
+
+import io
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from tabular_sb3 import serialization
+
+__all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
+
+#: Tables (with their visit counts) larger than this are refused unless ``max_table_bytes`` is raised.
+DEFAULT_MAX_TABLE_BYTES = 2**30
+
+_DTYPES = {"float64": np.float64, "float32": np.float32}
+_NETWORK_POLICY_HINT = "a Box observation space must be discretized first: wrap the env in tabular_sb3.DiscretizeObservation"
+
+
+def _space_parts(space: spaces.Space) -> list[spaces.Discrete] | None:
+    """Split an observation space into its discrete components, or None if it cannot index a table."""
+    if isinstance(space, spaces.Discrete):
+        return [space]
+    if isinstance(space, spaces.MultiDiscrete) and space.nvec.ndim == 1:
+        return [spaces.Discrete(int(n), start=int(s)) for n, s in zip(space.nvec, space.start, strict=True)]
+    if isinstance(space, spaces.Tuple) and all(isinstance(sub, spaces.Discrete) for sub in space.spaces):
+        return list(space.spaces)  # type: ignore[arg-type]
+    return None
+
+
+def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    """Raise a ``TypeError`` naming the space unless a table can be built for these spaces.
+
+    Observations may be ``Discrete`` (any ``start``), a 1-D ``MultiDiscrete`` or a ``Tuple`` of
+    ``Discrete``; actions must be ``Discrete`` (any ``start``).
+
+    :param observation_space: the env's observation space
+    :param action_space: the env's action space
+    """
+    if _space_parts(observation_space) is None:
+        hint = f"; {_NETWORK_POLICY_HINT}" if isinstance(observation_space, spaces.Box) else ""
+        raise TypeError(
+            f"TabularQ needs a Discrete, MultiDiscrete or Tuple-of-Discrete observation space, "
+            f"got observation_space={observation_space}{hint}"
+        )
+    if not isinstance(action_space, spaces.Discrete):
+        raise TypeError(f"TabularQ needs a Discrete action space, got action_space={action_space}")
+
+
+def _checked_parts(observation_space: spaces.Space, action_space: spaces.Space) -> list[spaces.Discrete]:
+    check_spaces(observation_space, action_space)
+    return _space_parts(observation_space) or []
+
+
+def table_shape(observation_space: spaces.Space, action_space: spaces.Space) -> tuple[int, ...]:
+    """The Q-table's shape for these spaces: the observation components' sizes, then the actions.
+
+    :param observation_space: the observation space
+    :param action_space: the action space
+    :return: ``(*observation_sizes, n_actions)``
+    """
+    parts = _checked_parts(observation_space, action_space)
+    return (*(int(part.n) for part in parts), int(action_space.n))  # type: ignore[attr-defined]
+
+
+class TabularPolicy(BasePolicy):
+    """A table of action values, with one row per discrete observation and one column per action.
+
+    ``q_table`` has the shape ``(*observation_sizes, n_actions)``: ``(n, A)`` for ``Discrete(n)``,
+    ``(n1, ..., nk, A)`` for ``MultiDiscrete([n1, ..., nk])`` or a ``Tuple`` of ``Discrete``. The
+    greedy action is the argmax of a row; ties go to the lowest action index, as ``numpy.argmax``.
+
+    :param observation_space: a ``Discrete``, 1-D ``MultiDiscrete`` or ``Tuple`` of ``Discrete`` space
+    :param action_space: a ``Discrete`` space
+    :param lr_schedule: accepted for SB3's policy signature; a table has no optimizer to use it
+    :param dtype: the table's dtype, ``"float64"`` (default) or ``"float32"``
+    :param max_table_bytes: refuse tables (with their visit counts) larger than this many bytes
+
+    >>> from gymnasium import spaces
+    >>> policy = TabularPolicy(spaces.Discrete(3), spaces.Discrete(2))
+    >>> policy.q_table[1] = [0.0, 1.0]
+    >>> policy.predict(np.array([0, 1]))[0]
+    array([0, 1])
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Any = None,
+        dtype: str = "float64",
+        max_table_bytes: int = DEFAULT_MAX_TABLE_BYTES,
+    ) -> None:
+        parts = _checked_parts(observation_space, action_space)
+        if dtype not in _DTYPES:
+            raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
+        if isinstance(max_table_bytes, bool) or not isinstance(max_table_bytes, int) or max_table_bytes <= 0:
+            raise ValueError(f"max_table_bytes must be a positive int, got {max_table_bytes!r}")
+        super().__init__(observation_space, action_space)
+        self.dtype = dtype
+        self.max_table_bytes = max_table_bytes
+        self._parts = parts
+        self.observation_sizes = tuple(int(part.n) for part in parts)
+        self._starts = np.array([int(part.start) for part in parts], dtype=np.int64)
+        self._sizes = np.array(self.observation_sizes, dtype=np.int64)
+        # Row-major strides turn an observation's components into one row number.
+        self._strides = np.array(
+            [math.prod(self.observation_sizes[i + 1 :]) for i in range(len(parts))], dtype=np.int64
+        )
+        self.n_states = math.prod(self.observation_sizes)
+        self.n_actions = int(action_space.n)  # type: ignore[attr-defined]
+        self.action_start = int(action_space.start)  # type: ignore[attr-defined]
+        shape = (*self.observation_sizes, self.n_actions)
+        check_table_size(shape, _DTYPES[dtype], max_table_bytes)
+        self.q_table = np.zeros(shape, dtype=_DTYPES[dtype])
+        self.visits = np.zeros(shape, dtype=np.int64)
+        # The learn loop's fast path: a single Discrete component needs no numpy arithmetic.
+        self._single_discrete = isinstance(observation_space, spaces.Discrete)
+
+    # ----------------------------------------------------------------- table views
+    @property
+    def q_rows(self) -> np.ndarray:
+        """The table as a ``(n_states, n_actions)`` view that shares memory with ``q_table``."""
+        return self.q_table.reshape(self.n_states, self.n_actions)
+
+    def set_q_table(self, table: np.ndarray) -> None:
+        """Copy ``table`` into the policy's table, in place, after checking its shape and values.
+
+        :param table: an array of the same shape as ``q_table``
+        """
+        table = np.asarray(table)
+        if table.shape != self.q_table.shape:
+            raise ValueError(f"q_table must have shape {self.q_table.shape}, got {table.shape}")
+        if not np.issubdtype(table.dtype, np.floating) and not np.issubdtype(table.dtype, np.integer):
+            raise TypeError(f"q_table must hold real numbers, got dtype {table.dtype}")
+        if not np.all(np.isfinite(table)):
+            raise ValueError("q_table holds NaN or inf")
+        self.q_table[...] = table
+
+    # ------------------------------------------------------------ observation → row
+    def is_vectorized_observation(self, observation: Any) -> bool:  # type: ignore[override]
+        """Whether ``observation`` is a batch (True) or a single observation (False)."""
+        return self.obs_to_index(observation)[1]
+
+    def obs_to_index(self, observation: Any) -> tuple[np.ndarray, bool]:
+        """Map observations to row numbers of ``q_rows``, checking every value.
+
+        :param observation: one observation or a batch, as a Gymnasium env or a VecEnv gives them
+        :return: the row numbers (1-D int64) and whether the input was a batch
+        """
+        if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+            raise ValueError(
+                "observation is an (obs, info) pair: pass only obs (Gymnasium's reset() returns both)"
+            )
+        components, vectorized = self._components(observation)
+        index = np.zeros(components[0].shape, dtype=np.int64)
+        for position, (values, part) in enumerate(zip(components, self._parts, strict=True)):
+            offset = values - int(part.start)
+            bad = (offset < 0) | (offset >= part.n)
+            if bad.any():
+                where = f" (component {position})" if len(self._parts) > 1 else ""
+                raise ValueError(
+                    f"observation {values[bad][0]}{where} is out of range for {self.observation_space}"
+                )
+            index += offset * self._strides[position]
+        return index, vectorized
+
+    def vec_obs_to_rows(self, observation: Any) -> list[int]:
+        """Rows of a VecEnv's batched observation as Python ints (the learn loop's fast path).
+
+        :param observation: a batch of observations, as ``VecEnv.step`` returns them
+        :return: one row number per env
+        """
+        if not self._single_discrete:
+            return self.obs_to_index(observation)[0].tolist()
+        if not isinstance(observation, np.ndarray) or observation.dtype.kind not in "iu" or observation.ndim != 1:
+            return self.obs_to_index(observation)[0].tolist()
+        start = int(self._starts[0])
+        rows: list[int] = (observation - start).tolist() if start else observation.tolist()
+        if min(rows) < 0 or max(rows) >= self.n_states:
+            self.obs_to_index(observation)  # raises with the offending value
+        return rows
+
+    def _components(self, observation: Any) -> tuple[list[np.ndarray], bool]:
+        """Split an observation into one integer array per component, each of shape (batch,)."""
+        space = self.observation_space
+        if isinstance(space, spaces.Tuple):
+            if not isinstance(observation, (tuple, list)) or len(observation) != len(space.spaces):
+                raise ValueError(
+                    f"observation must be a tuple of {len(space.spaces)} values for {space}, got {observation!r}"
+                )
+            arrays = [_integer_array(value) for value in observation]
+            ndims = {array.ndim for array in arrays}
+            if ndims == {0}:
+                return [array.reshape(1) for array in arrays], False
+            lengths = {len(array) for array in arrays if array.ndim == 1}
+            if ndims != {1} or len(lengths) != 1:
+                raise ValueError(f"observation components must all be scalars or 1-D arrays of one length for {space}")
+            return arrays, True
+        array = _integer_array(observation)
+        if isinstance(space, spaces.Discrete):
+            if array.ndim > 1:
+                raise ValueError(f"observation must be a scalar or a 1-D batch for {space}, got shape {array.shape}")
+            return [array.reshape(-1)], array.ndim == 1
+        width = len(self._parts)
+        if array.shape == (width,):
+            return list(array.reshape(1, width).T), False
+        if array.ndim == 2 and array.shape[1] == width:
+            return list(array.T), True
+        raise ValueError(f"observation must have shape ({width},) or (batch, {width}) for {space}, got {array.shape}")
+
+    # ------------------------------------------------------------------ prediction
+    def greedy_actions(self, rows: np.ndarray) -> np.ndarray:
+        """The argmax action of each row (ties to the lowest index), as action-space values."""
+        return self.q_rows[rows].argmax(axis=1) + self.action_start
+
+    def _predict(self, observation: th.Tensor | np.ndarray, deterministic: bool = True) -> th.Tensor:
+        rows, _ = self.obs_to_index(np.asarray(observation))
+        return th.as_tensor(self.greedy_actions(rows))
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The greedy action for each observation; a table policy is deterministic.
+
+        :param observation: one observation or a batch
+        :param state: unused (no recurrent state), returned as given
+        :param episode_start: unused
+        :param deterministic: unused: the policy is greedy; exploration lives in ``TabularQ.predict``
+        :return: the actions (a 0-d array for a single observation) and ``state``
+        """
+        rows, vectorized = self.obs_to_index(observation)
+        actions = self.greedy_actions(rows)
+        return (actions if vectorized else actions[0].reshape(())), state
+
+    # -------------------------------------------------------------- save and load
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {
+            "observation_space": self.observation_space,
+            "action_space": self.action_space,
+            "dtype": self.dtype,
+            "max_table_bytes": self.max_table_bytes,
+        }
+
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:  # type: ignore[override]
+        """Save the table and its spaces to a zip file (JSON and ``.npy``, nothing pickled).
+
+        :param path: a path or a writable binary file object
+        """
+        data = {
+            "observation_space": serialization.space_to_json(self.observation_space),
+            "action_space": serialization.space_to_json(self.action_space),
+            "dtype": self.dtype,
+            "max_table_bytes": self.max_table_bytes,
+        }
+        serialization.write_archive(path, data, {"q_table": self.q_table, "visits": self.visits}, kind="policy")
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls, path: str | pathlib.Path | io.BufferedIOBase, device: th.device | str = "auto"
+    ) -> TabularPolicy:
+        """Load a policy written by :meth:`save`.
+
+        :param path: a path or a readable binary file object
+        :param device: accepted for SB3's signature; tables live in numpy on the CPU
+        :return: the policy
+        """
+        data, arrays = serialization.read_archive(path, kind="policy")
+        policy = cls(**serialization.policy_arguments_from_data(data, arrays))
+        policy.set_arrays(arrays)
+        return policy
+
+    def set_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Install a loaded table and visit counts, checking shape, dtype and values."""
+        for name, expected in (("q_table", self.q_table), ("visits", self.visits)):
+            array = arrays[name]
+            if array.shape != expected.shape:
+                raise ValueError(
+                    f"{name} has shape {array.shape} but the stored spaces need {expected.shape}"
+                )
+            if array.dtype != expected.dtype:
+                raise ValueError(f"{name} has dtype {array.dtype}, expected {expected.dtype}")
+        if not np.all(np.isfinite(arrays["q_table"])):
+            raise ValueError("q_table holds NaN or inf")
+        if np.any(arrays["visits"] < 0):
+            raise ValueError("visits holds negative counts")
+        self.q_table[...] = arrays["q_table"]
+        self.visits[...] = arrays["visits"]
+
+
+def check_table_size(shape: tuple[int, ...], dtype: type, max_table_bytes: int) -> None:
+    """Refuse a table whose arrays would exceed ``max_table_bytes``, before anything is allocated.
+
+    :param shape: the table's shape, the actions last
+    :param dtype: the table's dtype
+    :param max_table_bytes: the limit in bytes
+    """
+    cells = math.prod(shape)
+    size = cells * (np.dtype(dtype).itemsize + np.dtype(np.int64).itemsize)
+    if size > max_table_bytes:
+        dims = " x ".join(str(n) for n in shape[:-1])
+        raise ValueError(
+            f"a Q-table of {dims} states x {shape[-1]} actions needs {size} bytes with its visit counts, "
+            f"over the limit of {max_table_bytes} bytes (max_table_bytes); use fewer bins per dimension "
+            "in DiscretizeObservation, or raise policy_kwargs['max_table_bytes']"
+        )
+
+
+def _integer_array(value: Any) -> np.ndarray:
+    """``value`` as an int64 array, refusing floats, bools and non-numbers with a ``TypeError``."""
+    array = np.asarray(value)
+    if array.dtype == np.bool_ or not np.issubdtype(array.dtype, np.integer):
+        raise TypeError(f"observation must hold integers, got {array.dtype} values {value!r}")
+    return array.astype(np.int64, copy=False)

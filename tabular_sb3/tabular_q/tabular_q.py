@@ -1,0 +1,627 @@
+"""TabularQ: Q-learning on a table, as a Stable-Baselines3 algorithm."""
+
+from __future__ import annotations
+
+import io
+import pathlib
+import sys
+import time
+from collections.abc import Iterable
+from typing import Any, ClassVar, TypeVar, cast
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, check_for_correct_spaces, safe_mean
+from stable_baselines3.common.vec_env import VecEnv
+
+from tabular_sb3 import serialization
+from tabular_sb3.schedules import check_schedule
+from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
+from tabular_sb3.tabular_q.updates import RowCache, q_learning_update
+
+__all__ = ["TabularQ"]
+
+SelfTabularQ = TypeVar("SelfTabularQ", bound="TabularQ")
+
+# DQN arguments that only make sense with a replay buffer or a network.
+_DQN_ONLY_ARGUMENTS = frozenset(
+    {
+        "buffer_size",
+        "learning_starts",
+        "batch_size",
+        "tau",
+        "train_freq",
+        "gradient_steps",
+        "replay_buffer_class",
+        "replay_buffer_kwargs",
+        "optimize_memory_usage",
+        "n_steps",
+        "target_update_interval",
+        "max_grad_norm",
+    }
+)
+_EXPLORATION_ARGUMENTS = frozenset({"exploration_fraction", "exploration_initial_eps", "exploration_final_eps"})
+# What load(**kwargs) may change: the constructor's hyperparameters, checked by the constructor.
+_LOAD_OVERRIDES = _EXPLORATION_ARGUMENTS | {"learning_rate", "gamma", "verbose", "tensorboard_log", "seed"}
+_NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
+# Uniform draws are taken from the model's generator in blocks: one numpy call per block instead of
+# one per step. The unused rest of a block is saved with the model, so resuming stays exact.
+_DRAW_BLOCK = 4096
+
+
+class TabularQ(BaseAlgorithm):
+    """Tabular Q-learning (Watkins, 1989) with DQN's interface.
+
+    The model keeps one action value per (observation, action) pair in ``q_table`` and updates it
+    after every env step with ``Q(s, a) += lr * (r + gamma * max_a' Q(s', a') - Q(s, a))``. There is
+    no replay buffer and no network, so DQN's buffer and network arguments are refused.
+
+    **Constructor forms.** ``TabularQ(env)``, ``TabularQ("TabularPolicy", env)`` and
+    ``TabularQ(policy=..., env=...)`` are equivalent. The first positional argument is the policy
+    if it is a policy class or a key of ``policy_aliases``; otherwise it is the env (a ``gym.Env``,
+    a ``VecEnv`` or an env id). Giving an env there and ``env=`` as well raises a ``TypeError``.
+
+    **Terminal handling.** A terminated episode does not bootstrap (the target is the reward). An
+    episode cut by a time limit bootstraps from ``infos[i]["terminal_observation"]`` when
+    ``infos[i]["TimeLimit.truncated"]`` is set, as DQN's replay buffer does.
+
+    **Exploration.** Epsilon-greedy with ``exploration_rate``, which ``exploration_schedule`` (a
+    ``LinearSchedule`` from ``exploration_initial_eps`` to ``exploration_final_eps`` over the first
+    ``exploration_fraction`` of training, as in DQN) recomputes after every step. Random draws come
+    from the model's own generator, seeded by ``seed``; numpy's global generator is never used.
+
+    **Greedy ties** go to the lowest action index, as ``numpy.argmax``.
+
+    **Callbacks** follow SB3: ``on_training_start`` (with ``total_timesteps`` in its locals), then
+    ``update_locals`` and ``on_step`` after every ``env.step`` and before the transition is learned
+    (``on_step`` returning False stops training), then ``on_training_end``. A rollout ends whenever an
+    episode ends in any env: ``on_rollout_end`` and then ``on_rollout_start`` fire after that step's
+    update, so with one env there is one rollout per episode.
+
+    :param policy: the policy class or alias, ``"TabularPolicy"`` (or the env; see above)
+    :param env: the environment to learn from: a ``gym.Env``, a ``VecEnv`` or a registered env id
+    :param learning_rate: the step size, a float or a schedule of the remaining progress (1 to 0):
+        SB3's ``ConstantSchedule``, ``LinearSchedule``, ``FloatSchedule`` or a
+        ``tabular_sb3.schedules`` class. Other callables are refused, since the model file could not
+        store them.
+    :param gamma: the discount factor, in [0, 1]
+    :param exploration_fraction: fraction of training over which epsilon decays, in [0, 1]
+    :param exploration_initial_eps: initial probability of a random action, in [0, 1]
+    :param exploration_final_eps: final probability of a random action, in [0, 1]
+    :param q_init: initial action values: a constant, or a ``(low, high)`` pair drawn uniformly
+        from the model's generator (the seed lab uses ``(-1, 1)``)
+    :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``
+    :param tensorboard_log: the folder for TensorBoard runs (None: no TensorBoard)
+    :param policy_kwargs: arguments of :class:`TabularPolicy` (``dtype``, ``max_table_bytes``)
+    :param verbose: 0 silent, 1 training logs, 2 debug
+    :param seed: seed for the model's generator and SB3's ``set_random_seed``
+    :param device: accepted as in SB3 (``"auto"`` included); the table always lives on the CPU
+    :param _init_setup_model: whether to build the table now (``load`` builds it later)
+
+    >>> from tabular_sb3 import TabularQ
+    >>> model = TabularQ("FrozenLake-v1", seed=0).learn(2_000)
+    >>> model.q_table.shape
+    (16, 4)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
+    policy: TabularPolicy
+    exploration_schedule: Schedule
+
+    def __init__(
+        self,
+        policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
+        env: GymEnv | str | None = None,
+        learning_rate: float | Schedule = 0.1,
+        gamma: float = 0.99,
+        exploration_fraction: float = 0.1,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.05,
+        q_init: float | tuple[float, float] = 0.0,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        _refuse_extra_arguments(kwargs)
+        policy, env = self._split_policy_and_env(policy, env)
+        check_schedule("learning_rate", learning_rate)
+        if isinstance(learning_rate, (int, float)):
+            _check_range("learning_rate", learning_rate, 0.0, None, low_open=True)
+        _check_range("gamma", gamma, 0.0, 1.0)
+        for name, value in (
+            ("exploration_fraction", exploration_fraction),
+            ("exploration_initial_eps", exploration_initial_eps),
+            ("exploration_final_eps", exploration_final_eps),
+        ):
+            _check_range(name, value, 0.0, 1.0)
+        self.q_init = _check_q_init(q_init)
+        if isinstance(stats_window_size, bool) or not isinstance(stats_window_size, int) or stats_window_size < 1:
+            raise ValueError(f"stats_window_size must be a positive int, got {stats_window_size!r}")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise TypeError(f"seed must be an int or None, got {seed!r}")
+
+        if env is not None:
+            env = self._make_env(env, verbose)
+            check_spaces(env.observation_space, env.action_space)
+
+        super().__init__(
+            policy=policy,  # type: ignore[arg-type]
+            env=env,
+            learning_rate=learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device="cpu",
+            support_multi_env=True,
+            seed=seed,
+        )
+        self.device = th.device("cpu")
+        self.gamma = float(gamma)
+        self.exploration_fraction = float(exploration_fraction)
+        self.exploration_initial_eps = float(exploration_initial_eps)
+        self.exploration_final_eps = float(exploration_final_eps)
+        self.exploration_rate = self.exploration_initial_eps
+        self._loss_sum = 0.0
+        self._loss_count = 0
+        self._rng = np.random.default_rng(seed)
+        self._pending_draws: list[float] = []
+
+        if _init_setup_model:
+            self._setup_model()
+
+    # --------------------------------------------------------------- construction
+    @classmethod
+    def _split_policy_and_env(cls, policy: Any, env: Any) -> tuple[Any, Any]:
+        """Apply the dispatch rule: the first argument is a policy only if it names one."""
+        if isinstance(policy, type):
+            if not issubclass(policy, TabularPolicy):
+                raise TypeError(f"policy must be TabularPolicy or a subclass of it, got {policy.__name__}")
+            return policy, env
+        if isinstance(policy, str) and policy in cls.policy_aliases:
+            return policy, env
+        if isinstance(policy, str) and policy in _NETWORK_POLICIES:
+            raise TypeError(
+                f"{policy!r} is a neural-network policy; TabularQ's policy is 'TabularPolicy', "
+                "and it can be left out: TabularQ(env)"
+            )
+        if env is not None:
+            raise TypeError(
+                f"TabularQ got an env twice: {policy!r} as its first argument (it is not a policy) and env={env!r}"
+            )
+        return "TabularPolicy", policy
+
+    @staticmethod
+    def _make_env(env: GymEnv | str, verbose: int) -> GymEnv:
+        """Build the env from an id (``gym.make``, as SB3 does); objects are returned unchanged."""
+        return maybe_make_env(env, verbose)
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        )
+        if isinstance(self.q_init, tuple):
+            low, high = self.q_init
+            self.policy.q_table[...] = self._rng.uniform(low, high, size=self.policy.q_table.shape)
+        else:
+            self.policy.q_table.fill(self.q_init)
+        self.exploration_schedule = _exploration_schedule(
+            self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
+        )
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """Seed SB3's generators (as ``BaseAlgorithm`` does) and the model's own generator.
+
+        :param seed: the seed; None leaves every generator as it is
+        """
+        super().set_random_seed(seed)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            self._pending_draws = []
+
+    @property
+    def q_table(self) -> np.ndarray:
+        """The action values, shaped ``(*observation_sizes, n_actions)``; the last axis is the actions."""
+        return self.policy.q_table
+
+    # ------------------------------------------------------------------ prediction
+    def predict(  # type: ignore[override]
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Epsilon-greedy actions with the current ``exploration_rate``, or greedy ones.
+
+        Each observation of a batch gets its own draw from the model's generator (DQN draws once
+        for the whole batch). Greedy ties go to the lowest action index.
+
+        :param observation: one observation or a batch (VecEnv observations are batches)
+        :param state: unused (no recurrent state), returned as given
+        :param episode_start: unused
+        :param deterministic: greedy actions if True
+        :return: the actions (a 0-d array for one observation) and ``state``
+        """
+        rows, vectorized = self.policy.obs_to_index(observation)
+        actions = self.policy.greedy_actions(rows)
+        if not deterministic:
+            explore = self._rng.random(len(rows)) < self.exploration_rate
+            n_random = int(explore.sum())
+            if n_random:
+                random_actions = self._rng.integers(self.policy.n_actions, size=n_random)
+                actions[explore] = random_actions + self.policy.action_start
+        return (actions if vectorized else actions[0].reshape(())), state
+
+    def q_values(self, observation: Any) -> np.ndarray:
+        """The action values of each observation.
+
+        :param observation: one observation or a batch
+        :return: shape ``(n_actions,)`` for one observation, ``(batch, n_actions)`` for a batch
+        """
+        rows, vectorized = self.policy.obs_to_index(observation)
+        values = self.policy.q_rows[rows]
+        return values if vectorized else values[0]
+
+    # ---------------------------------------------------------------------- learn
+    def learn(
+        self: SelfTabularQ,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "TabularQ",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfTabularQ:
+        """Learn for ``total_timesteps`` env steps (summed over the VecEnv's envs).
+
+        :param total_timesteps: env steps to learn for; with ``reset_num_timesteps=False`` they
+            are added to ``num_timesteps``. At least this many are taken (the last VecEnv step may
+            go past it by up to ``n_envs - 1``)
+        :param callback: callback(s) called at every step, as in SB3
+        :param log_interval: dump the logs every ``log_interval`` episodes (None: never)
+        :param tb_log_name: the TensorBoard run name (``TabularQ_1``, ...)
+        :param reset_num_timesteps: restart the counters and the TensorBoard run (the table is kept)
+        :param progress_bar: display a progress bar (tqdm and rich)
+        :return: the model itself
+        """
+        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)):
+            raise TypeError(f"total_timesteps must be an int, got {total_timesteps!r}")
+        if total_timesteps <= 0:
+            raise ValueError(f"total_timesteps must be positive, got {total_timesteps}")
+        if log_interval is not None and (isinstance(log_interval, bool) or int(log_interval) < 1):
+            raise ValueError(f"log_interval must be a positive int or None, got {log_interval!r}")
+        if self.env is None:
+            raise ValueError(
+                "learn() needs an environment: pass one to TabularQ(env) or TabularQ.load(path, env=env), "
+                "or call model.set_env(env)"
+            )
+        total_timesteps, callback = self._setup_learn(
+            int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+        self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
+        callback.on_training_start(locals(), globals())
+        callback.on_rollout_start()
+        self._learn_online(callback, total_timesteps, log_interval)
+        callback.on_rollout_end()
+        callback.on_training_end()
+        return self
+
+    def _learn_online(self, callback: BaseCallback, total_timesteps: int, log_interval: int | None) -> None:
+        """The hot loop: act epsilon-greedily, step, run the callbacks, update the table.
+
+        Everything that can be hoisted out of the per-step path is: rows are read from a
+        :class:`RowCache`, random draws come in blocks, and the info buffer is only read on steps
+        where an episode ended (the only steps where it holds episode stats).
+        """
+        env = cast(VecEnv, self.env)  # learn() checked it is set
+        policy = self.policy
+        n_envs = env.num_envs
+        n_actions = policy.n_actions
+        action_start = policy.action_start
+        to_rows = policy.vec_obs_to_rows
+        cache = RowCache(policy.q_rows)
+        update = q_learning_update(policy.q_rows, policy.visits, cache, self.gamma)
+        rng = self._rng
+        draws = self._pending_draws
+        position = 0
+        rows = to_rows(self._last_obs)
+        policy.q_table.flags.writeable = False  # the cache must see every write: refuse outside ones
+        try:
+            while self.num_timesteps < total_timesteps:
+                epsilon = self.exploration_rate
+                chosen = []
+                for row in rows:
+                    if position >= len(draws) - 1:
+                        draws = draws[position:] + rng.random(_DRAW_BLOCK).tolist()
+                        position = 0
+                    if draws[position] < epsilon:
+                        # uniform in [0, 1) times n_actions floors to a uniform action index
+                        chosen.append(int(draws[position + 1] * n_actions))
+                        position += 2
+                        continue
+                    position += 1
+                    values = cache[row]
+                    best = max(values)
+                    if values.count(best) == 1:
+                        chosen.append(values.index(best))
+                    else:
+                        # Break ties at random while learning, or a zero-initialised table keeps
+                        # choosing action 0 wherever it has learned nothing yet.
+                        ties = [a for a, value in enumerate(values) if value == best]
+                        chosen.append(ties[int(draws[position] * len(ties))])
+                        position += 1
+                actions = np.array(chosen) + action_start if action_start else np.array(chosen)
+                new_obs, rewards, dones, infos = env.step(actions)
+                self.num_timesteps += n_envs
+
+                callback.update_locals(locals())
+                if not callback.on_step():
+                    self._last_obs = new_obs
+                    return
+
+                done_list = dones.tolist()
+                any_done = True in done_list
+                if any_done:
+                    self._update_info_buffer(infos, dones)
+                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+                lr = self.lr_schedule(self._current_progress_remaining)
+                next_rows = to_rows(new_obs)
+                for i, reward in enumerate(rewards.tolist()):
+                    next_row: int | None = next_rows[i]
+                    if done_list[i]:
+                        next_row = self._bootstrap_row(infos[i])
+                    try:
+                        delta = update(rows[i], chosen[i], reward, next_row, lr)
+                    except FloatingPointError as error:
+                        raise ValueError(
+                            f"non-finite TD update at timestep {self.num_timesteps} (env {i}): {error}; "
+                            "the table was left as it was before this step"
+                        ) from None
+                    magnitude = abs(delta)
+                    self._loss_sum += 0.5 * delta * delta if magnitude < 1.0 else magnitude - 0.5
+                self._loss_count += n_envs
+                self._n_updates += n_envs
+                self._last_obs = new_obs
+                rows = next_rows
+                self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
+
+                if any_done:
+                    for done in done_list:
+                        if done:
+                            self._episode_num += 1
+                            if log_interval is not None and self._episode_num % log_interval == 0:
+                                self.dump_logs()
+                    callback.on_rollout_end()
+                    callback.on_rollout_start()
+        finally:
+            policy.q_table.flags.writeable = True
+            self._pending_draws = draws[position:]
+
+    def _bootstrap_row(self, info: dict[str, Any]) -> int | None:
+        """The row to bootstrap from at an episode's end: the terminal observation if truncated."""
+        if info.get("TimeLimit.truncated", False) and "terminal_observation" in info:
+            rows, _ = self.policy.obs_to_index(info["terminal_observation"])
+            return int(rows[0])
+        return None
+
+    # -------------------------------------------------------------------- logging
+    def dump_logs(self) -> None:
+        """Write the logs, with DQN's keys and DQN's choice of what goes to TensorBoard."""
+        ep_info_buffer = self.ep_info_buffer or ()
+        ep_success_buffer = self.ep_success_buffer or ()
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        if len(ep_info_buffer) > 0 and len(ep_info_buffer[0]) > 0:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in ep_info_buffer]))
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        if len(ep_success_buffer) > 0:
+            self.logger.record("rollout/success_rate", safe_mean(list(ep_success_buffer)))
+        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
+        if self._loss_count:
+            self.logger.record("train/loss", self._loss_sum / self._loss_count)
+            self._loss_sum, self._loss_count = 0.0, 0
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("tabular/visited_fraction", float(np.count_nonzero(self.policy.visits)) / self.policy.visits.size)
+        self.logger.dump(step=self.num_timesteps)
+
+    # ------------------------------------------------------------------ env changes
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Use another env with the same spaces and number of envs (a ``ValueError`` otherwise).
+
+        :param env: the new env
+        :param force_reset: reset it before the next ``learn`` (False keeps the last observation,
+            for continuing on the same env object)
+        """
+        env = self._wrap_env(env, self.verbose)
+        if env.num_envs != self.n_envs:
+            raise ValueError(
+                f"set_env needs {self.n_envs} envs like the model, got {env.num_envs}; "
+                f"use {type(self).__name__}.load(path, env=env) to change the number of envs"
+            )
+        check_for_correct_spaces(env, self.observation_space, self.action_space)
+        super().set_env(env, force_reset=force_reset)
+
+    # --------------------------------------------------------------- save and load
+    def get_parameters(self) -> dict[str, dict]:
+        """The table, as ``{"policy": {"q_table": array, "visits": array}}`` (copies)."""
+        return {"policy": {"q_table": self.policy.q_table.copy(), "visits": self.policy.visits.copy()}}
+
+    def set_parameters(
+        self,
+        load_path_or_dict: str | pathlib.Path | io.BufferedIOBase | dict[str, dict],
+        exact_match: bool = True,
+        device: th.device | str = "auto",
+    ) -> None:
+        """Set the table from :meth:`get_parameters`'s dict or from a saved model file.
+
+        :param load_path_or_dict: a dict like ``get_parameters()``'s, or a path or file object
+        :param exact_match: require both ``q_table`` and ``visits`` (otherwise either may be given)
+        :param device: accepted for SB3's signature; the table lives on the CPU
+        """
+        if isinstance(load_path_or_dict, dict):
+            params = load_path_or_dict
+        else:
+            _, arrays = serialization.read_archive(load_path_or_dict, kind="model")
+            params = {"policy": {"q_table": arrays["q_table"], "visits": arrays["visits"]}}
+        if set(params) != {"policy"} or not isinstance(params["policy"], dict):
+            raise ValueError(f"parameters must be {{'policy': {{'q_table': ..., 'visits': ...}}}}, got keys {sorted(params)}")
+        given = params["policy"]
+        unknown = set(given) - {"q_table", "visits"}
+        if unknown or (exact_match and set(given) != {"q_table", "visits"}):
+            raise ValueError(f"policy parameters must be 'q_table' and 'visits', got {sorted(given)}")
+        arrays = {"q_table": self.policy.q_table, "visits": self.policy.visits, **given}
+        self.policy.set_arrays({name: np.asarray(array) for name, array in arrays.items()})
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """Save the model to a zip of JSON and ``.npy`` members; nothing is pickled.
+
+        As in SB3, ``.zip`` is appended to a path without a suffix. A path is written atomically:
+        the previous file stays intact if saving fails.
+
+        :param path: a path or a writable binary file object
+        :param exclude: optional fields to leave out (see ``serialization.OPTIONAL_FIELDS``)
+        :param include: accepted for SB3's signature; nothing is excluded by default
+        """
+        data, arrays = serialization.model_to_data(self)
+        for name in exclude or ():
+            if name not in serialization.OPTIONAL_FIELDS:
+                raise ValueError(
+                    f"cannot exclude {name!r}: only {sorted(serialization.OPTIONAL_FIELDS)} are optional"
+                )
+            data.pop(name, None)
+        for name in include or ():
+            if name not in data:
+                raise ValueError(f"cannot include {name!r}: it cannot be stored without pickling")
+        serialization.write_archive(path, data, arrays, kind="model")
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfTabularQ],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        max_table_bytes: int | None = None,
+        **kwargs: Any,
+    ) -> SelfTabularQ:
+        """Load a model saved by :meth:`save`. Loading never runs code from the file.
+
+        :param path: a path (``.zip`` is tried too) or a readable binary file object
+        :param env: the env to continue on; its spaces must equal the saved ones
+        :param device: accepted for SB3's signature; the table lives on the CPU
+        :param custom_objects: saved fields to take from this dict instead of the file
+        :param print_system_info: print the saving system's and this system's versions
+        :param force_reset: reset ``env`` before the next ``learn`` (False continues from the saved
+            last observation, for the same env object)
+        :param max_table_bytes: accept tables up to this size (default: the library's limit)
+        :param kwargs: constructor hyperparameters to change on the loaded model (e.g. ``gamma=0.9``)
+        :return: the model
+        """
+        unknown = set(kwargs) - _LOAD_OVERRIDES - {"policy_kwargs"}
+        if unknown:
+            raise TypeError(f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}")
+        data, arrays = serialization.read_archive(path, kind="model", max_table_bytes=max_table_bytes)
+        if print_system_info:
+            print("== SAVED SYSTEM INFO ==")
+            print(data.get("system_info", "(not stored)"))
+            print("== CURRENT SYSTEM INFO ==")
+            print(serialization.system_info())
+        state = serialization.model_state_from_data(data, arrays, custom_objects or {})
+        stored_kwargs = state.constructor_arguments["policy_kwargs"]
+        if "policy_kwargs" in kwargs and kwargs.pop("policy_kwargs") != stored_kwargs:
+            raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
+        model = cls(
+            policy=TabularPolicy,
+            env=None,
+            device=device,
+            _init_setup_model=False,
+            **{**state.constructor_arguments, **kwargs},
+        )
+        model.observation_space = state.observation_space
+        model.action_space = state.action_space
+        model.n_envs = state.n_envs
+        model._setup_model()
+        model.policy.set_arrays(arrays)
+        rebuilt_schedule = model.exploration_schedule
+        state.apply(model)
+        if _EXPLORATION_ARGUMENTS & set(kwargs):
+            model.exploration_schedule = rebuilt_schedule
+        if env is not None:
+            wrapped = cls._wrap_env(env, model.verbose)
+            check_for_correct_spaces(wrapped, model.observation_space, model.action_space)
+            if force_reset or wrapped.num_envs != model.n_envs:
+                model._last_obs = None
+            model.env = wrapped
+            model.n_envs = wrapped.num_envs
+        return model
+
+
+def _exploration_schedule(initial: float, final: float, fraction: float) -> Schedule:
+    # SB3's LinearSchedule divides by end_fraction, so a zero fraction means "final from the start".
+    if fraction == 0.0:
+        return ConstantSchedule(final)
+    return LinearSchedule(initial, final, fraction)
+
+
+def _refuse_extra_arguments(kwargs: dict[str, Any]) -> None:
+    if not kwargs:
+        return
+    dqn_only = sorted(set(kwargs) & _DQN_ONLY_ARGUMENTS)
+    if dqn_only:
+        raise TypeError(
+            f"TabularQ has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}"
+        )
+    raise TypeError(f"TabularQ got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
+
+
+def _check_range(
+    name: str, value: Any, low: float, high: float | None, low_open: bool = False
+) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    if not np.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    too_low = value <= low if low_open else value < low
+    if too_low or (high is not None and value > high):
+        interval = f"{'(' if low_open else '['}{low}, {high if high is not None else 'inf'}{']' if high is not None else ')'}"
+        raise ValueError(f"{name} must lie in {interval}, got {value}")
+
+
+def _check_q_init(q_init: Any) -> float | tuple[float, float]:
+    if isinstance(q_init, (tuple, list)):
+        if len(q_init) != 2:
+            raise ValueError(f"q_init must be a number or a (low, high) pair, got {q_init!r}")
+        low, high = q_init
+        _check_range("q_init low", low, -np.inf, None)
+        _check_range("q_init high", high, -np.inf, None)
+        if low > high:
+            raise ValueError(f"q_init must have low <= high, got ({low}, {high})")
+        return float(low), float(high)
+    _check_range("q_init", q_init, -np.inf, None)
+    return float(q_init)
+
