@@ -54,7 +54,7 @@ class SerializableSchedule:
         return f"{type(self).__name__}({args})"
 
     def __eq__(self, other: object) -> bool:
-        return type(other) is type(self) and self.to_json() == other.to_json()  # type: ignore[attr-defined]
+        return type(other) is type(self) and self.to_json() == other.to_json()
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -175,7 +175,9 @@ def schedule_from_json(data: Any, name: str = "schedule") -> float | Callable[[f
 
 def _expect_fields(name: str, type_name: str, fields: dict[str, Any], expected: tuple[str, ...]) -> None:
     if set(fields) != set(expected):
-        raise ValueError(f"{name} ({type_name}) must have the fields {sorted(expected)}, got {sorted(fields)}")
+        raise ValueError(
+            f"{name} ({type_name}) must have the fields {sorted(expected)}, got {sorted(fields)}"
+        )
 
 
 def _as_value(name: str, value: Any) -> float:

@@ -47,13 +47,13 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FORMAT_VERSION",
+    "OPTIONAL_FIELDS",
+    "InvalidModelFile",
     "ModelState",
     "check_table_arrays",
     "model_state_from_data",
-    "policy_arguments_from_data",
-    "OPTIONAL_FIELDS",
-    "InvalidModelFile",
     "model_to_data",
+    "policy_arguments_from_data",
     "read_archive",
     "space_from_json",
     "space_to_json",
@@ -64,7 +64,9 @@ __all__ = [
 #: The version of the file layout this library writes. Files with a newer version are refused.
 FORMAT_VERSION = 1
 #: Fields that ``save(exclude=...)`` may leave out; the others are needed to rebuild the model.
-OPTIONAL_FIELDS = frozenset({"_last_obs", "ep_info_buffer", "ep_success_buffer", "system_info", "tensorboard_log"})
+OPTIONAL_FIELDS = frozenset(
+    {"_last_obs", "ep_info_buffer", "ep_success_buffer", "system_info", "tensorboard_log"}
+)
 #: The ``data`` member is small (hyperparameters, counters, a few episode stats); cap it anyway.
 MAX_DATA_BYTES = 64 * 2**20
 # Room for a .npy header beyond the array's own bytes.
@@ -261,7 +263,9 @@ def _check_header(data: dict[str, Any], kind: str) -> None:
         raise InvalidModelFile(f"it holds a {data.get('file_kind')!r}, expected a {kind!r}")
     checksums = data.get("checksums")
     if not isinstance(checksums, dict) or not all(
-        isinstance(name, str) and name.endswith(".npy") and name.removesuffix(".npy") in _ARRAY_DTYPES
+        isinstance(name, str)
+        and name.endswith(".npy")
+        and name.removesuffix(".npy") in _ARRAY_DTYPES
         and isinstance(digest, str)
         for name, digest in checksums.items()
     ):
@@ -306,7 +310,7 @@ def space_to_json(space: spaces.Space) -> dict[str, Any]:
             "type": "MultiDiscrete",
             "nvec": space.nvec.tolist(),
             "start": space.start.tolist(),
-            "dtype": space.dtype.name,  # type: ignore[union-attr]
+            "dtype": space.dtype.name,
         }
     if isinstance(space, spaces.Tuple):
         return {"type": "Tuple", "spaces": [space_to_json(sub) for sub in space.spaces]}
@@ -325,7 +329,8 @@ def space_from_json(data: Any, name: str) -> spaces.Space:
     if kind == "Discrete":
         _exact_keys(name, fields, {"type", "n", "start", "dtype"})
         return spaces.Discrete(
-            _int(f"{name}.n", fields["n"], low=1), start=_int(f"{name}.start", fields["start"]),
+            _int(f"{name}.n", fields["n"], low=1),
+            start=_int(f"{name}.start", fields["start"]),
             dtype=_integer_dtype(f"{name}.dtype", fields["dtype"]),
         )
     if kind == "MultiDiscrete":
@@ -420,10 +425,28 @@ class ModelState:
 
 _REQUIRED_FIELDS = frozenset(
     {
-        "policy_class", "observation_space", "action_space", "n_envs", "num_timesteps", "_total_timesteps",
-        "_num_timesteps_at_start", "_episode_num", "_n_updates", "_current_progress_remaining", "seed",
-        "learning_rate", "gamma", "exploration_fraction", "exploration_initial_eps", "exploration_final_eps",
-        "exploration_rate", "exploration_schedule", "q_init", "_stats_window_size", "policy_kwargs", "verbose",
+        "policy_class",
+        "observation_space",
+        "action_space",
+        "n_envs",
+        "num_timesteps",
+        "_total_timesteps",
+        "_num_timesteps_at_start",
+        "_episode_num",
+        "_n_updates",
+        "_current_progress_remaining",
+        "seed",
+        "learning_rate",
+        "gamma",
+        "exploration_fraction",
+        "exploration_initial_eps",
+        "exploration_final_eps",
+        "exploration_rate",
+        "exploration_schedule",
+        "q_init",
+        "_stats_window_size",
+        "policy_kwargs",
+        "verbose",
         "rng_state",
     }
 )
@@ -445,7 +468,9 @@ def model_state_from_data(
         raise InvalidModelFile(f"'data' lacks the fields {sorted(missing)}")
     unknown = set(data) - _REQUIRED_FIELDS - OPTIONAL_FIELDS - _HEADER_FIELDS
     if unknown:
-        raise InvalidModelFile(f"'data' has fields unknown to format_version {data['format_version']}: {sorted(unknown)}")
+        raise InvalidModelFile(
+            f"'data' has fields unknown to format_version {data['format_version']}: {sorted(unknown)}"
+        )
     if "pending_draws" not in arrays:
         raise InvalidModelFile("the member 'pending_draws.npy' is missing")
 
@@ -472,18 +497,29 @@ def model_state_from_data(
         "seed": field("seed", _optional_int),
         "tensorboard_log": field("tensorboard_log", _optional_str) if "tensorboard_log" in data else None,
     }
-    if isinstance(constructor_arguments["learning_rate"], float) and constructor_arguments["learning_rate"] <= 0:
+    if (
+        isinstance(constructor_arguments["learning_rate"], float)
+        and constructor_arguments["learning_rate"] <= 0
+    ):
         raise InvalidModelFile("learning_rate must be positive")
     n_envs = field("n_envs", lambda n, v: _int(n, v, low=1))
     attributes: dict[str, Any] = {
         name: field(name, lambda n, v: _int(n, v, low=0))
-        for name in ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates")
+        for name in (
+            "num_timesteps",
+            "_total_timesteps",
+            "_num_timesteps_at_start",
+            "_episode_num",
+            "_n_updates",
+        )
     }
     attributes["_current_progress_remaining"] = field("_current_progress_remaining", _finite_float)
     attributes["exploration_rate"] = field("exploration_rate", _unit_float)
     attributes["exploration_schedule"] = field("exploration_schedule", _schedule)
     attributes["_last_obs"] = (
-        field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space)) if "_last_obs" in data else None
+        field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space))
+        if "_last_obs" in data
+        else None
     )
     window = constructor_arguments["stats_window_size"]
     if "ep_info_buffer" in data:
@@ -543,7 +579,9 @@ def policy_arguments_from_data(data: dict[str, Any], arrays: dict[str, np.ndarra
     :param arrays: the file's arrays
     :return: the keyword arguments
     """
-    _exact_keys("data", data, {"observation_space", "action_space", "dtype", "max_table_bytes"} | _HEADER_FIELDS)
+    _exact_keys(
+        "data", data, {"observation_space", "action_space", "dtype", "max_table_bytes"} | _HEADER_FIELDS
+    )
     arguments = {
         "observation_space": space_from_json(data["observation_space"], "observation_space"),
         "action_space": space_from_json(data["action_space"], "action_space"),
@@ -683,7 +721,9 @@ def _obs_from_json(name: str, value: Any, space: spaces.Space) -> Any:
         observation = np.stack(components, axis=1)
     low, high = _component_bounds(space)
     if len(components) != len(low):
-        raise InvalidModelFile(f"{name} has {len(components)} components, the observation space has {len(low)}")
+        raise InvalidModelFile(
+            f"{name} has {len(components)} components, the observation space has {len(low)}"
+        )
     for i, part in enumerate(components):
         if np.any(part < low[i]) or np.any(part >= high[i]):
             raise InvalidModelFile(f"{name} holds values outside {space}")
@@ -704,7 +744,8 @@ def _episode_to_json(info: dict[str, Any]) -> dict[str, float]:
     return {
         key: float(value)
         for key, value in info.items()
-        if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+        if isinstance(value, (int, float, np.integer, np.floating))
+        and not isinstance(value, (bool, np.bool_))
     }
 
 

@@ -20,7 +20,9 @@ __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_ta
 DEFAULT_MAX_TABLE_BYTES = 2**30
 
 _DTYPES = {"float64": np.float64, "float32": np.float32}
-_NETWORK_POLICY_HINT = "a Box observation space must be discretized first: wrap the env in tabular_sb3.DiscretizeObservation"
+_NETWORK_POLICY_HINT = (
+    "a Box observation space must be discretized first: wrap the env in tabular_sb3.DiscretizeObservation"
+)
 
 
 def _space_parts(space: spaces.Space) -> list[spaces.Discrete] | None:
@@ -144,7 +146,7 @@ class TabularPolicy(BasePolicy):
         self.q_table[...] = table
 
     # ------------------------------------------------------------ observation → row
-    def is_vectorized_observation(self, observation: Any) -> bool:  # type: ignore[override]
+    def is_vectorized_observation(self, observation: Any) -> bool:
         """Whether ``observation`` is a batch (True) or a single observation (False)."""
         return self.obs_to_index(observation)[1]
 
@@ -179,7 +181,11 @@ class TabularPolicy(BasePolicy):
         """
         if not self._single_discrete:
             return self.obs_to_index(observation)[0].tolist()
-        if not isinstance(observation, np.ndarray) or observation.dtype.kind not in "iu" or observation.ndim != 1:
+        if (
+            not isinstance(observation, np.ndarray)
+            or observation.dtype.kind not in "iu"
+            or observation.ndim != 1
+        ):
             return self.obs_to_index(observation)[0].tolist()
         start = int(self._starts[0])
         rows: list[int] = (observation - start).tolist() if start else observation.tolist()
@@ -193,7 +199,8 @@ class TabularPolicy(BasePolicy):
         if isinstance(space, spaces.Tuple):
             if not isinstance(observation, (tuple, list)) or len(observation) != len(space.spaces):
                 raise ValueError(
-                    f"observation must be a tuple of {len(space.spaces)} values for {space}, got {observation!r}"
+                    f"observation must be a tuple of {len(space.spaces)} values for {space}, "
+                    f"got {observation!r}"
                 )
             arrays = [_integer_array(value) for value in observation]
             ndims = {array.ndim for array in arrays}
@@ -201,30 +208,36 @@ class TabularPolicy(BasePolicy):
                 return [array.reshape(1) for array in arrays], False
             lengths = {len(array) for array in arrays if array.ndim == 1}
             if ndims != {1} or len(lengths) != 1:
-                raise ValueError(f"observation components must all be scalars or 1-D arrays of one length for {space}")
+                raise ValueError(
+                    f"observation components must all be scalars or 1-D arrays of one length for {space}"
+                )
             return arrays, True
         array = _integer_array(observation)
         if isinstance(space, spaces.Discrete):
             if array.ndim > 1:
-                raise ValueError(f"observation must be a scalar or a 1-D batch for {space}, got shape {array.shape}")
+                raise ValueError(
+                    f"observation must be a scalar or a 1-D batch for {space}, got shape {array.shape}"
+                )
             return [array.reshape(-1)], array.ndim == 1
         width = len(self._parts)
         if array.shape == (width,):
             return list(array.reshape(1, width).T), False
         if array.ndim == 2 and array.shape[1] == width:
             return list(array.T), True
-        raise ValueError(f"observation must have shape ({width},) or (batch, {width}) for {space}, got {array.shape}")
+        raise ValueError(
+            f"observation must have shape ({width},) or (batch, {width}) for {space}, got {array.shape}"
+        )
 
     # ------------------------------------------------------------------ prediction
     def greedy_actions(self, rows: np.ndarray) -> np.ndarray:
         """The argmax action of each row (ties to the lowest index), as action-space values."""
         return self.q_rows[rows].argmax(axis=1) + self.action_start
 
-    def _predict(self, observation: th.Tensor | np.ndarray, deterministic: bool = True) -> th.Tensor:
+    def _predict(self, observation: Any, deterministic: bool = True) -> th.Tensor:
         rows, _ = self.obs_to_index(np.asarray(observation))
         return th.as_tensor(self.greedy_actions(rows))
 
-    def predict(  # type: ignore[override]
+    def predict(
         self,
         observation: Any,
         state: tuple[np.ndarray, ...] | None = None,
@@ -252,7 +265,7 @@ class TabularPolicy(BasePolicy):
             "max_table_bytes": self.max_table_bytes,
         }
 
-    def save(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:  # type: ignore[override]
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
         """Save the table and its spaces to a zip file (JSON and ``.npy``, nothing pickled).
 
         :param path: a path or a writable binary file object
@@ -263,10 +276,12 @@ class TabularPolicy(BasePolicy):
             "dtype": self.dtype,
             "max_table_bytes": self.max_table_bytes,
         }
-        serialization.write_archive(path, data, {"q_table": self.q_table, "visits": self.visits}, kind="policy")
+        serialization.write_archive(
+            path, data, {"q_table": self.q_table, "visits": self.visits}, kind="policy"
+        )
 
     @classmethod
-    def load(  # type: ignore[override]
+    def load(
         cls, path: str | pathlib.Path | io.BufferedIOBase, device: th.device | str = "auto"
     ) -> TabularPolicy:
         """Load a policy written by :meth:`save`.

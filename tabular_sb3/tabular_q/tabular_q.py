@@ -6,6 +6,7 @@ import io
 import pathlib
 import sys
 import time
+from collections import deque
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar, cast
 
@@ -15,7 +16,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, check_for_correct_spaces, safe_mean
+from stable_baselines3.common.utils import (
+    ConstantSchedule,
+    LinearSchedule,
+    check_for_correct_spaces,
+    safe_mean,
+)
 from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import serialization
@@ -44,7 +50,9 @@ _DQN_ONLY_ARGUMENTS = frozenset(
         "max_grad_norm",
     }
 )
-_EXPLORATION_ARGUMENTS = frozenset({"exploration_fraction", "exploration_initial_eps", "exploration_final_eps"})
+_EXPLORATION_ARGUMENTS = frozenset(
+    {"exploration_fraction", "exploration_initial_eps", "exploration_final_eps"}
+)
 # What load(**kwargs) may change: the constructor's hyperparameters, checked by the constructor.
 _LOAD_OVERRIDES = _EXPLORATION_ARGUMENTS | {"learning_rate", "gamma", "verbose", "tensorboard_log", "seed"}
 _NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
@@ -78,9 +86,10 @@ class TabularQ(BaseAlgorithm):
 
     **Callbacks** follow SB3: ``on_training_start`` (with ``total_timesteps`` in its locals), then
     ``update_locals`` and ``on_step`` after every ``env.step`` and before the transition is learned
-    (``on_step`` returning False stops training), then ``on_training_end``. A rollout ends whenever an
-    episode ends in any env: ``on_rollout_end`` and then ``on_rollout_start`` fire after that step's
-    update, so with one env there is one rollout per episode.
+    (``on_step`` returning False stops training), then ``on_training_end``. A rollout runs from one
+    episode end (in any env) to the next: ``on_rollout_start`` fires before the first step after an
+    episode ended, ``on_rollout_end`` after the step that ends one (and when training stops), so
+    with one env there is one rollout per episode.
 
     :param policy: the policy class or alias, ``"TabularPolicy"`` (or the env; see above)
     :param env: the environment to learn from: a ``gym.Env``, a ``VecEnv`` or a registered env id
@@ -144,7 +153,11 @@ class TabularQ(BaseAlgorithm):
         ):
             _check_range(name, value, 0.0, 1.0)
         self.q_init = _check_q_init(q_init)
-        if isinstance(stats_window_size, bool) or not isinstance(stats_window_size, int) or stats_window_size < 1:
+        if (
+            isinstance(stats_window_size, bool)
+            or not isinstance(stats_window_size, int)
+            or stats_window_size < 1
+        ):
             raise ValueError(f"stats_window_size must be a positive int, got {stats_window_size!r}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise TypeError(f"seed must be an int or None, got {seed!r}")
@@ -152,6 +165,8 @@ class TabularQ(BaseAlgorithm):
         if env is not None:
             env = self._make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)
+        elif _init_setup_model:
+            raise TypeError("TabularQ needs an env to size its table: TabularQ(env), or TabularQ.load(path)")
 
         super().__init__(
             policy=policy,  # type: ignore[arg-type]
@@ -196,7 +211,8 @@ class TabularQ(BaseAlgorithm):
             )
         if env is not None:
             raise TypeError(
-                f"TabularQ got an env twice: {policy!r} as its first argument (it is not a policy) and env={env!r}"
+                f"TabularQ got an env twice: {policy!r} as its first argument (it is not a policy) "
+                f"and env={env!r}"
             )
         return "TabularPolicy", policy
 
@@ -236,7 +252,7 @@ class TabularQ(BaseAlgorithm):
         return self.policy.q_table
 
     # ------------------------------------------------------------------ prediction
-    def predict(  # type: ignore[override]
+    def predict(
         self,
         observation: Any,
         state: tuple[np.ndarray, ...] | None = None,
@@ -313,9 +329,7 @@ class TabularQ(BaseAlgorithm):
         self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
         self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
         callback.on_training_start(locals(), globals())
-        callback.on_rollout_start()
         self._learn_online(callback, total_timesteps, log_interval)
-        callback.on_rollout_end()
         callback.on_training_end()
         return self
 
@@ -338,9 +352,13 @@ class TabularQ(BaseAlgorithm):
         draws = self._pending_draws
         position = 0
         rows = to_rows(self._last_obs)
+        in_rollout = False
         policy.q_table.flags.writeable = False  # the cache must see every write: refuse outside ones
         try:
             while self.num_timesteps < total_timesteps:
+                if not in_rollout:
+                    callback.on_rollout_start()
+                    in_rollout = True
                 epsilon = self.exploration_rate
                 chosen = []
                 for row in rows:
@@ -369,8 +387,8 @@ class TabularQ(BaseAlgorithm):
 
                 callback.update_locals(locals())
                 if not callback.on_step():
-                    self._last_obs = new_obs
-                    return
+                    self._last_obs = new_obs  # type: ignore[assignment]
+                    break
 
                 done_list = dones.tolist()
                 any_done = True in done_list
@@ -394,7 +412,7 @@ class TabularQ(BaseAlgorithm):
                     self._loss_sum += 0.5 * delta * delta if magnitude < 1.0 else magnitude - 0.5
                 self._loss_count += n_envs
                 self._n_updates += n_envs
-                self._last_obs = new_obs
+                self._last_obs = new_obs  # type: ignore[assignment]
                 rows = next_rows
                 self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
 
@@ -405,10 +423,12 @@ class TabularQ(BaseAlgorithm):
                             if log_interval is not None and self._episode_num % log_interval == 0:
                                 self.dump_logs()
                     callback.on_rollout_end()
-                    callback.on_rollout_start()
+                    in_rollout = False
         finally:
             policy.q_table.flags.writeable = True
             self._pending_draws = draws[position:]
+        if in_rollout:
+            callback.on_rollout_end()
 
     def _bootstrap_row(self, info: dict[str, Any]) -> int | None:
         """The row to bootstrap from at an episode's end: the terminal observation if truncated."""
@@ -420,8 +440,8 @@ class TabularQ(BaseAlgorithm):
     # -------------------------------------------------------------------- logging
     def dump_logs(self) -> None:
         """Write the logs, with DQN's keys and DQN's choice of what goes to TensorBoard."""
-        ep_info_buffer = self.ep_info_buffer or ()
-        ep_success_buffer = self.ep_success_buffer or ()
+        ep_info_buffer = self.ep_info_buffer if self.ep_info_buffer is not None else deque()
+        ep_success_buffer = self.ep_success_buffer if self.ep_success_buffer is not None else deque()
         time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
@@ -439,7 +459,9 @@ class TabularQ(BaseAlgorithm):
             self.logger.record("train/loss", self._loss_sum / self._loss_count)
             self._loss_sum, self._loss_count = 0.0, 0
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("tabular/visited_fraction", float(np.count_nonzero(self.policy.visits)) / self.policy.visits.size)
+        self.logger.record(
+            "tabular/visited_fraction", float(np.count_nonzero(self.policy.visits)) / self.policy.visits.size
+        )
         self.logger.dump(step=self.num_timesteps)
 
     # ------------------------------------------------------------------ env changes
@@ -464,7 +486,7 @@ class TabularQ(BaseAlgorithm):
         """The table, as ``{"policy": {"q_table": array, "visits": array}}`` (copies)."""
         return {"policy": {"q_table": self.policy.q_table.copy(), "visits": self.policy.visits.copy()}}
 
-    def set_parameters(
+    def set_parameters(  # type: ignore[override]
         self,
         load_path_or_dict: str | pathlib.Path | io.BufferedIOBase | dict[str, dict],
         exact_match: bool = True,
@@ -482,7 +504,10 @@ class TabularQ(BaseAlgorithm):
             _, arrays = serialization.read_archive(load_path_or_dict, kind="model")
             params = {"policy": {"q_table": arrays["q_table"], "visits": arrays["visits"]}}
         if set(params) != {"policy"} or not isinstance(params["policy"], dict):
-            raise ValueError(f"parameters must be {{'policy': {{'q_table': ..., 'visits': ...}}}}, got keys {sorted(params)}")
+            raise ValueError(
+                "parameters must be {'policy': {'q_table': ..., 'visits': ...}}, "
+                f"got keys {sorted(params)}"
+            )
         given = params["policy"]
         unknown = set(given) - {"q_table", "visits"}
         if unknown or (exact_match and set(given) != {"q_table", "visits"}):
@@ -518,7 +543,7 @@ class TabularQ(BaseAlgorithm):
         serialization.write_archive(path, data, arrays, kind="model")
 
     @classmethod
-    def load(  # type: ignore[override]
+    def load(
         cls: type[SelfTabularQ],
         path: str | pathlib.Path | io.BufferedIOBase,
         env: GymEnv | None = None,
@@ -544,7 +569,9 @@ class TabularQ(BaseAlgorithm):
         """
         unknown = set(kwargs) - _LOAD_OVERRIDES - {"policy_kwargs"}
         if unknown:
-            raise TypeError(f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}")
+            raise TypeError(
+                f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}"
+            )
         data, arrays = serialization.read_archive(path, kind="model", max_table_bytes=max_table_bytes)
         if print_system_info:
             print("== SAVED SYSTEM INFO ==")
@@ -599,17 +626,16 @@ def _refuse_extra_arguments(kwargs: dict[str, Any]) -> None:
     raise TypeError(f"TabularQ got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
 
 
-def _check_range(
-    name: str, value: Any, low: float, high: float | None, low_open: bool = False
-) -> None:
+def _check_range(name: str, value: Any, low: float, high: float | None, low_open: bool = False) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise TypeError(f"{name} must be a number, got {value!r}")
     if not np.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
     too_low = value <= low if low_open else value < low
     if too_low or (high is not None and value > high):
-        interval = f"{'(' if low_open else '['}{low}, {high if high is not None else 'inf'}{']' if high is not None else ')'}"
-        raise ValueError(f"{name} must lie in {interval}, got {value}")
+        opening = "(" if low_open else "["
+        closing = f"{high}]" if high is not None else "inf)"
+        raise ValueError(f"{name} must lie in {opening}{low}, {closing}, got {value}")
 
 
 def _check_q_init(q_init: Any) -> float | tuple[float, float]:
@@ -624,4 +650,3 @@ def _check_q_init(q_init: Any) -> float | tuple[float, float]:
         return float(low), float(high)
     _check_range("q_init", q_init, -np.inf, None)
     return float(q_init)
-

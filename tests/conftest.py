@@ -1,0 +1,65 @@
+"""Shared test helpers: a tiny hand-computable environment."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+
+class TinyChain(gym.Env):
+    """Three states in a row. Action 0 stays (reward -1); action 1 moves right (reward 0).
+
+    Reaching state 2 gives +1 and terminates. Small enough to compute Q-learning by hand.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, start: int = 0) -> None:
+        self.observation_space = spaces.Discrete(3, start=start)
+        self.action_space = spaces.Discrete(2)
+        self._start = start
+        self._state = start
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[int, dict]:
+        super().reset(seed=seed)
+        self._state = self._start
+        return self._state, {}
+
+    def step(self, action: Any) -> tuple[int, float, bool, bool, dict]:
+        if int(action) == 0:
+            return self._state, -1.0, False, False, {}
+        self._state += 1
+        if self._state == self._start + 2:
+            return self._state, 1.0, True, False, {}
+        return self._state, 0.0, False, False, {}
+
+
+@pytest.fixture
+def tiny_chain() -> TinyChain:
+    return TinyChain()
+
+
+def frozen_lake() -> gym.Env:
+    return gym.make("FrozenLake-v1", is_slippery=False)
+
+
+def greedy_return(model: Any, env_id: str, episodes: int, seed: int = 0, **make_kwargs: Any) -> float:
+    """Mean undiscounted return of the greedy policy on fresh envs."""
+    env = gym.make(env_id, **make_kwargs)
+    total = 0.0
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(int(action))
+            total += float(reward)
+            done = terminated or truncated
+    return total / episodes
+
+
+__all__ = ["TinyChain", "frozen_lake", "greedy_return", "np"]

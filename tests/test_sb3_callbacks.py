@@ -1,0 +1,156 @@
+"""SB3's callback protocol, and SB3's own callbacks, on TabularQ (and DQN where both apply)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import TinyChain, frozen_lake
+from gymnasium.wrappers import TimeLimit
+from stable_baselines3 import DQN
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CheckpointCallback,
+    EvalCallback,
+    StopTrainingOnMaxEpisodes,
+    StopTrainingOnRewardThreshold,
+)
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.monitor import Monitor
+
+from tabular_sb3 import TabularQ
+
+
+class Recorder(BaseCallback):
+    """Records every hook in order, and what the step locals held."""
+
+    def __init__(self, stop_after: int | None = None) -> None:
+        super().__init__()
+        self.events: list[str] = []
+        self.stop_after = stop_after
+        self.seen_locals: set[str] = set()
+        self.tables: list[np.ndarray] = []
+
+    def _on_training_start(self) -> None:
+        self.events.append("training_start")
+        self.total_timesteps = self.locals["total_timesteps"]
+
+    def _on_rollout_start(self) -> None:
+        self.events.append("rollout_start")
+
+    def _on_step(self) -> bool:
+        self.events.append("step")
+        self.seen_locals |= set(self.locals)
+        self.tables.append(self.model.q_table.copy())
+        return self.stop_after is None or self.n_calls < self.stop_after
+
+    def _on_rollout_end(self) -> None:
+        self.events.append("rollout_end")
+
+    def _on_training_end(self) -> None:
+        self.events.append("training_end")
+
+
+class ThreeStepEpisodes(gym.Env):
+    """Every episode lasts exactly three steps, whatever the actions."""
+
+    observation_space = gym.spaces.Discrete(1)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.steps = 0
+        return 0, {}
+
+    def step(self, action):
+        self.steps += 1
+        return 0, 1.0, self.steps == 3, False, {}
+
+
+def test_every_hook_fires_in_sb3_order():
+    recorder = Recorder()
+    TabularQ(ThreeStepEpisodes(), seed=0).learn(6, callback=recorder)
+    rollout = ["rollout_start", "step", "step", "step", "rollout_end"]
+    assert recorder.events == ["training_start", *rollout, *rollout, "training_end"]
+    assert recorder.total_timesteps == 6
+    assert {"actions", "new_obs", "rewards", "dones", "infos"} <= recorder.seen_locals
+
+
+def test_a_stopped_rollout_still_ends():
+    recorder = Recorder(stop_after=4)
+    TabularQ(ThreeStepEpisodes(), seed=0).learn(100, callback=recorder)
+    assert recorder.events[-3:] == ["step", "rollout_end", "training_end"]
+    assert recorder.events.count("rollout_start") == recorder.events.count("rollout_end") == 2
+
+
+def test_on_step_returning_false_stops_training():
+    recorder = Recorder(stop_after=7)
+    model = TabularQ(frozen_lake(), seed=0).learn(1_000, callback=recorder)
+    assert recorder.events.count("step") == 7
+    assert model.num_timesteps == 7
+    assert recorder.events[-1] == "training_end"
+
+
+def test_q_table_seen_in_callbacks_is_the_real_table_and_read_only():
+    class Mutator(BaseCallback):
+        def _on_step(self) -> bool:
+            self.model.q_table[0, 0] = 123.0
+            return True
+
+    model = TabularQ(frozen_lake(), seed=0)
+    with pytest.raises(ValueError, match="read-only"):
+        model.learn(10, callback=Mutator())
+    recorder = Recorder()
+    model = TabularQ(TimeLimit(TinyChain(), max_episode_steps=5), seed=0).learn(50, callback=recorder)
+    # Each step's callback sees the table as updated by all previous steps.
+    assert any(not np.array_equal(a, b) for a, b in zip(recorder.tables, recorder.tables[1:], strict=False))
+    model.q_table[0, 0] = 1.0  # writable again once learn returned
+
+
+@pytest.mark.parametrize("algo", ["tabular_q", "dqn"])
+def test_eval_checkpoint_and_reward_threshold_callbacks(algo, tmp_path):
+    def make():
+        return Monitor(gym.make("FrozenLake-v1", is_slippery=False))
+
+    if algo == "tabular_q":
+        model = TabularQ(make(), seed=0)
+    else:
+        model = DQN("MlpPolicy", make(), learning_starts=10, buffer_size=500, seed=0)
+    stop = StopTrainingOnRewardThreshold(reward_threshold=1.0, verbose=0)
+    evaluation = EvalCallback(
+        make(),
+        callback_on_new_best=stop,
+        eval_freq=200,
+        n_eval_episodes=2,
+        best_model_save_path=str(tmp_path / "best"),
+        log_path=str(tmp_path / "eval"),
+        verbose=0,
+    )
+    checkpoint = CheckpointCallback(
+        save_freq=250, save_path=str(tmp_path / "checkpoints"), name_prefix="model"
+    )
+    model.learn(1_000 if algo == "dqn" else 20_000, callback=[evaluation, checkpoint])
+    assert (tmp_path / "best" / "best_model.zip").is_file()
+    assert (tmp_path / "eval" / "evaluations.npz").is_file()
+    first_checkpoint = tmp_path / "checkpoints" / "model_250_steps.zip"
+    assert first_checkpoint.is_file()
+    assert type(model).load(first_checkpoint).num_timesteps == 250
+    if algo == "tabular_q":
+        assert evaluation.best_mean_reward == 1.0
+        assert model.num_timesteps < 20_000  # the threshold stopped training
+        best = TabularQ.load(tmp_path / "best" / "best_model")
+        assert best.predict(0, deterministic=True)[0].shape == ()
+
+
+def test_stop_training_on_max_episodes_counts_dones():
+    callback = StopTrainingOnMaxEpisodes(max_episodes=5)
+    model = TabularQ(frozen_lake(), seed=0).learn(100_000, callback=callback)
+    assert callback.n_episodes == 5
+    # As in DQN, the episode that triggered the stop is not counted by the model.
+    assert model._episode_num == 4
+
+
+def test_progress_bar_runs(capsys):
+    env = make_vec_env("FrozenLake-v1", n_envs=2, seed=0, env_kwargs={"is_slippery": False})
+    model = TabularQ(env, seed=0).learn(400, progress_bar=True)
+    assert model.num_timesteps == 400
