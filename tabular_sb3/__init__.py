@@ -2,5 +2,13 @@
 
 from tabular_sb3.tabular_q import TabularPolicy, TabularQ
 from tabular_sb3.version import __version__
+from tabular_sb3.wrappers import DiscretizeObservation, Discretizer, EarlyTerminationPenalty
 
-__all__ = ["TabularPolicy", "TabularQ", "__version__"]
+__all__ = [
+    "DiscretizeObservation",
+    "Discretizer",
+    "EarlyTerminationPenalty",
+    "TabularPolicy",
+    "TabularQ",
+    "__version__",
+]

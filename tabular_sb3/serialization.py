@@ -387,6 +387,8 @@ def model_to_data(model: TabularQ) -> tuple[dict[str, Any], dict[str, np.ndarray
         "verbose": int(model.verbose),
         "tensorboard_log": model.tensorboard_log,
         "rng_state": model._rng.bit_generator.state,
+        "env_spec": None if model.env_spec is None else model.env_spec.to_json(),
+        "discretizer": None if model.discretizer is None else model.discretizer.config(),
         "system_info": system_info(),
     }
     if model._last_obs is not None:
@@ -448,6 +450,8 @@ _REQUIRED_FIELDS = frozenset(
         "policy_kwargs",
         "verbose",
         "rng_state",
+        "env_spec",
+        "discretizer",
     }
 )
 _HEADER_FIELDS = frozenset({"format_version", "file_kind", "tabular_sb3_version", "checksums"})
@@ -516,6 +520,8 @@ def model_state_from_data(
     attributes["_current_progress_remaining"] = field("_current_progress_remaining", _finite_float)
     attributes["exploration_rate"] = field("exploration_rate", _unit_float)
     attributes["exploration_schedule"] = field("exploration_schedule", _schedule)
+    attributes["env_spec"] = field("env_spec", _env_spec)
+    attributes["discretizer"] = field("discretizer", _discretizer)
     attributes["_last_obs"] = (
         field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space))
         if "_last_obs" in data
@@ -697,6 +703,28 @@ def _rng_state(name: str, value: Any) -> dict[str, Any]:
     _int(f"{name}.has_uint32", fields["has_uint32"], low=0)
     _int(f"{name}.uinteger", fields["uinteger"], low=0)
     return fields
+
+
+def _env_spec(name: str, value: Any) -> Any:
+    from tabular_sb3.presets import EnvSpec
+
+    if value is None:
+        return None
+    try:
+        return EnvSpec.from_json(value)
+    except ValueError as error:
+        raise InvalidModelFile(f"{name} is invalid: {error}") from None
+
+
+def _discretizer(name: str, value: Any) -> Any:
+    from tabular_sb3.wrappers import Discretizer
+
+    if value is None:
+        return None
+    try:
+        return Discretizer.from_config(value)
+    except ValueError as error:
+        raise InvalidModelFile(f"{name} is invalid: {error}") from None
 
 
 def _obs_to_json(observation: Any) -> list[list[int]]:

@@ -45,7 +45,13 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.core import ActType, ObsType
 
-__all__ = ["DiscretizeObservation", "Discretizer", "EarlyTerminationPenalty"]
+__all__ = [
+    "DiscretizeObservation",
+    "Discretizer",
+    "EarlyTerminationPenalty",
+    "describe_grid_difference",
+    "find_discretizer",
+]
 
 _CONFIG_FORMAT = "tabular_sb3.Discretizer"
 _CONFIG_VERSION = 1
@@ -829,6 +835,33 @@ class DiscretizeObservation(
         """The grid's plain-JSON config plus ``"output"``: ``"discrete"`` or ``"multidiscrete"``."""
         return {**self.discretizer.config(), "output": "multidiscrete" if self.multidiscrete else "discrete"}
 
+    @staticmethod
+    def check_config(config: Any) -> Discretizer:
+        """Validate a :meth:`config` mapping (``ValueError`` naming the field) and return its grid."""
+        if not isinstance(config, Mapping) or config.get("output") not in ("discrete", "multidiscrete"):
+            raise ValueError("a DiscretizeObservation config needs 'output': 'discrete' or 'multidiscrete'")
+        return Discretizer.from_config({key: value for key, value in config.items() if key != "output"})
+
+    @classmethod
+    def from_config(cls, env: gym.Env, config: Mapping[str, Any]) -> DiscretizeObservation:
+        """Wrap ``env`` with the grid described by :meth:`config` (as stored in model files).
+
+        :param env: the environment, with the Box space the config was made for
+        :param config: the mapping :meth:`config` returned
+        :return: the wrapper
+        """
+        grid = cls.check_config(config)
+        arguments: dict[str, Any] = {"low": list(grid.low), "high": list(grid.high)}
+        if grid.mode == "edges":
+            arguments["edges"] = [edge.tolist() for edge in grid.edges]
+        elif grid.mode == "spacing":
+            arguments["spacing"] = config["spacing"]
+        bins = list(grid.bins) if grid.mode == "uniform" else None
+        wrapper = cls(env, bins, multidiscrete=config["output"] == "multidiscrete", **arguments)
+        if wrapper.discretizer != grid:
+            raise ValueError(f"the config's grid does not fit {env.observation_space}: {config}")
+        return wrapper
+
     def observation(self, observation: ObsType) -> Any:
         """The bin of ``observation``: an int, or an int64 array with ``multidiscrete=True``.
 
@@ -904,3 +937,31 @@ class EarlyTerminationPenalty(
         if terminated or (truncated and self.penalize_truncation):
             reward = self.penalty
         return obs, reward, terminated, truncated, info
+
+
+def find_discretizer(env: Any) -> Discretizer | None:
+    """The :class:`Discretizer` of the first :class:`DiscretizeObservation` inside ``env``, if any.
+
+    :param env: a Gymnasium env (with wrappers) or an SB3 ``VecEnv`` (its first env is read)
+    :return: the grid, or None when no ``DiscretizeObservation`` wraps the env
+    """
+    if hasattr(env, "has_attr") and hasattr(env, "num_envs"):  # an SB3 VecEnv, maybe in subprocesses
+        if not env.has_attr("discretizer"):
+            return None
+        found = env.get_attr("discretizer", indices=[0])[0]
+        return found if isinstance(found, Discretizer) else None
+    while env is not None:
+        if isinstance(env, DiscretizeObservation):
+            return env.discretizer
+        env = getattr(env, "env", None)
+    return None
+
+
+def describe_grid_difference(expected: Mapping[str, Any], actual: Mapping[str, Any]) -> str:
+    """Name the fields in which two grid configs differ, e.g. ``"low: [-1.2, -0.07] != [-1.0, -0.07]"``."""
+    keys = sorted((set(expected) | set(actual)) - {"output"})
+    return "; ".join(
+        f"{key}: {expected.get(key)!r} != {actual.get(key)!r}"
+        for key in keys
+        if expected.get(key) != actual.get(key)
+    )

@@ -47,9 +47,9 @@ def frozen_lake() -> gym.Env:
     return gym.make("FrozenLake-v1", is_slippery=False)
 
 
-def greedy_return(model: Any, env_id: str, episodes: int, seed: int = 0, **make_kwargs: Any) -> float:
-    """Mean undiscounted return of the greedy policy on fresh envs."""
-    env = gym.make(env_id, **make_kwargs)
+def greedy_return(model: Any, env: Any, episodes: int, seed: int = 0, **make_kwargs: Any) -> float:
+    """Mean undiscounted return of the greedy policy on a fresh env (an id, or a function making one)."""
+    env = gym.make(env, **make_kwargs) if isinstance(env, str) else env(**make_kwargs)
     total = 0.0
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)

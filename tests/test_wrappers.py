@@ -623,4 +623,4 @@ def test_module_documents_the_differences_from_gymnasium():
     assert "shadows" in doc
     for topic in ("Infinite bounds", "NaN", "clip_counts", "#1716", "spacing="):
         assert topic in doc
-    assert wrappers.__all__ == ["DiscretizeObservation", "Discretizer", "EarlyTerminationPenalty"]
+    assert {"DiscretizeObservation", "Discretizer", "EarlyTerminationPenalty"} <= set(wrappers.__all__)

@@ -10,8 +10,10 @@ from collections import deque
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar, cast
 
+import gymnasium as gym
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
@@ -25,9 +27,11 @@ from stable_baselines3.common.utils import (
 from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import serialization
+from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import RowCache, q_learning_update
+from tabular_sb3.wrappers import describe_grid_difference, find_discretizer
 
 __all__ = ["TabularQ"]
 
@@ -55,6 +59,15 @@ _EXPLORATION_ARGUMENTS = frozenset(
 )
 # What load(**kwargs) may change: the constructor's hyperparameters, checked by the constructor.
 _LOAD_OVERRIDES = _EXPLORATION_ARGUMENTS | {"learning_rate", "gamma", "verbose", "tensorboard_log", "seed"}
+# Library defaults; an env id's preset overrides them, and explicit arguments override both.
+_DEFAULTS: dict[str, Any] = {
+    "learning_rate": 0.1,
+    "gamma": 0.99,
+    "exploration_fraction": 0.1,
+    "exploration_initial_eps": 1.0,
+    "exploration_final_eps": 0.05,
+    "q_init": 0.0,
+}
 _NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
 # Uniform draws are taken from the model's generator in blocks: one numpy call per block instead of
 # one per step. The unused rest of a block is saved with the model, so resuming stays exact.
@@ -92,23 +105,30 @@ class TabularQ(BaseAlgorithm):
     with one env there is one rollout per episode.
 
     :param policy: the policy class or alias, ``"TabularPolicy"`` (or the env; see above)
-    :param env: the environment to learn from: a ``gym.Env``, a ``VecEnv`` or a registered env id
+    :param env: the environment to learn from: a ``gym.Env``, a ``VecEnv`` or a registered env id.
+        An id with a preset (``tabular_sb3.presets``) is built by it: ``TabularQ("MountainCar-v0")``
+        discretizes MountainCar and takes the preset's hyperparameters as defaults
     :param learning_rate: the step size, a float or a schedule of the remaining progress (1 to 0):
         SB3's ``ConstantSchedule``, ``LinearSchedule``, ``FloatSchedule`` or a
         ``tabular_sb3.schedules`` class. Other callables are refused, since the model file could not
-        store them.
-    :param gamma: the discount factor, in [0, 1]
+        store them. None (the default, as for the hyperparameters below): the preset's value, else 0.1
+    :param gamma: the discount factor, in [0, 1] (default: the preset's, else 0.99)
     :param exploration_fraction: fraction of training over which epsilon decays, in [0, 1]
+        (default: the preset's, else 0.1)
     :param exploration_initial_eps: initial probability of a random action, in [0, 1]
+        (default: the preset's, else 1.0)
     :param exploration_final_eps: final probability of a random action, in [0, 1]
+        (default: the preset's, else 0.05)
     :param q_init: initial action values: a constant, or a ``(low, high)`` pair drawn uniformly
-        from the model's generator (the seed lab uses ``(-1, 1)``)
+        from the model's generator, as the seed lab's ``(-1, 1)`` (default: the preset's, else 0.0)
     :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``
     :param tensorboard_log: the folder for TensorBoard runs (None: no TensorBoard)
     :param policy_kwargs: arguments of :class:`TabularPolicy` (``dtype``, ``max_table_bytes``)
     :param verbose: 0 silent, 1 training logs, 2 debug
     :param seed: seed for the model's generator and SB3's ``set_random_seed``
     :param device: accepted as in SB3 (``"auto"`` included); the table always lives on the CPU
+    :param preset: the preset of an env id to use (default ``"default"``), e.g. ``"lab"`` for the
+        seed lab's exact settings; only with an env id
     :param _init_setup_model: whether to build the table now (``load`` builds it later)
 
     >>> from tabular_sb3 import TabularQ
@@ -125,53 +145,56 @@ class TabularQ(BaseAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float | Schedule = 0.1,
-        gamma: float = 0.99,
-        exploration_fraction: float = 0.1,
-        exploration_initial_eps: float = 1.0,
-        exploration_final_eps: float = 0.05,
-        q_init: float | tuple[float, float] = 0.0,
+        learning_rate: float | Schedule | None = None,
+        gamma: float | None = None,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float | None = None,
+        exploration_final_eps: float | None = None,
+        q_init: float | tuple[float, float] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         verbose: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
+        preset: str | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
         _refuse_extra_arguments(kwargs)
         policy, env = self._split_policy_and_env(policy, env)
-        check_schedule("learning_rate", learning_rate)
-        if isinstance(learning_rate, (int, float)):
-            _check_range("learning_rate", learning_rate, 0.0, None, low_open=True)
-        _check_range("gamma", gamma, 0.0, 1.0)
-        for name, value in (
-            ("exploration_fraction", exploration_fraction),
-            ("exploration_initial_eps", exploration_initial_eps),
-            ("exploration_final_eps", exploration_final_eps),
-        ):
-            _check_range(name, value, 0.0, 1.0)
-        self.q_init = _check_q_init(q_init)
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise TypeError(f"seed must be an int or None, got {seed!r}")
+        env, self.env_spec, preset_values = self._resolve_env(env, preset, verbose)
+        if env is None and _init_setup_model:
+            raise TypeError("TabularQ needs an env to size its table: TabularQ(env), or TabularQ.load(path)")
+        given = {
+            "learning_rate": learning_rate,
+            "gamma": gamma,
+            "exploration_fraction": exploration_fraction,
+            "exploration_initial_eps": exploration_initial_eps,
+            "exploration_final_eps": exploration_final_eps,
+            "q_init": q_init,
+        }
+        values = {**_DEFAULTS, **preset_values, **{k: v for k, v in given.items() if v is not None}}
+        check_schedule("learning_rate", values["learning_rate"])
+        if isinstance(values["learning_rate"], (int, float)):
+            _check_range("learning_rate", values["learning_rate"], 0.0, None, low_open=True)
+        _check_range("gamma", values["gamma"], 0.0, 1.0)
+        for name in ("exploration_fraction", "exploration_initial_eps", "exploration_final_eps"):
+            _check_range(name, values[name], 0.0, 1.0)
+        self.q_init = _check_q_init(values["q_init"])
         if (
             isinstance(stats_window_size, bool)
             or not isinstance(stats_window_size, int)
             or stats_window_size < 1
         ):
             raise ValueError(f"stats_window_size must be a positive int, got {stats_window_size!r}")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-            raise TypeError(f"seed must be an int or None, got {seed!r}")
-
-        if env is not None:
-            env = self._make_env(env, verbose)
-            check_spaces(env.observation_space, env.action_space)
-        elif _init_setup_model:
-            raise TypeError("TabularQ needs an env to size its table: TabularQ(env), or TabularQ.load(path)")
 
         super().__init__(
             policy=policy,  # type: ignore[arg-type]
             env=env,
-            learning_rate=learning_rate,
+            learning_rate=values["learning_rate"],
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
@@ -181,11 +204,12 @@ class TabularQ(BaseAlgorithm):
             seed=seed,
         )
         self.device = th.device("cpu")
-        self.gamma = float(gamma)
-        self.exploration_fraction = float(exploration_fraction)
-        self.exploration_initial_eps = float(exploration_initial_eps)
-        self.exploration_final_eps = float(exploration_final_eps)
+        self.gamma = float(values["gamma"])
+        self.exploration_fraction = float(values["exploration_fraction"])
+        self.exploration_initial_eps = float(values["exploration_initial_eps"])
+        self.exploration_final_eps = float(values["exploration_final_eps"])
         self.exploration_rate = self.exploration_initial_eps
+        self.discretizer = find_discretizer(self.env) if self.env is not None else None
         self._loss_sum = 0.0
         self._loss_count = 0
         self._rng = np.random.default_rng(seed)
@@ -217,9 +241,74 @@ class TabularQ(BaseAlgorithm):
         return "TabularPolicy", policy
 
     @staticmethod
-    def _make_env(env: GymEnv | str, verbose: int) -> GymEnv:
-        """Build the env from an id (``gym.make``, as SB3 does); objects are returned unchanged."""
-        return maybe_make_env(env, verbose)
+    def _resolve_env(
+        env: GymEnv | str | None, preset: str | None, verbose: int
+    ) -> tuple[GymEnv | None, EnvSpec | None, dict[str, Any]]:
+        """Build the env, and find its spec and preset hyperparameters.
+
+        An env id with a preset is built by the preset (discretizer and all); an id without one goes
+        through ``gym.make`` as in SB3; an env object is used as it is.
+        """
+        if env is None or not isinstance(env, str):
+            if preset is not None:
+                raise TypeError(
+                    f"preset={preset!r} needs an env id, e.g. TabularQ('MountainCar-v0', preset=...)"
+                )
+            if env is not None:
+                check_spaces(env.observation_space, env.action_space)
+            return env, None, {}
+        found = get_preset(env, preset or "default")
+        if found is None:
+            if preset is not None:
+                raise ValueError(f"{env} has no presets, so preset={preset!r} cannot apply")
+            made = maybe_make_env(env, verbose)
+            if isinstance(made.observation_space, spaces.Box):
+                raise TypeError(
+                    f"{env} has a Box observation space ({made.observation_space}) and no preset: "
+                    f"discretize it, e.g. TabularQ(DiscretizeObservation(gym.make({env!r}), bins=10))"
+                )
+            check_spaces(made.observation_space, made.action_space)
+            return made, EnvSpec(env_id=env), {}
+        spec = found.env_spec()
+        if verbose >= 1:
+            print(f"Creating {env} with its {found.name!r} preset: {found.description}")
+        try:
+            made = spec.make_env(render_mode="rgb_array")
+        except TypeError:
+            made = spec.make_env()
+        return made, spec, dict(found.hyperparameters)
+
+    def make_env(self, **make_kwargs: Any) -> gym.Env:
+        """Build a new env like the one this model was trained on (preset, discretizer and all).
+
+        :param make_kwargs: extra ``gym.make`` arguments, e.g. ``render_mode="rgb_array"``
+        :return: the env (not vectorized)
+        """
+        if self.env_spec is None:
+            raise ValueError(
+                "this model was built from an env object, not an env id, so it cannot rebuild its env; "
+                "build it yourself, with the same DiscretizeObservation"
+            )
+        return self.env_spec.make_env(**make_kwargs)
+
+    @property
+    def success_criterion(self) -> SuccessCriterion | None:
+        """The success criterion of the model's preset (None without a preset)."""
+        return None if self.env_spec is None else self.env_spec.success
+
+    def _check_same_discretizer(self, env: GymEnv) -> None:
+        """Refuse an env whose discretizer differs from the model's, even when the spaces are equal."""
+        if self.discretizer is None:
+            return
+        found = find_discretizer(env)
+        if found is None:
+            raise ValueError(
+                f"the model was trained through DiscretizeObservation ({self.discretizer!r}), "
+                "but the env has no DiscretizeObservation"
+            )
+        if found != self.discretizer:
+            difference = describe_grid_difference(self.discretizer.config(), found.config())
+            raise ValueError(f"the env's DiscretizeObservation differs from the model's: {difference}")
 
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -479,6 +568,7 @@ class TabularQ(BaseAlgorithm):
                 f"use {type(self).__name__}.load(path, env=env) to change the number of envs"
             )
         check_for_correct_spaces(env, self.observation_space, self.action_space)
+        self._check_same_discretizer(env)
         super().set_env(env, force_reset=force_reset)
 
     # --------------------------------------------------------------- save and load
@@ -601,6 +691,7 @@ class TabularQ(BaseAlgorithm):
         if env is not None:
             wrapped = cls._wrap_env(env, model.verbose)
             check_for_correct_spaces(wrapped, model.observation_space, model.action_space)
+            model._check_same_discretizer(wrapped)
             if force_reset or wrapped.num_envs != model.n_envs:
                 model._last_obs = None
             model.env = wrapped
