@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
 __all__ = [
+    "CountdownSchedule",
     "ExponentialSchedule",
     "SerializableSchedule",
     "check_schedule",
@@ -82,6 +83,69 @@ class ExponentialSchedule(SerializableSchedule):
     def __call__(self, progress_remaining: float) -> float:
         elapsed = min(1.0 - progress_remaining, self.end_fraction) / self.end_fraction
         return self.start * (self.end / self.start) ** elapsed
+
+
+class CountdownSchedule(SerializableSchedule):
+    """A decay driven by a count of episodes or timesteps, not by ``progress_remaining``.
+
+    SB3 calls schedules with the remaining progress of the current ``learn`` call. The seed lab
+    decays epsilon per episode instead, so :class:`~tabular_sb3.callbacks.EpsilonScheduleCallback`
+    installs this schedule as ``model.exploration_schedule`` and keeps ``count`` up to date; the
+    model's own call (DQN's ``_on_step``, TabularQ's loop) then reads the value for that count.
+
+    :param initial: the value until ``count`` reaches ``start``
+    :param final: the value from ``count = start + duration`` on
+    :param duration: the number of counts the decay takes, >= 1
+    :param start: the count at which the decay starts
+    :param kind: ``"linear"`` or ``"exponential"`` (geometric; needs ``initial`` and ``final`` > 0)
+    :param count: the episodes or timesteps counted so far
+
+    >>> schedule = CountdownSchedule(0.8, 0.0, duration=2000)
+    >>> schedule.count = 1000
+    >>> schedule(1.0)
+    0.4
+    """
+
+    json_fields = ("initial", "final", "duration", "start", "kind", "count")
+
+    def __init__(
+        self,
+        initial: float,
+        final: float,
+        duration: int,
+        start: int = 0,
+        kind: str = "linear",
+        count: int = 0,
+    ) -> None:
+        self.initial = _number("initial", initial)
+        self.final = _number("final", final)
+        self.duration = _count("duration", duration, low=1)
+        self.start = _count("start", start)
+        self.count = _count("count", count)
+        if kind not in ("linear", "exponential"):
+            raise ValueError(f"kind must be 'linear' or 'exponential', got {kind!r}")
+        if kind == "exponential" and (self.initial <= 0 or self.final <= 0):
+            raise ValueError(
+                "an exponential decay never reaches 0: give initial and final values > 0 "
+                f"(got {self.initial} and {self.final}), or use the linear kind"
+            )
+        self.kind = kind
+
+    def __call__(self, progress_remaining: float) -> float:
+        fraction = max(self.count - self.start, 0) / self.duration
+        if fraction >= 1.0:
+            return self.final  # exactly, not initial + 1.0 * (final - initial)
+        if self.kind == "linear":
+            return self.initial + fraction * (self.final - self.initial)
+        return self.initial * (self.final / self.initial) ** fraction
+
+
+def _count(name: str, value: Any, low: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    if value < low:
+        raise ValueError(f"{name} must be >= {low}, got {value}")
+    return value
 
 
 def _number(

@@ -1,0 +1,410 @@
+"""Callbacks for the seed lab's habits, driving TabularQ and SB3's DQN alike.
+
+- :class:`EpsilonScheduleCallback` decays epsilon by episode (as the lab does) or by timestep.
+- :class:`PeriodicEvalCallback` is SB3's ``EvalCallback`` with a cadence in env steps or training
+  episodes, success rates, episode-length extremes and a ``history`` of evaluations.
+
+Both work on any SB3 model that explores with ``exploration_rate`` and ``exploration_schedule``
+(TabularQ, DQN), so two algorithms can be compared under one schedule and one evaluation protocol.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from collections.abc import Callable
+from typing import Any, cast
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.utils import ConstantSchedule
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+from tabular_sb3.presets import SuccessCriterion, get_preset
+from tabular_sb3.schedules import CountdownSchedule
+from tabular_sb3.wrappers import DiscretizeObservation
+
+__all__ = ["EpsilonScheduleCallback", "EvaluationRecord", "PeriodicEvalCallback"]
+
+
+class EpsilonScheduleCallback(BaseCallback):
+    """Decay the exploration rate by training episode (as the seed lab does) or by timestep.
+
+    DQN recomputes ``exploration_rate`` from ``exploration_schedule`` after the callbacks of every
+    step, so setting the rate alone would be overwritten. This callback installs a
+    :class:`~tabular_sb3.schedules.CountdownSchedule` as ``exploration_schedule`` instead, and
+    updates its count at every step: episodes finished (``model._episode_num`` plus this step's
+    ``dones``), or ``model.num_timesteps``. The model's own call then reads the right epsilon, in
+    DQN and TabularQ alike. Counts come from the model, so ``learn(..., reset_num_timesteps=False)``
+    continues the decay where it stopped.
+
+    When training ends, SB3's own ``ConstantSchedule`` at the epsilon reached (``final_eps`` once
+    the decay is over) replaces the countdown, so the model keeps that epsilon and a DQN saved
+    afterwards loads without tabular_sb3. TabularQ saves ``exploration_rate`` and its schedule, so
+    a loaded TabularQ keeps its epsilon; DQN rebuilds its ``LinearSchedule`` when loaded, so with
+    DQN the decay continues only when this callback is passed to ``learn`` again. Note that DQN acts
+    at random, whatever epsilon is, for its first ``learning_starts`` steps.
+
+    :param initial_eps: epsilon at the start of the decay, in [0, 1]
+    :param final_eps: epsilon at its end, in [0, 1]; > 0 for the exponential kind, which never
+        reaches 0 (a zero ``final_eps`` is refused there)
+    :param decay_episodes: decay over this many training episodes (give this or ``decay_timesteps``)
+    :param decay_timesteps: decay over this many env steps
+    :param start_episode: with ``decay_episodes``, the episode count at which the decay starts
+    :param schedule: ``"linear"`` or ``"exponential"``
+    :param verbose: verbosity
+
+    The seed lab's MountainCar schedule, 0.8 to 0 over 2000 episodes:
+
+    >>> from tabular_sb3 import TabularQ
+    >>> model = TabularQ("MountainCar-v0", preset="lab", seed=0)
+    >>> callback = EpsilonScheduleCallback(0.8, 0.0, decay_episodes=2000)
+    >>> model = model.learn(1_000, callback=callback)
+    >>> model.exploration_rate  # 5 episodes of 200 steps: 0.8 * (1 - 5 / 2000)
+    0.798
+    """
+
+    def __init__(
+        self,
+        initial_eps: float,
+        final_eps: float,
+        decay_episodes: int | None = None,
+        decay_timesteps: int | None = None,
+        start_episode: int = 0,
+        schedule: str = "linear",
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if (decay_episodes is None) == (decay_timesteps is None):
+            raise ValueError("give exactly one of decay_episodes and decay_timesteps")
+        if decay_timesteps is not None and start_episode != 0:
+            raise ValueError("start_episode applies to decay_episodes only")
+        for name, value in (("initial_eps", initial_eps), ("final_eps", final_eps)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
+        self.by_episode = decay_episodes is not None
+        duration = cast(int, decay_episodes if decay_episodes is not None else decay_timesteps)
+        try:
+            self.schedule = CountdownSchedule(
+                float(initial_eps),
+                float(final_eps),
+                duration=int(duration),
+                start=start_episode,
+                kind=schedule,
+            )
+        except (TypeError, ValueError) as error:
+            raise type(error)(f"EpsilonScheduleCallback: {error}") from None
+
+    def _current_count(self) -> int:
+        if not self.by_episode:
+            return int(self.model.num_timesteps)
+        # DQN and TabularQ count this step's finished episodes after the callbacks: add them here.
+        dones = self.locals.get("dones")
+        finished = int(np.sum(dones)) if dones is not None else 0
+        return int(self.model._episode_num) + finished
+
+    def _apply(self) -> None:
+        self.schedule.count = self._current_count()
+        epsilon = self.schedule(1.0)
+        self.model.exploration_rate = epsilon  # type: ignore[attr-defined]
+        self.logger.record("rollout/exploration_rate", epsilon)
+
+    def _on_training_start(self) -> None:
+        self.model.exploration_schedule = self.schedule  # type: ignore[attr-defined]
+        self._apply()
+
+    def _on_step(self) -> bool:
+        self._apply()
+        return True
+
+    def _on_training_end(self) -> None:
+        epsilon = self.schedule(1.0)
+        self.model.exploration_schedule = ConstantSchedule(epsilon)  # type: ignore[attr-defined]
+        self.model.exploration_rate = epsilon  # type: ignore[attr-defined]
+
+
+EvaluationRecord = dict[str, Any]
+"""One evaluation: ``timestep``, ``episode``, ``train_time`` (wall-clock seconds of training,
+evaluation excluded), ``wall_time`` (included), ``mean_reward``, ``std_reward``, ``mean_ep_length``,
+``std_ep_length``, ``min_ep_length``, ``max_ep_length``, ``success_rate`` (None when unknown), and
+the per-episode ``episode_rewards``, ``episode_lengths`` and ``successes``."""
+
+_CSV_FIELDS = (
+    "timestep",
+    "episode",
+    "train_time",
+    "wall_time",
+    "mean_reward",
+    "std_reward",
+    "mean_ep_length",
+    "std_ep_length",
+    "min_ep_length",
+    "max_ep_length",
+    "success_rate",
+)
+SuccessFn = Callable[[float, int, bool, bool], bool]
+
+
+class PeriodicEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback``, with the seed lab's evaluation habits added.
+
+    It keeps ``EvalCallback``'s arguments, behaviour (best model saving, ``callback_on_new_best``,
+    ``evaluations.npz``) and keys (``eval/mean_reward``, ``eval/mean_ep_length``,
+    ``eval/success_rate``), and adds:
+
+    - a cadence in env steps (``eval_freq`` counts timesteps, whatever ``n_envs`` is, unlike
+      ``EvalCallback``'s calls) or in training episodes (``eval_every_episodes``); exactly one;
+    - a success rate for envs without ``info["is_success"]``: from ``success_fn`` or
+      ``success_threshold`` when given, else from the preset's criterion (MountainCar: the goal was
+      reached; CartPole: it survived to the time limit; FrozenLake: a return of 1);
+    - ``eval/min_ep_length`` and ``eval/max_ep_length``;
+    - ``history``: one :data:`EvaluationRecord` per evaluation, with training time excluding and
+      including evaluation; ``solved_at``: the first record whose mean return reaches
+      ``reward_threshold`` (optionally stopping training there); and ``evaluations.csv`` in
+      ``log_path``.
+
+    :param eval_env: the env to evaluate on: a ``gym.Env``, a ``VecEnv``, or an env id, which is
+        built as the model's training env was (a TabularQ preset's discretizer included)
+    :param callback_on_new_best: as in ``EvalCallback``
+    :param callback_after_eval: as in ``EvalCallback``
+    :param n_eval_episodes: episodes per evaluation
+    :param eval_freq: evaluate every this many env steps (summed over the training envs)
+    :param log_path: folder for ``evaluations.npz`` and ``evaluations.csv``
+    :param best_model_save_path: as in ``EvalCallback``
+    :param deterministic: greedy actions during evaluation
+    :param render: as in ``EvalCallback``
+    :param verbose: as in ``EvalCallback``
+    :param warn: as in ``EvalCallback``
+    :param eval_every_episodes: evaluate every this many training episodes instead
+    :param success_threshold: an episode of at least this many steps is a success
+    :param success_fn: ``success_fn(episode_return, episode_length, terminated, truncated) -> bool``
+    :param reward_threshold: the mean return that counts as solved, for ``solved_at``
+    :param stop_on_solve: stop training at the first evaluation that solves
+
+    >>> from tabular_sb3 import TabularQ
+    >>> evaluation = PeriodicEvalCallback("CartPole-v1", eval_freq=10_000, n_eval_episodes=5, verbose=0)
+    >>> model = TabularQ("CartPole-v1", seed=0).learn(40_000, callback=evaluation)
+    >>> [record["timestep"] for record in evaluation.history]
+    [10000, 20000, 30000, 40000]
+    """
+
+    def __init__(
+        self,
+        eval_env: gym.Env | VecEnv | str,
+        callback_on_new_best: BaseCallback | None = None,
+        callback_after_eval: BaseCallback | None = None,
+        n_eval_episodes: int = 5,
+        eval_freq: int | None = None,
+        log_path: str | None = None,
+        best_model_save_path: str | None = None,
+        deterministic: bool = True,
+        render: bool = False,
+        verbose: int = 1,
+        warn: bool = True,
+        *,
+        eval_every_episodes: int | None = None,
+        success_threshold: int | None = None,
+        success_fn: SuccessFn | None = None,
+        reward_threshold: float | None = None,
+        stop_on_solve: bool = False,
+    ) -> None:
+        if (eval_freq is None) == (eval_every_episodes is None):
+            raise ValueError("give exactly one of eval_freq (env steps) and eval_every_episodes")
+        for name, value in (("eval_freq", eval_freq), ("eval_every_episodes", eval_every_episodes)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if isinstance(n_eval_episodes, bool) or not isinstance(n_eval_episodes, int) or n_eval_episodes < 1:
+            raise ValueError(f"n_eval_episodes must be a positive int, got {n_eval_episodes!r}")
+        if success_threshold is not None and success_fn is not None:
+            raise ValueError("give at most one of success_threshold and success_fn")
+        if success_fn is not None and not callable(success_fn):
+            raise TypeError(f"success_fn must be callable, got {success_fn!r}")
+        if reward_threshold is not None and not math.isfinite(reward_threshold):
+            raise ValueError(f"reward_threshold must be finite, got {reward_threshold}")
+        self._eval_env_id = eval_env if isinstance(eval_env, str) else None
+        super().__init__(
+            _as_vec_env(eval_env),
+            callback_on_new_best=callback_on_new_best,
+            callback_after_eval=callback_after_eval,
+            n_eval_episodes=n_eval_episodes,
+            eval_freq=1,
+            log_path=log_path,
+            best_model_save_path=best_model_save_path,
+            deterministic=deterministic,
+            render=render,
+            verbose=verbose,
+            warn=warn,
+        )
+        self.eval_freq = eval_freq  # type: ignore[assignment]
+        self.eval_every_episodes = eval_every_episodes
+        self.success_threshold = success_threshold
+        self.success_fn = success_fn
+        self.reward_threshold = reward_threshold
+        self.stop_on_solve = stop_on_solve
+        self.csv_path = None if log_path is None else os.path.join(log_path, "evaluations.csv")
+        self.history: list[EvaluationRecord] = []
+        self.solved_at: EvaluationRecord | None = None
+        self._criterion: SuccessCriterion | None = None
+        self._episodes: list[tuple[float, int]] = []
+        self._next_due = 0
+        self._training_episodes = 0
+        self._start_time = 0.0
+        self._eval_seconds = 0.0
+
+    # ------------------------------------------------------------------ set-up
+    def _init_callback(self) -> None:
+        if self._eval_env_id is not None:
+            self.eval_env = _as_vec_env(_make_like_training(self.model, self._eval_env_id))
+        self._criterion = _success_criterion(self.model, self.eval_env)
+        super()._init_callback()
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        self._start_time = time.perf_counter()
+        self._eval_seconds = 0.0
+        self._training_episodes = 0
+        if self.eval_freq is not None:
+            self._next_due = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+        else:
+            self._next_due = self.eval_every_episodes
+
+    # --------------------------------------------------------------- each step
+    def _on_step(self) -> bool:
+        dones = self.locals.get("dones")
+        finished = int(np.sum(dones)) if dones is not None else 0
+        self._training_episodes += finished
+        progress = self.num_timesteps if self.eval_freq is not None else self._training_episodes
+        if progress < self._next_due:
+            return True
+        step = self.eval_freq if self.eval_freq is not None else self.eval_every_episodes
+        self._next_due = (progress // step + 1) * step
+        return self._evaluate(episode=int(self.model._episode_num) + finished)
+
+    def _evaluate(self, episode: int) -> bool:
+        self._episodes = []
+        cadence = self.eval_freq
+        self.eval_freq = 1  # EvalCallback evaluates when n_calls % eval_freq == 0: make it due now
+        started = time.perf_counter()
+        try:
+            continue_training = super()._on_step()
+        finally:
+            self.eval_freq = cadence
+        finished = time.perf_counter()
+        self._eval_seconds += finished - started
+        record = self._record(episode, finished)
+        self.history.append(record)
+        if self.csv_path is not None:
+            self._append_csv(record)
+        solved = self.reward_threshold is not None and record["mean_reward"] >= self.reward_threshold
+        if solved and self.solved_at is None:
+            self.solved_at = record
+            if self.stop_on_solve:
+                return False
+        return continue_training
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        """Called by ``evaluate_policy`` at every eval step: note each finished episode."""
+        if not locals_["done"]:
+            return
+        info, index = locals_["info"], locals_["i"]
+        episode_return = float(locals_["current_rewards"][index])
+        length = int(locals_["current_lengths"][index])
+        truncated = bool(info.get("TimeLimit.truncated", False))
+        success = self._success(info, episode_return, length, terminated=not truncated, truncated=truncated)
+        self._episodes.append((episode_return, length))
+        if success is not None:
+            self._is_success_buffer.append(success)
+        lengths = [entry[1] for entry in self._episodes]
+        # Recorded now, because EvalCallback dumps the logger right after evaluate_policy returns.
+        self.logger.record("eval/min_ep_length", min(lengths))
+        self.logger.record("eval/max_ep_length", max(lengths))
+
+    def _success(
+        self, info: dict[str, Any], episode_return: float, length: int, terminated: bool, truncated: bool
+    ) -> bool | None:
+        if info.get("is_success") is not None:
+            return bool(info["is_success"])
+        if self.success_fn is not None:
+            return bool(self.success_fn(episode_return, length, terminated, truncated))
+        if self.success_threshold is not None:
+            return length >= self.success_threshold
+        if self._criterion is not None:
+            return self._criterion(episode_return, terminated, truncated)
+        return None
+
+    # ----------------------------------------------------------------- records
+    def _record(self, episode: int, now: float) -> EvaluationRecord:
+        rewards = np.array([entry[0] for entry in self._episodes], dtype=np.float64)
+        lengths = np.array([entry[1] for entry in self._episodes], dtype=np.int64)
+        successes = list(self._is_success_buffer)
+        return {
+            "timestep": int(self.num_timesteps),
+            "episode": episode,
+            "train_time": now - self._start_time - self._eval_seconds,
+            "wall_time": now - self._start_time,
+            "mean_reward": float(rewards.mean()),
+            "std_reward": float(rewards.std()),
+            "mean_ep_length": float(lengths.mean()),
+            "std_ep_length": float(lengths.std()),
+            "min_ep_length": int(lengths.min()),
+            "max_ep_length": int(lengths.max()),
+            "success_rate": float(np.mean(successes)) if successes else None,
+            "episode_rewards": rewards.tolist(),
+            "episode_lengths": lengths.tolist(),
+            "successes": [bool(s) for s in successes],
+        }
+
+    def _append_csv(self, record: EvaluationRecord) -> None:
+        path = str(self.csv_path)
+        new_file = not os.path.exists(path) or len(self.history) == 1
+        with open(path, "w" if new_file else "a", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+            if new_file:
+                writer.writeheader()
+            writer.writerow(record)
+
+
+def _as_vec_env(env: gym.Env | VecEnv | str) -> VecEnv:
+    """A VecEnv of a Monitor-wrapped env, as ``evaluate_policy`` wants; an env id is made raw here
+    and rebuilt like the training env once the model is known."""
+    if isinstance(env, VecEnv):
+        return env
+    made = gym.make(env) if isinstance(env, str) else env
+    monitored = made if is_wrapped(made, Monitor) else Monitor(made)
+    return DummyVecEnv([lambda: monitored])
+
+
+def _make_like_training(model: Any, env_id: str) -> gym.Env:
+    """An eval env for an id, built as the model's training env was.
+
+    A TabularQ built from that id rebuilds it (preset and all); a TabularQ built from an env object
+    gets its discretizer around ``gym.make``; other models (DQN) get ``gym.make``, as SB3 builds
+    their training env from an id.
+    """
+    spec = getattr(model, "env_spec", None)
+    if spec is not None and spec.env_id == env_id:
+        return model.make_env()
+    env = gym.make(env_id)
+    discretizer = getattr(model, "discretizer", None)
+    if discretizer is not None:
+        output = (
+            "multidiscrete" if isinstance(model.observation_space, gym.spaces.MultiDiscrete) else "discrete"
+        )
+        env = DiscretizeObservation.from_config(env, {**discretizer.config(), "output": output})
+    return env
+
+
+def _success_criterion(model: Any, eval_env: VecEnv) -> SuccessCriterion | None:
+    """The model's preset criterion, or else the preset criterion of the eval env's id."""
+    criterion = getattr(model, "success_criterion", None)
+    if criterion is not None:
+        return criterion
+    specs = eval_env.get_attr("spec", indices=[0])
+    env_id = getattr(specs[0], "id", None) if specs else None
+    preset = get_preset(env_id) if env_id else None
+    return preset.success if preset is not None else None
