@@ -250,7 +250,7 @@ class TabularPolicy(BasePolicy):
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: unused: the policy is greedy; exploration lives in ``TabularQ.predict``
-        :return: the actions (a 0-d array for a single observation) and ``state``
+        :return: the actions (a numpy integer, of shape ``()``, for one observation) and ``state``
         """
         rows, vectorized = self.obs_to_index(observation)
         actions = self.greedy_actions(rows)

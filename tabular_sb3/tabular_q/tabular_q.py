@@ -95,7 +95,9 @@ class TabularQ(BaseAlgorithm):
     ``exploration_fraction`` of training, as in DQN) recomputes after every step. Random draws come
     from the model's own generator, seeded by ``seed``; numpy's global generator is never used.
 
-    **Greedy ties** go to the lowest action index, as ``numpy.argmax``.
+    **Greedy ties.** ``predict`` gives ties to the lowest action index, as ``numpy.argmax``. While
+    learning, ties among the greedy actions are broken at random (from the model's generator):
+    otherwise a zero-initialised table keeps choosing action 0 wherever it has learned nothing.
 
     **Callbacks** follow SB3: ``on_training_start`` (with ``total_timesteps`` in its locals), then
     ``update_locals`` and ``on_step`` after every ``env.step`` and before the transition is learned
@@ -357,7 +359,7 @@ class TabularQ(BaseAlgorithm):
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: greedy actions if True
-        :return: the actions (a 0-d array for one observation) and ``state``
+        :return: the actions (a numpy integer, of shape ``()``, for one observation) and ``state``
         """
         rows, vectorized = self.policy.obs_to_index(observation)
         actions = self.policy.greedy_actions(rows)
