@@ -124,6 +124,7 @@ class TabularPolicy(BasePolicy):
         self.visits = np.zeros(shape, dtype=np.int64)
         # The learn loop's fast path: a single Discrete component needs no numpy arithmetic.
         self._single_discrete = isinstance(observation_space, spaces.Discrete)
+        self._first_start = int(self._starts[0])
 
     # ----------------------------------------------------------------- table views
     @property
@@ -179,19 +180,21 @@ class TabularPolicy(BasePolicy):
         :param observation: a batch of observations, as ``VecEnv.step`` returns them
         :return: one row number per env
         """
-        if not self._single_discrete:
-            return self.obs_to_index(observation)[0].tolist()
         if (
-            not isinstance(observation, np.ndarray)
-            or observation.dtype.kind not in "iu"
-            or observation.ndim != 1
+            self._single_discrete
+            and type(observation) is np.ndarray
+            and observation.ndim == 1
+            and observation.dtype.kind in "iu"
         ):
-            return self.obs_to_index(observation)[0].tolist()
-        start = int(self._starts[0])
-        rows: list[int] = (observation - start).tolist() if start else observation.tolist()
-        if min(rows) < 0 or max(rows) >= self.n_states:
-            self.obs_to_index(observation)  # raises with the offending value
-        return rows
+            rows: list[int] = (
+                (observation - self._first_start).tolist() if self._first_start else observation.tolist()
+            )
+            n_states = self.n_states
+            for row in rows:
+                if row < 0 or row >= n_states:
+                    self.obs_to_index(observation)  # raises, naming the offending value
+            return rows
+        return self.obs_to_index(observation)[0].tolist()
 
     def _components(self, observation: Any) -> tuple[list[np.ndarray], bool]:
         """Split an observation into one integer array per component, each of shape (batch,)."""

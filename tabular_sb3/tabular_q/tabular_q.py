@@ -20,6 +20,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import (
     ConstantSchedule,
+    FloatSchedule,
     LinearSchedule,
     check_for_correct_spaces,
     safe_mean,
@@ -29,8 +30,9 @@ from stable_baselines3.common.vec_env import VecEnv
 from tabular_sb3 import serialization
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule
+from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
-from tabular_sb3.tabular_q.updates import RowCache, q_learning_update
+from tabular_sb3.tabular_q.updates import RowCache, TDStats, q_learning_update
 from tabular_sb3.wrappers import describe_grid_difference, find_discretizer
 
 __all__ = ["TabularQ"]
@@ -69,9 +71,6 @@ _DEFAULTS: dict[str, Any] = {
     "q_init": 0.0,
 }
 _NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
-# Uniform draws are taken from the model's generator in blocks: one numpy call per block instead of
-# one per step. The unused rest of a block is saved with the model, so resuming stays exact.
-_DRAW_BLOCK = 4096
 
 
 class TabularQ(BaseAlgorithm):
@@ -212,8 +211,7 @@ class TabularQ(BaseAlgorithm):
         self.exploration_final_eps = float(values["exploration_final_eps"])
         self.exploration_rate = self.exploration_initial_eps
         self.discretizer = find_discretizer(self.env) if self.env is not None else None
-        self._loss_sum = 0.0
-        self._loss_count = 0
+        self._td_stats = TDStats()
         self._rng = np.random.default_rng(seed)
         self._pending_draws: list[float] = []
 
@@ -427,9 +425,11 @@ class TabularQ(BaseAlgorithm):
     def _learn_online(self, callback: BaseCallback, total_timesteps: int, log_interval: int | None) -> None:
         """The hot loop: act epsilon-greedily, step, run the callbacks, update the table.
 
-        Everything that can be hoisted out of the per-step path is: rows are read from a
-        :class:`RowCache`, random draws come in blocks, and the info buffer is only read on steps
-        where an episode ended (the only steps where it holds episode stats).
+        Per-step work that can be hoisted is: rows are read from a :class:`RowCache`, random draws
+        come in blocks (:class:`EpsilonGreedy`), a constant learning rate is read once, the info
+        buffer is only read on steps where an episode ended (the only steps where it holds episode
+        stats), and the callbacks get one locals dict updated in place rather than a fresh
+        ``locals()`` (see :meth:`learn`).
         """
         env = cast(VecEnv, self.env)  # learn() checked it is set
         policy = self.policy
@@ -438,11 +438,17 @@ class TabularQ(BaseAlgorithm):
         action_start = policy.action_start
         to_rows = policy.vec_obs_to_rows
         cache = RowCache(policy.q_rows)
-        update = q_learning_update(policy.q_rows, policy.visits, cache, self.gamma)
-        rng = self._rng
-        draws = self._pending_draws
-        position = 0
+        update = q_learning_update(policy.q_rows, policy.visits, cache, self.gamma, self._td_stats)
+        constant_lr = _constant_value(self.lr_schedule)
+        explorer = EpsilonGreedy(cache, n_actions, self._rng, self._pending_draws)
         rows = to_rows(self._last_obs)
+        step_locals: dict[str, Any] = {
+            "self": self,
+            "env": env,
+            "callback": callback,
+            "total_timesteps": total_timesteps,
+            "log_interval": log_interval,
+        }
         in_rollout = False
         policy.q_table.flags.writeable = False  # the cache must see every write: refuse outside ones
         try:
@@ -450,33 +456,17 @@ class TabularQ(BaseAlgorithm):
                 if not in_rollout:
                     callback.on_rollout_start()
                     in_rollout = True
-                epsilon = self.exploration_rate
-                chosen = []
-                for row in rows:
-                    if position >= len(draws) - 1:
-                        draws = draws[position:] + rng.random(_DRAW_BLOCK).tolist()
-                        position = 0
-                    if draws[position] < epsilon:
-                        # uniform in [0, 1) times n_actions floors to a uniform action index
-                        chosen.append(int(draws[position + 1] * n_actions))
-                        position += 2
-                        continue
-                    position += 1
-                    values = cache[row]
-                    best = max(values)
-                    if values.count(best) == 1:
-                        chosen.append(values.index(best))
-                    else:
-                        # Break ties at random while learning, or a zero-initialised table keeps
-                        # choosing action 0 wherever it has learned nothing yet.
-                        ties = [a for a, value in enumerate(values) if value == best]
-                        chosen.append(ties[int(draws[position] * len(ties))])
-                        position += 1
+                chosen = explorer.select(rows, self.exploration_rate)
                 actions = np.array(chosen) + action_start if action_start else np.array(chosen)
                 new_obs, rewards, dones, infos = env.step(actions)
                 self.num_timesteps += n_envs
 
-                callback.update_locals(locals())
+                step_locals["actions"] = actions
+                step_locals["new_obs"] = new_obs
+                step_locals["rewards"] = rewards
+                step_locals["dones"] = dones
+                step_locals["infos"] = infos
+                callback.update_locals(step_locals)
                 if not callback.on_step():
                     self._last_obs = new_obs  # type: ignore[assignment]
                     break
@@ -485,27 +475,23 @@ class TabularQ(BaseAlgorithm):
                 any_done = True in done_list
                 if any_done:
                     self._update_info_buffer(infos, dones)
-                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-                lr = self.lr_schedule(self._current_progress_remaining)
+                progress = 1.0 - self.num_timesteps / total_timesteps
+                self._current_progress_remaining = progress
+                lr = constant_lr if constant_lr is not None else self.lr_schedule(progress)
                 next_rows = to_rows(new_obs)
                 for i, reward in enumerate(rewards.tolist()):
-                    next_row: int | None = next_rows[i]
-                    if done_list[i]:
-                        next_row = self._bootstrap_row(infos[i])
+                    next_row = next_rows[i] if not done_list[i] else self._bootstrap_row(infos[i])
                     try:
-                        delta = update(rows[i], chosen[i], reward, next_row, lr)
+                        update(rows[i], chosen[i], reward, next_row, lr)
                     except FloatingPointError as error:
                         raise ValueError(
                             f"non-finite TD update at timestep {self.num_timesteps} (env {i}): {error}; "
                             "the table was left as it was before this step"
                         ) from None
-                    magnitude = abs(delta)
-                    self._loss_sum += 0.5 * delta * delta if magnitude < 1.0 else magnitude - 0.5
-                self._loss_count += n_envs
                 self._n_updates += n_envs
                 self._last_obs = new_obs  # type: ignore[assignment]
                 rows = next_rows
-                self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
+                self.exploration_rate = self.exploration_schedule(progress)
 
                 if any_done:
                     for done in done_list:
@@ -517,7 +503,7 @@ class TabularQ(BaseAlgorithm):
                     in_rollout = False
         finally:
             policy.q_table.flags.writeable = True
-            self._pending_draws = draws[position:]
+            self._pending_draws = explorer.pending()
         if in_rollout:
             callback.on_rollout_end()
 
@@ -546,9 +532,9 @@ class TabularQ(BaseAlgorithm):
         if len(ep_success_buffer) > 0:
             self.logger.record("rollout/success_rate", safe_mean(list(ep_success_buffer)))
         self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
-        if self._loss_count:
-            self.logger.record("train/loss", self._loss_sum / self._loss_count)
-            self._loss_sum, self._loss_count = 0.0, 0
+        if self._td_stats.count:
+            self.logger.record("train/loss", self._td_stats.mean_loss())
+            self._td_stats.reset()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record(
             "tabular/visited_fraction", float(np.count_nonzero(self.policy.visits)) / self.policy.visits.size
@@ -699,6 +685,12 @@ class TabularQ(BaseAlgorithm):
             model.env = wrapped
             model.n_envs = wrapped.num_envs
         return model
+
+
+def _constant_value(schedule: Schedule) -> float | None:
+    """The value of a schedule that cannot change (a number, or SB3's ConstantSchedule), else None."""
+    inner = schedule.value_schedule if isinstance(schedule, FloatSchedule) else schedule
+    return float(inner.val) if type(inner) is ConstantSchedule else None
 
 
 def _exploration_schedule(initial: float, final: float, fraction: float) -> Schedule:

@@ -13,10 +13,28 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["RowCache", "UpdateFn", "q_learning_update"]
+__all__ = ["RowCache", "TDStats", "UpdateFn", "q_learning_update"]
 
 #: ``update(state_row, action, reward, next_row_or_None, learning_rate) -> td_error``
 UpdateFn = Callable[[int, int, float, "int | None", float], float]
+
+
+class TDStats:
+    """The Huber loss of the TD errors since the last log dump (DQN logs its Huber loss as
+    ``train/loss``; a table has no loss to minimise, so this is the same function of the TD error)."""
+
+    __slots__ = ("count", "loss_sum")
+
+    def __init__(self) -> None:
+        self.loss_sum = 0.0
+        self.count = 0
+
+    def mean_loss(self) -> float:
+        return self.loss_sum / self.count
+
+    def reset(self) -> None:
+        self.loss_sum = 0.0
+        self.count = 0
 
 
 class RowCache(dict):
@@ -39,7 +57,9 @@ class RowCache(dict):
         return values
 
 
-def q_learning_update(q_rows: np.ndarray, visits: np.ndarray, cache: RowCache, gamma: float) -> UpdateFn:
+def q_learning_update(
+    q_rows: np.ndarray, visits: np.ndarray, cache: RowCache, gamma: float, stats: TDStats
+) -> UpdateFn:
     """One-step Q-learning, ``Q(s, a) += lr * (r + gamma * max_a' Q(s', a') - Q(s, a))``.
 
     Values are computed in float64 and stored rounded to the table's dtype, and the cache keeps the
@@ -49,6 +69,7 @@ def q_learning_update(q_rows: np.ndarray, visits: np.ndarray, cache: RowCache, g
     :param visits: the visit counts of the same shape, incremented in place
     :param cache: the row cache of ``q_rows``
     :param gamma: the discount factor
+    :param stats: where the Huber loss of each TD error is added up
     :return: the update function
     """
     n_actions = q_rows.shape[1]
@@ -68,6 +89,9 @@ def q_learning_update(q_rows: np.ndarray, visits: np.ndarray, cache: RowCache, g
         cell = row * n_actions + action
         flat_q[cell] = new_value
         flat_visits[cell] += 1
+        magnitude = abs(delta)
+        stats.loss_sum += 0.5 * delta * delta if magnitude < 1.0 else magnitude - 0.5
+        stats.count += 1
         return delta
 
     return update

@@ -1,0 +1,82 @@
+"""The optimised learn loop learns exactly what a plain, textbook Q-learning loop learns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import LinearSchedule
+
+from tabular_sb3 import TabularQ
+from tabular_sb3.presets import get_preset
+
+
+def reference_q_learning(env_id: str, steps: int, seed: int, **hyperparameters) -> np.ndarray:
+    """Q-learning written the obvious way: numpy rows, one draw at a time, no caches.
+
+    It consumes the generator in the order TabularQ documents: one uniform per decision, then one
+    more for a random action or for breaking a greedy tie.
+    """
+    model = TabularQ(env_id, seed=seed, **hyperparameters)  # only to build the same env and spaces
+    env = make_vec_env(model.env_spec.make_env, n_envs=1, seed=seed)
+    q_init = model.q_init
+    table = np.zeros(model.q_table.shape).reshape(-1, model.policy.n_actions)
+    rng = np.random.default_rng(seed)
+    if isinstance(q_init, tuple):
+        table[...] = rng.uniform(q_init[0], q_init[1], size=model.q_table.shape).reshape(table.shape)
+    else:
+        table[...] = q_init
+    schedule = LinearSchedule(
+        model.exploration_initial_eps, model.exploration_final_eps, model.exploration_fraction
+    )
+    lr, gamma = model.learning_rate, model.gamma
+    env.seed(seed)
+    obs = env.reset()
+    epsilon = schedule(1.0) if model.exploration_fraction > 0 else model.exploration_final_eps
+    for t in range(1, steps + 1):
+        state = model.policy.obs_to_index(obs)[0][0]
+        if rng.random() < epsilon:
+            action = int(rng.random() * table.shape[1])
+        else:
+            best = np.flatnonzero(table[state] == table[state].max())
+            action = int(best[0]) if len(best) == 1 else int(best[int(rng.random() * len(best))])
+        obs, rewards, dones, infos = env.step(np.array([action]))
+        if not dones[0]:
+            target = rewards[0] + gamma * table[model.policy.obs_to_index(obs)[0][0]].max()
+        elif infos[0]["TimeLimit.truncated"]:
+            terminal = model.policy.obs_to_index(infos[0]["terminal_observation"])[0][0]
+            target = rewards[0] + gamma * table[terminal].max()
+        else:
+            target = rewards[0]
+        table[state, action] = table[state, action] + lr * (float(target) - table[state, action])
+        if model.exploration_fraction > 0:
+            epsilon = schedule(1.0 - t / steps)
+    return table.reshape(model.q_table.shape)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "hyperparameters"),
+    [
+        ("FrozenLake-v1", {}),
+        ("Taxi-v4", {"q_init": (-1.0, 1.0)}),
+        ("MountainCar-v0", {}),
+        ("MountainCar-v0", {"exploration_initial_eps": 0.5, "exploration_fraction": 0.5}),
+        ("CartPole-v1", {"q_init": (0.0, 0.5)}),
+    ],
+)
+def test_learn_equals_the_reference_loop(env_id, hyperparameters):
+    steps = 3_000
+    model = TabularQ(
+        make_vec_env(_preset_env(env_id), n_envs=1, seed=5), seed=5, **_preset(env_id, hyperparameters)
+    )
+    model.learn(steps)
+    expected = reference_q_learning(env_id, steps, seed=5, **hyperparameters)
+    np.testing.assert_array_equal(model.q_table, expected)
+
+
+def _preset_env(env_id: str):
+    return get_preset(env_id).env_spec().make_env
+
+
+def _preset(env_id: str, overrides: dict) -> dict:
+    return {**get_preset(env_id).hyperparameters, **overrides}
