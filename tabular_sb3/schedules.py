@@ -158,11 +158,19 @@ def schedule_from_json(data: Any, name: str = "schedule") -> float | Callable[[f
     fields = {key: value for key, value in data.items() if key != "type"}
     if type_name == "FloatSchedule":
         _expect_fields(name, type_name, fields, ("value_schedule",))
-        return FloatSchedule(schedule_from_json(fields["value_schedule"], f"{name}.value_schedule"))
+        inner = fields["value_schedule"]
+        # FloatSchedule unwraps a FloatSchedule given to it, so none is ever saved nested.
+        if isinstance(inner, dict) and inner.get("type") == "FloatSchedule":
+            raise ValueError(f"{name}.value_schedule cannot be another FloatSchedule")
+        return FloatSchedule(schedule_from_json(inner, f"{name}.value_schedule"))
     if type_name in _SB3_SCHEDULES:
         cls, expected = _SB3_SCHEDULES[type_name]
         _expect_fields(name, type_name, fields, expected)
-        return cls(**{key: _as_value(f"{name}.{key}", fields[key]) for key in expected})
+        values = {key: _as_value(f"{name}.{key}", fields[key]) for key in expected}
+        # LinearSchedule divides by end_fraction.
+        if values.get("end_fraction", 1.0) <= 0.0:
+            raise ValueError(f"{name}.end_fraction must be positive, got {values['end_fraction']}")
+        return cls(**values)
     own = SerializableSchedule.registry.get(type_name)
     if own is None:
         raise ValueError(f"{name} has an unknown schedule type {type_name!r}")

@@ -11,10 +11,13 @@ Members of a model file:
 
 - ``data``: JSON. Keys use SB3's names where they mean the same thing (``observation_space``,
   ``num_timesteps``, ``learning_rate``, ``exploration_rate``, ...), plus ``format_version``,
-  ``file_kind`` and ``checksums`` (SHA-256 of every other member).
+  ``file_kind`` and ``checksums`` (SHA-256 of each ``.npy`` member).
 - ``q_table.npy``, ``visits.npy``: the table and its visit counts.
 - ``pending_draws.npy``: random draws already taken from the model's generator but not yet used.
 - ``_stable_baselines3_version`` and ``system_info.txt``, as SB3 writes them, for tools that read them.
+
+Every member's size is capped (from the table the stored spaces describe) before it is
+decompressed. ``docs/guide/save_format.md`` describes the format in full.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ import math
 import os
 import pathlib
 import platform
-import tempfile
+import secrets
+import tokenize
 import zipfile
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -71,6 +75,10 @@ OPTIONAL_FIELDS = frozenset(
 MAX_DATA_BYTES = 64 * 2**20
 # Room for a .npy header beyond the array's own bytes.
 _NPY_HEADER_SLACK = 4096
+# TabularQ keeps fewer than two blocks of 4096 draws pending (64 KiB); 1 MiB leaves room.
+_MAX_PENDING_DRAWS_BYTES = 2**20
+# JSON integers are unbounded; every int the model keeps must fit numpy's int64.
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
 _ARRAY_DTYPES = {"q_table": ("float64", "float32"), "visits": ("int64",), "pending_draws": ("float64",)}
 _SB3_MEMBERS = ("policy.pth", "pytorch_variables.pth", "policy.optimizer.pth")
 
@@ -125,7 +133,9 @@ def _write_zip(file: Any, members: dict[str, bytes]) -> None:
 def _write_atomically(path: pathlib.Path, members: dict[str, bytes]) -> None:
     """Write to a temporary file beside ``path``, then rename it over ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    temporary = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
+    # Mode 0o666 lets the umask decide, as for a plain open(); mkstemp would force 0o600.
+    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(descriptor, "wb") as file:
             _write_zip(file, members)
@@ -169,47 +179,86 @@ def read_archive(
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read and check a file written by :func:`write_archive`.
 
-    Nothing is unpickled, imported or called. Checked: the zip itself, member sizes (against the
-    table-size limit, before decompressing), the JSON, ``format_version``, ``file_kind``, the
-    checksums, and each array's dtype.
+    Nothing is unpickled, imported or called. Checked, in this order: the zip itself and its member
+    names, the JSON, ``format_version``, ``file_kind``, the size of the table the stored spaces
+    declare (against the table-size limit), each member's declared size (against that table's size,
+    before decompressing), the checksums, and each array's header (dtype and shape, before numpy
+    allocates anything).
 
     :param path: a path (``path.zip`` is tried too) or a readable binary file
     :param kind: the expected ``file_kind``
     :param max_table_bytes: the largest table accepted (default: the library's table-size limit)
     :return: the ``data`` fields and the arrays by name
     """
-    from tabular_sb3.tabular_q.policies import DEFAULT_MAX_TABLE_BYTES
-
-    array_cap = (max_table_bytes or DEFAULT_MAX_TABLE_BYTES) + _NPY_HEADER_SLACK
     with _open_for_reading(path) as file:
         try:
             archive = zipfile.ZipFile(file)
         except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError) as error:
             raise InvalidModelFile(f"it is not a zip archive ({error})") from None
         with archive:
-            names = set(archive.namelist())
+            listed = archive.namelist()
+            names = set(listed)
             if any(name in names for name in _SB3_MEMBERS):
                 raise InvalidModelFile(
                     "it is a Stable-Baselines3 model file (DQN, PPO, ...), not a TabularQ one; load it with "
                     "that algorithm's load(). tabular_sb3 read its member names only and unpickled nothing"
                 )
+            if len(names) != len(listed):
+                # zipfile reads the last of two same-named members, other tools the first.
+                raise InvalidModelFile("it holds two members of the same name")
             if "data" not in names:
-                raise InvalidModelFile("the 'data' member is missing")
+                raise InvalidModelFile("the member 'data' is missing")
             data = _parse_data(_read_member(archive, "data", MAX_DATA_BYTES))
             _check_header(data, kind)
             checksums = data["checksums"]
+            unexpected = names - set(checksums) - {"data", "_stable_baselines3_version", "system_info.txt"}
+            if unexpected:
+                raise InvalidModelFile(f"unexpected members {sorted(unexpected)}")
+            caps = _member_caps(data, kind, max_table_bytes)
             arrays = {}
             for member, digest in checksums.items():
                 if member not in names:
                     raise InvalidModelFile(f"the member {member!r} is missing")
-                content = _read_member(archive, member, array_cap)
+                content = _read_member(archive, member, caps[member])
                 if hashlib.sha256(content).hexdigest() != digest:
                     raise InvalidModelFile(f"the checksum of {member!r} does not match its contents")
                 arrays[member.removesuffix(".npy")] = _load_array(member, content)
-            unexpected = names - set(checksums) - {"data", "_stable_baselines3_version", "system_info.txt"}
-            if unexpected:
-                raise InvalidModelFile(f"unexpected members {sorted(unexpected)}")
     return data, arrays
+
+
+def _member_caps(data: dict[str, Any], kind: str, max_table_bytes: int | None) -> dict[str, int]:
+    """The largest size each array member may have: that of the table the stored spaces declare.
+
+    The table's own size is checked first, against the smaller of the caller's limit and the one
+    stored with the table, so a file cannot make the loader read or allocate more than that.
+    """
+    from tabular_sb3.tabular_q.policies import DEFAULT_MAX_TABLE_BYTES, check_table_size
+
+    needed = ("dtype", "max_table_bytes") if kind == "policy" else ("policy_kwargs",)
+    missing = [key for key in ("observation_space", "action_space", *needed) if key not in data]
+    if missing:
+        raise InvalidModelFile(f"'data' lacks the fields {missing}")
+    settings = (
+        _policy_kwargs("data", {key: data[key] for key in needed})
+        if kind == "policy"
+        else _policy_kwargs("policy_kwargs", data["policy_kwargs"])
+    )
+    shape = _table_shape(
+        space_from_json(data["observation_space"], "observation_space"),
+        space_from_json(data["action_space"], "action_space"),
+    )
+    dtype = np.dtype(settings.get("dtype", "float64"))
+    limit = min(max_table_bytes or DEFAULT_MAX_TABLE_BYTES, settings.get("max_table_bytes", math.inf))
+    try:
+        check_table_size(shape, dtype.type, limit)
+    except ValueError as error:
+        raise InvalidModelFile(str(error)) from None
+    cells = math.prod(shape)
+    return {
+        "q_table.npy": cells * dtype.itemsize + _NPY_HEADER_SLACK,
+        "visits.npy": cells * np.dtype(np.int64).itemsize + _NPY_HEADER_SLACK,
+        "pending_draws.npy": _MAX_PENDING_DRAWS_BYTES,
+    }
 
 
 def _read_member(archive: zipfile.ZipFile, name: str, cap: int) -> bytes:
@@ -221,13 +270,13 @@ def _read_member(archive: zipfile.ZipFile, name: str, cap: int) -> bytes:
         raise InvalidModelFile(f"the member {name!r} declares {info.file_size} bytes, over the cap of {cap}")
     try:
         with archive.open(info) as member:
-            # Never trust the declared size: stop reading one byte past the cap.
-            content = member.read(cap + 1)
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError) as error:
+            # Bounded: an unbounded read() decompresses the whole stream before cutting it to the
+            # declared size, so a member that declares less than it holds would fill memory.
+            # zipfile stops at the declared size and checks the CRC, so a lie fails here.
+            return member.read(cap)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError, RuntimeError) as error:
+        # RuntimeError: an encrypted member (zipfile asks for a password).
         raise InvalidModelFile(f"the member {name!r} cannot be read ({error})") from None
-    if len(content) > cap:
-        raise InvalidModelFile(f"the member {name!r} holds more than the cap of {cap} bytes")
-    return content
 
 
 def _parse_data(content: bytes) -> dict[str, Any]:
@@ -236,7 +285,10 @@ def _parse_data(content: bytes) -> dict[str, Any]:
 
     try:
         data = json.loads(content.decode("utf-8"), parse_constant=refuse_constant)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
+    except InvalidModelFile:
+        raise
+    except (ValueError, RecursionError) as error:
+        # ValueError also covers integers longer than Python's int_max_str_digits.
         raise InvalidModelFile(f"'data' is not JSON ({error})") from None
     if not isinstance(data, dict):
         raise InvalidModelFile("'data' is not a JSON object")
@@ -253,14 +305,15 @@ def _check_header(data: dict[str, Any], kind: str) -> None:
             )
         raise InvalidModelFile("'format_version' is missing")
     if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-        raise InvalidModelFile(f"'format_version' must be a positive int, got {version!r}")
+        raise InvalidModelFile(f"'format_version' must be a positive int, got {version!r:.80}")
     if version > FORMAT_VERSION:
         raise InvalidModelFile(
             f"format_version {version} is newer than this tabular_sb3 ({__version__}) reads "
             f"(up to {FORMAT_VERSION}); upgrade tabular-sb3"
         )
     if data.get("file_kind") != kind:
-        raise InvalidModelFile(f"it holds a {data.get('file_kind')!r}, expected a {kind!r}")
+        raise InvalidModelFile(f"it holds a {data.get('file_kind')!r:.80}, expected a {kind!r}")
+    _str("tabular_sb3_version", data.get("tabular_sb3_version"))
     checksums = data.get("checksums")
     if not isinstance(checksums, dict) or not all(
         isinstance(name, str)
@@ -273,18 +326,41 @@ def _check_header(data: dict[str, Any], kind: str) -> None:
 
 
 def _load_array(member: str, content: bytes) -> np.ndarray:
+    """Parse a ``.npy`` member, checking its header before numpy allocates the array it declares."""
+    stream = io.BytesIO(content)
+    shape, dtype = _npy_header(member, stream)
+    allowed = _ARRAY_DTYPES[member.removesuffix(".npy")]
+    if dtype.name not in allowed:
+        raise InvalidModelFile(f"{member!r} has dtype {dtype}, expected one of {list(allowed)}")
+    if math.prod(shape) * dtype.itemsize != len(content) - stream.tell():
+        raise InvalidModelFile(
+            f"{member!r} declares shape {shape} but holds {len(content) - stream.tell()} bytes of data"
+        )
+    stream.seek(0)
     try:
-        array = np.load(io.BytesIO(content), allow_pickle=False)
+        array = np.lib.format.read_array(stream, allow_pickle=False)
     except ValueError as error:
         raise InvalidModelFile(f"{member!r} is not a plain numeric array ({error})") from None
-    except (OSError, EOFError) as error:
+    # Big-endian files (written on such machines) load as native arrays.
+    return array.astype(dtype.newbyteorder("="), copy=False)
+
+
+def _npy_header(member: str, stream: io.BytesIO) -> tuple[tuple[int, ...], np.dtype]:
+    readers = {
+        (1, 0): np.lib.format.read_array_header_1_0,
+        (2, 0): np.lib.format.read_array_header_2_0,
+    }
+    try:
+        version = np.lib.format.read_magic(stream)
+        if version not in readers:
+            raise ValueError(f"unsupported .npy version {version}")
+        shape, _, dtype = readers[version](stream)
+    except (ValueError, EOFError, OSError, SyntaxError, RecursionError, tokenize.TokenError) as error:
+        # numpy parses the header as a Python literal: a damaged one can fail in any of these ways.
         raise InvalidModelFile(f"{member!r} is not a .npy array ({error})") from None
-    if not isinstance(array, np.ndarray):
-        raise InvalidModelFile(f"{member!r} is not a .npy array")
-    allowed = _ARRAY_DTYPES[member.removesuffix(".npy")]
-    if array.dtype.name not in allowed:
-        raise InvalidModelFile(f"{member!r} has dtype {array.dtype}, expected one of {list(allowed)}")
-    return array
+    if any(size < 0 for size in shape):
+        raise InvalidModelFile(f"{member!r} declares the negative shape {shape}")
+    return shape, dtype
 
 
 def system_info() -> str:
@@ -327,29 +403,44 @@ def space_from_json(data: Any, name: str) -> spaces.Space:
     fields = _fields(data, name)
     kind = fields.get("type")
     if kind == "Discrete":
-        _exact_keys(name, fields, {"type", "n", "start", "dtype"})
-        return spaces.Discrete(
-            _int(f"{name}.n", fields["n"], low=1),
-            start=_int(f"{name}.start", fields["start"]),
-            dtype=_integer_dtype(f"{name}.dtype", fields["dtype"]),
-        )
+        return _discrete_from_json(fields, name)
     if kind == "MultiDiscrete":
         _exact_keys(name, fields, {"type", "nvec", "start", "dtype"})
         nvec = _int_list(f"{name}.nvec", fields["nvec"], low=1)
         start = _int_list(f"{name}.start", fields["start"])
         if len(nvec) != len(start) or not nvec:
             raise InvalidModelFile(f"{name}.nvec and {name}.start must be non-empty lists of one length")
-        return spaces.MultiDiscrete(nvec, start=start, dtype=_integer_dtype(f"{name}.dtype", fields["dtype"]))
+        dtype = _integer_dtype(f"{name}.dtype", fields["dtype"])
+        for n, low in zip(nvec, start, strict=True):
+            _check_fits(name, low, n, dtype)
+        return spaces.MultiDiscrete(nvec, start=start, dtype=dtype)
     if kind == "Tuple":
         _exact_keys(name, fields, {"type", "spaces"})
         parts = fields["spaces"]
         if not isinstance(parts, list) or not parts:
             raise InvalidModelFile(f"{name}.spaces must be a non-empty list")
-        subspaces = [space_from_json(part, f"{name}.spaces[{i}]") for i, part in enumerate(parts)]
-        if not all(isinstance(sub, spaces.Discrete) for sub in subspaces):
-            raise InvalidModelFile(f"{name} must be a Tuple of Discrete spaces")
-        return spaces.Tuple(subspaces)
-    raise InvalidModelFile(f"{name} has an unsupported space type {kind!r}")
+        # Only Discrete parts are read, so nesting cannot recurse.
+        return spaces.Tuple([_discrete_from_json(sub, f"{name}.spaces[{i}]") for i, sub in enumerate(parts)])
+    raise InvalidModelFile(f"{name} has an unsupported space type {kind!r:.80}")
+
+
+def _discrete_from_json(data: Any, name: str) -> spaces.Discrete:
+    fields = _fields(data, name)
+    if fields.get("type") != "Discrete":
+        raise InvalidModelFile(f"{name} must be a Discrete space, got type {fields.get('type')!r:.80}")
+    _exact_keys(name, fields, {"type", "n", "start", "dtype"})
+    n = _int(f"{name}.n", fields["n"], low=1)
+    start = _int(f"{name}.start", fields["start"])
+    dtype = _integer_dtype(f"{name}.dtype", fields["dtype"])
+    _check_fits(name, start, n, dtype)
+    return spaces.Discrete(n, start=start, dtype=dtype)
+
+
+def _check_fits(name: str, start: int, n: int, dtype: np.dtype) -> None:
+    # Gymnasium stores n, start and the largest value in the space's dtype.
+    bounds = np.iinfo(dtype)
+    if start < bounds.min or start + n - 1 > bounds.max or n > bounds.max:
+        raise InvalidModelFile(f"{name}: values {start}..{start + n - 1} do not fit its dtype {dtype}")
 
 
 # ====================================================================== model data
@@ -485,7 +576,7 @@ def model_state_from_data(
     policy_kwargs = field("policy_kwargs", _policy_kwargs)
     check_table_arrays(observation_space, action_space, policy_kwargs.get("dtype", "float64"), arrays)
     constructor_arguments = {
-        "learning_rate": field("learning_rate", _schedule),
+        "learning_rate": field("learning_rate", _learning_rate),
         "gamma": field("gamma", _unit_float),
         "exploration_fraction": field("exploration_fraction", _unit_float),
         "exploration_initial_eps": field("exploration_initial_eps", _unit_float),
@@ -494,14 +585,11 @@ def model_state_from_data(
         "stats_window_size": field("_stats_window_size", lambda n, v: _int(n, v, low=1)),
         "policy_kwargs": policy_kwargs,
         "verbose": field("verbose", lambda n, v: _int(n, v, low=0)),
-        "seed": field("seed", _optional_int),
+        "seed": field("seed", _seed),
         "tensorboard_log": field("tensorboard_log", _optional_str) if "tensorboard_log" in data else None,
     }
-    if (
-        isinstance(constructor_arguments["learning_rate"], float)
-        and constructor_arguments["learning_rate"] <= 0
-    ):
-        raise InvalidModelFile("learning_rate must be positive")
+    if "system_info" in data:
+        field("system_info", _str)
     n_envs = field("n_envs", lambda n, v: _int(n, v, low=1))
     attributes: dict[str, Any] = {
         name: field(name, lambda n, v: _int(n, v, low=0))
@@ -515,9 +603,9 @@ def model_state_from_data(
     }
     attributes["_current_progress_remaining"] = field("_current_progress_remaining", _finite_float)
     attributes["exploration_rate"] = field("exploration_rate", _unit_float)
-    attributes["exploration_schedule"] = field("exploration_schedule", _schedule)
+    attributes["exploration_schedule"] = field("exploration_schedule", _exploration_schedule)
     attributes["_last_obs"] = (
-        field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space))
+        field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space, n_envs))
         if "_last_obs" in data
         else None
     )
@@ -550,13 +638,7 @@ def check_table_arrays(
     Done before any table is allocated, so a file cannot make the loader allocate more memory than
     the (size-capped) arrays it holds.
     """
-    from tabular_sb3.tabular_q.policies import check_spaces, table_shape
-
-    try:
-        check_spaces(observation_space, action_space)
-    except TypeError as error:
-        raise InvalidModelFile(str(error)) from None
-    expected = table_shape(observation_space, action_space)
+    expected = _table_shape(observation_space, action_space)
     for name, expected_dtype in (("q_table", dtype), ("visits", "int64")):
         if name not in arrays:
             raise InvalidModelFile(f"the member '{name}.npy' is missing")
@@ -570,6 +652,15 @@ def check_table_arrays(
         raise InvalidModelFile("q_table holds NaN or inf")
     if np.any(arrays["visits"] < 0):
         raise InvalidModelFile("visits holds negative counts")
+
+
+def _table_shape(observation_space: Any, action_space: Any) -> tuple[int, ...]:
+    from tabular_sb3.tabular_q.policies import table_shape
+
+    try:
+        return table_shape(observation_space, action_space)
+    except TypeError as error:
+        raise InvalidModelFile(str(error)) from None
 
 
 def policy_arguments_from_data(data: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -603,22 +694,29 @@ def _exact_keys(name: str, fields: dict[str, Any], expected: set[str]) -> None:
         raise InvalidModelFile(f"{name} must have the keys {sorted(expected)}, got {sorted(fields)}")
 
 
-def _int(name: str, value: Any, low: int | None = None) -> int:
+def _int(name: str, value: Any, low: int = _INT64_MIN, high: int = _INT64_MAX) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise InvalidModelFile(f"{name} must be an int, got {type(value).__name__} {value!r:.80}")
-    if low is not None and value < low:
-        raise InvalidModelFile(f"{name} must be >= {low}, got {value}")
+    if value < low:
+        raise InvalidModelFile(f"{name} must be >= {low}, got {value:.3g}")
+    if value > high:
+        raise InvalidModelFile(f"{name} must be <= {high}, got {value:.3g}")
     return value
 
 
-def _optional_int(name: str, value: Any) -> int | None:
-    return None if value is None else _int(name, value)
+def _seed(name: str, value: Any) -> int | None:
+    # SB3's set_random_seed seeds numpy's legacy generator, which takes 32-bit seeds.
+    return None if value is None else _int(name, value, low=0, high=2**32 - 1)
+
+
+def _str(name: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise InvalidModelFile(f"{name} must be a string, got {type(value).__name__}")
+    return value
 
 
 def _optional_str(name: str, value: Any) -> str | None:
-    if value is not None and not isinstance(value, str):
-        raise InvalidModelFile(f"{name} must be a string or null, got {type(value).__name__}")
-    return value
+    return None if value is None else _str(name, value)
 
 
 def _finite_float(name: str, value: Any) -> float:
@@ -634,7 +732,7 @@ def _unit_float(name: str, value: Any) -> float:
     return value
 
 
-def _int_list(name: str, value: Any, low: int | None = None) -> list[int]:
+def _int_list(name: str, value: Any, low: int = _INT64_MIN) -> list[int]:
     if not isinstance(value, list):
         raise InvalidModelFile(f"{name} must be a list of ints")
     return [_int(f"{name}[{i}]", item, low) for i, item in enumerate(value)]
@@ -646,11 +744,29 @@ def _integer_dtype(name: str, value: Any) -> np.dtype:
     return np.dtype(value)
 
 
-def _schedule(name: str, value: Any) -> Any:
+def _schedule(name: str, value: Any, low: float, high: float = math.inf, low_open: bool = False) -> Any:
+    """A stored number or schedule whose values all lie between ``low`` and ``high``."""
     try:
-        return schedule_from_json(value, name)
+        schedule = schedule_from_json(value, name)
     except ValueError as error:
         raise InvalidModelFile(str(error)) from None
+    # Every storable schedule is monotone in the progress, so its two ends bound its values.
+    ends = [schedule(progress) for progress in (0.0, 1.0)] if callable(schedule) else [schedule]
+    if not all((end > low if low_open else end >= low) and end <= high for end in ends):
+        interval = f"{'(' if low_open else '['}{low}, {high}]"
+        raise InvalidModelFile(f"{name} must stay in {interval}, got values {min(ends)} to {max(ends)}")
+    return schedule
+
+
+def _learning_rate(name: str, value: Any) -> Any:
+    return _schedule(name, value, 0.0, low_open=True)
+
+
+def _exploration_schedule(name: str, value: Any) -> Any:
+    # Always saved as a schedule object; a bare number would not be callable.
+    if not isinstance(value, dict):
+        raise InvalidModelFile(f"{name} must be a schedule object, got {type(value).__name__}")
+    return _schedule(name, value, 0.0, 1.0)
 
 
 def _q_init(name: str, value: Any) -> float | tuple[float, float]:
@@ -691,11 +807,9 @@ def _rng_state(name: str, value: Any) -> dict[str, Any]:
     inner = _fields(fields["state"], f"{name}.state")
     _exact_keys(f"{name}.state", inner, {"state", "inc"})
     for key in ("state", "inc"):
-        number = _int(f"{name}.state.{key}", inner[key], low=0)
-        if number >= 2**128:
-            raise InvalidModelFile(f"{name}.state.{key} must be below 2**128")
-    _int(f"{name}.has_uint32", fields["has_uint32"], low=0)
-    _int(f"{name}.uinteger", fields["uinteger"], low=0)
+        _int(f"{name}.state.{key}", inner[key], low=0, high=2**128 - 1)
+    _int(f"{name}.has_uint32", fields["has_uint32"], low=0, high=1)
+    _int(f"{name}.uinteger", fields["uinteger"], low=0, high=2**32 - 1)
     return fields
 
 
@@ -707,12 +821,12 @@ def _obs_to_json(observation: Any) -> list[list[int]]:
     return [array.tolist()] if array.ndim == 1 else array.T.tolist()
 
 
-def _obs_from_json(name: str, value: Any, space: spaces.Space) -> Any:
+def _obs_from_json(name: str, value: Any, space: spaces.Space, n_envs: int) -> Any:
     if not isinstance(value, list) or not value:
         raise InvalidModelFile(f"{name} must be a non-empty list of components")
     components = [np.asarray(_int_list(f"{name}[{i}]", part), dtype=np.int64) for i, part in enumerate(value)]
-    if len({len(part) for part in components}) != 1:
-        raise InvalidModelFile(f"{name} components must have one length")
+    if {len(part) for part in components} != {n_envs}:
+        raise InvalidModelFile(f"{name} must hold one observation per env ({n_envs}) in every component")
     if isinstance(space, spaces.Tuple):
         observation: Any = tuple(components)
     elif isinstance(space, spaces.Discrete):
@@ -757,6 +871,9 @@ def _episode_list(name: str, value: Any) -> list[dict[str, Any]]:
         fields = _fields(item, f"{name}[{i}]")
         for key, number in fields.items():
             _finite_float(f"{name}[{i}].{key}", number)
+        # dump_logs reads the return and the length of every episode (Monitor's "r" and "l").
+        if not {"r", "l"} <= set(fields):
+            raise InvalidModelFile(f"{name}[{i}] must hold an episode's 'r' and 'l'")
         episodes.append(fields)
     return episodes
 

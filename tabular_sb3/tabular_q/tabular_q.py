@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 import pathlib
 import sys
 import time
@@ -153,14 +154,15 @@ class TabularQ(BaseAlgorithm):
         ):
             _check_range(name, value, 0.0, 1.0)
         self.q_init = _check_q_init(q_init)
-        if (
-            isinstance(stats_window_size, bool)
-            or not isinstance(stats_window_size, int)
-            or stats_window_size < 1
-        ):
-            raise ValueError(f"stats_window_size must be a positive int, got {stats_window_size!r}")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-            raise TypeError(f"seed must be an int or None, got {seed!r}")
+        _check_int("stats_window_size", stats_window_size, low=1)
+        _check_int("verbose", verbose, low=0)
+        if seed is not None:
+            # SB3's set_random_seed seeds numpy's legacy generator, which takes 32-bit seeds.
+            _check_int("seed", seed, low=0, high=2**32 - 1)
+        if tensorboard_log is not None and not isinstance(tensorboard_log, (str, os.PathLike)):
+            raise TypeError(f"tensorboard_log must be a folder path or None, got {tensorboard_log!r}")
+        if policy_kwargs is not None and not isinstance(policy_kwargs, dict):
+            raise TypeError(f"policy_kwargs must be a dict or None, got {policy_kwargs!r}")
 
         if env is not None:
             env = self._make_env(env, verbose)
@@ -302,6 +304,14 @@ class TabularQ(BaseAlgorithm):
     ) -> SelfTabularQ:
         """Learn for ``total_timesteps`` env steps (summed over the VecEnv's envs).
 
+        **Resuming.** As in SB3, the schedules (``learning_rate``, ``exploration_schedule``) are
+        functions of the progress of the current call, ``1 - num_timesteps / total``, where the
+        total is this call's: ``total_timesteps``, plus ``num_timesteps`` when
+        ``reset_num_timesteps=False``. So ``learn(N)`` and ``learn(N // 2)`` followed by
+        ``learn(N // 2, reset_num_timesteps=False)`` give bit-identical models (with one env) only
+        when both schedules are constant (e.g. a float learning rate and ``exploration_fraction=0``);
+        with a decaying schedule, the first call already decays over its own ``N // 2`` steps.
+
         :param total_timesteps: env steps to learn for; with ``reset_num_timesteps=False`` they
             are added to ``num_timesteps``. At least this many are taken (the last VecEnv step may
             go past it by up to ``n_envs - 1``)
@@ -312,12 +322,9 @@ class TabularQ(BaseAlgorithm):
         :param progress_bar: display a progress bar (tqdm and rich)
         :return: the model itself
         """
-        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)):
-            raise TypeError(f"total_timesteps must be an int, got {total_timesteps!r}")
-        if total_timesteps <= 0:
-            raise ValueError(f"total_timesteps must be positive, got {total_timesteps}")
-        if log_interval is not None and (isinstance(log_interval, bool) or int(log_interval) < 1):
-            raise ValueError(f"log_interval must be a positive int or None, got {log_interval!r}")
+        _check_int("total_timesteps", total_timesteps, low=1)
+        if log_interval is not None:
+            _check_int("log_interval", log_interval, low=1)
         if self.env is None:
             raise ValueError(
                 "learn() needs an environment: pass one to TabularQ(env) or TabularQ.load(path, env=env), "
@@ -501,7 +508,11 @@ class TabularQ(BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             params = load_path_or_dict
         else:
-            _, arrays = serialization.read_archive(load_path_or_dict, kind="model")
+            data, arrays = serialization.read_archive(
+                load_path_or_dict, kind="model", max_table_bytes=self.policy.max_table_bytes
+            )
+            # The whole file is checked, so a file that load() refuses is refused here too.
+            serialization.model_state_from_data(data, arrays, {})
             params = {"policy": {"q_table": arrays["q_table"], "visits": arrays["visits"]}}
         if set(params) != {"policy"} or not isinstance(params["policy"], dict):
             raise ValueError(
@@ -573,12 +584,12 @@ class TabularQ(BaseAlgorithm):
                 f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}"
             )
         data, arrays = serialization.read_archive(path, kind="model", max_table_bytes=max_table_bytes)
+        state = serialization.model_state_from_data(data, arrays, custom_objects or {})
         if print_system_info:
             print("== SAVED SYSTEM INFO ==")
             print(data.get("system_info", "(not stored)"))
             print("== CURRENT SYSTEM INFO ==")
             print(serialization.system_info())
-        state = serialization.model_state_from_data(data, arrays, custom_objects or {})
         stored_kwargs = state.constructor_arguments["policy_kwargs"]
         if "policy_kwargs" in kwargs and kwargs.pop("policy_kwargs") != stored_kwargs:
             raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
@@ -624,6 +635,14 @@ def _refuse_extra_arguments(kwargs: dict[str, Any]) -> None:
             f"TabularQ has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}"
         )
     raise TypeError(f"TabularQ got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
+
+
+def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, got {value!r}")
+    if value < low or (high is not None and value > high):
+        bound = f"between {low} and {high}" if high is not None else f">= {low}"
+        raise ValueError(f"{name} must be {bound}, got {value}")
 
 
 def _check_range(name: str, value: Any, low: float, high: float | None, low_open: bool = False) -> None:
