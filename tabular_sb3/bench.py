@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from tabular_sb3.presets import get_preset
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import RowCache, TDStats, q_learning_update
+from tabular_sb3.tabular_q.updates import TDStats, make_learner
 from tabular_sb3.version import __version__
 from tabular_sb3.wrappers import find_discretizer
 
@@ -142,9 +142,13 @@ def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str,
     obs = env.reset()  # type: ignore[union-attr]
     new_obs, _, dones, _ = env.step(np.zeros(1, dtype=np.int64))  # type: ignore[union-attr]
     rows = policy.vec_obs_to_rows(obs)
-    cache = RowCache(policy.q_rows)
-    explorer = EpsilonGreedy(cache, policy.n_actions, np.random.default_rng(seed), [])
-    update = q_learning_update(policy.q_rows, policy.visits, cache, model.gamma, TDStats())
+    learner = make_learner(
+        policy.q_rows, policy.visits, policy.tiled, model.gamma, TDStats(), model.trace_lambda
+    )
+    explorer = EpsilonGreedy(
+        learner.values, policy.n_actions, np.random.default_rng(seed), [], learner.traces
+    )
+    update = learner.update
     callback = model._init_callback(None)
     step_locals: dict[str, Any] = {"self": model}
     episode_length = model.num_timesteps / max(model._episode_num, 1)
@@ -169,7 +173,7 @@ def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str,
     seconds = {
         "action selection": _ns_per_call(select, reps),
         "observation to row": _ns_per_call(lambda _: policy.vec_obs_to_rows(new_obs), reps),
-        "TD update": _ns_per_call(lambda _: update(rows[0], 0, -1.0, rows[0], 0.1), reps),
+        "TD update": _ns_per_call(lambda _: update(0, rows[0], 0, -1.0, rows[0], 0.1), reps),
         "callbacks": _ns_per_call(callbacks, reps),
         "exploration schedule": _ns_per_call(lambda _: model.exploration_schedule(0.5), reps),
         "info handling": _ns_per_call(info_handling, reps)

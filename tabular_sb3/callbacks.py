@@ -27,6 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from tabular_sb3.presets import SuccessCriterion, get_preset
 from tabular_sb3.schedules import CountdownSchedule
+from tabular_sb3.tile_coding import TileCoding
 from tabular_sb3.wrappers import DiscretizeObservation
 
 __all__ = ["EpsilonScheduleCallback", "EvaluationRecord", "PeriodicEvalCallback"]
@@ -383,13 +384,16 @@ def _make_like_training(model: Any, env_id: str) -> gym.Env:
     """An eval env for an id, built as the model's training env was.
 
     A TabularQ built from that id rebuilds it (preset and all); a TabularQ built from an env object
-    gets its discretizer around ``gym.make``; other models (DQN) get ``gym.make``, as SB3 builds
+    gets its tile coder or discretizer around ``gym.make``; other models (DQN) get ``gym.make``, as SB3 builds
     their training env from an id.
     """
     spec = getattr(model, "env_spec", None)
     if spec is not None and spec.env_id == env_id:
         return model.make_env()
     env = gym.make(env_id)
+    tile_coder = getattr(model, "tile_coder", None)
+    if tile_coder is not None:
+        return TileCoding.from_config(env, tile_coder.config())
     discretizer = getattr(model, "discretizer", None)
     if discretizer is not None:
         output = (

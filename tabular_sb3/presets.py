@@ -20,6 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from tabular_sb3.tile_coding import TileCoder, TileCoding
 from tabular_sb3.wrappers import DiscretizeObservation, EarlyTerminationPenalty
 
 __all__ = ["PRESETS", "EnvSpec", "Preset", "SuccessCriterion", "get_preset", "preset_names"]
@@ -79,6 +80,7 @@ class EnvSpec:
 
     :param env_id: the Gymnasium id
     :param discretizer: the :class:`~tabular_sb3.wrappers.DiscretizeObservation` config, or None
+    :param tile_coding: the :class:`~tabular_sb3.tile_coding.TileCoding` config, or None
     :param max_episode_steps: a time limit replacing the env's own, or None
     :param early_termination_penalty: the reward of a terminating step, or None (no shaping)
     :param success: the success criterion, or None
@@ -87,6 +89,7 @@ class EnvSpec:
 
     env_id: str
     discretizer: dict[str, Any] | None = None
+    tile_coding: dict[str, Any] | None = None
     max_episode_steps: int | None = None
     early_termination_penalty: float | None = None
     success: SuccessCriterion | None = None
@@ -105,12 +108,15 @@ class EnvSpec:
             env = EarlyTerminationPenalty(env, penalty=self.early_termination_penalty)
         if self.discretizer is not None:
             env = DiscretizeObservation.from_config(env, self.discretizer)
+        if self.tile_coding is not None:
+            env = TileCoding.from_config(env, self.tile_coding)
         return env
 
     def to_json(self) -> dict[str, Any]:
         return {
             "env_id": self.env_id,
             "discretizer": self.discretizer,
+            "tile_coding": self.tile_coding,
             "max_episode_steps": self.max_episode_steps,
             "early_termination_penalty": self.early_termination_penalty,
             "success": None if self.success is None else self.success.to_json(),
@@ -123,6 +129,7 @@ class EnvSpec:
         expected = {
             "env_id",
             "discretizer",
+            "tile_coding",
             "max_episode_steps",
             "early_termination_penalty",
             "success",
@@ -146,9 +153,14 @@ class EnvSpec:
             raise ValueError("env_spec.preset must be a string or null")
         if data["discretizer"] is not None:
             DiscretizeObservation.check_config(data["discretizer"])
+        if data["tile_coding"] is not None:
+            if not isinstance(data["tile_coding"], dict):
+                raise ValueError("env_spec.tile_coding must be an object or null")
+            TileCoder.from_config(data["tile_coding"])
         return cls(
             env_id=data["env_id"],
             discretizer=data["discretizer"],
+            tile_coding=data["tile_coding"],
             max_episode_steps=steps,
             early_termination_penalty=None if penalty is None else float(penalty),
             success=None if data["success"] is None else SuccessCriterion.from_json(data["success"]),
@@ -164,7 +176,8 @@ class Preset:
     :param name: the preset's name (``"default"``, ``"lab"``, ...)
     :param description: one sentence for the docs
     :param hyperparameters: ``TabularQ`` keyword defaults
-    :param discretize: ``DiscretizeObservation`` keyword arguments, or None for discrete envs
+    :param discretize: ``DiscretizeObservation`` keyword arguments, or None
+    :param tile_code: ``TileCoding`` keyword arguments, or None
     :param success: the env's success criterion
     :param max_episode_steps: a time limit replacing the env's own (CliffWalking has none)
     :param early_termination_penalty: the lab's CartPole reward shaping, or None
@@ -175,20 +188,24 @@ class Preset:
     description: str
     hyperparameters: Mapping[str, Any]
     discretize: Mapping[str, Any] | None = None
+    tile_code: Mapping[str, Any] | None = None
     success: SuccessCriterion | None = None
     max_episode_steps: int | None = None
     early_termination_penalty: float | None = None
 
     def env_spec(self) -> EnvSpec:
         """The env description this preset produces, as stored in model files."""
-        discretizer = None
+        discretizer = tile_coding = None
+        probe = gym.make(self.env_id)
         if self.discretize is not None:
-            probe = gym.make(self.env_id)
             discretizer = DiscretizeObservation(probe, **self.discretize).config()
-            probe.close()
+        if self.tile_code is not None:
+            tile_coding = TileCoding(probe, **self.tile_code).config()
+        probe.close()
         return EnvSpec(
             env_id=self.env_id,
             discretizer=discretizer,
+            tile_coding=tile_coding,
             max_episode_steps=self.max_episode_steps,
             early_termination_penalty=self.early_termination_penalty,
             success=self.success,

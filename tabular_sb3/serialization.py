@@ -44,6 +44,7 @@ import stable_baselines3 as sb3
 from gymnasium import spaces
 
 from tabular_sb3.schedules import schedule_from_json, schedule_to_json
+from tabular_sb3.tile_coding import TileSpace
 from tabular_sb3.version import __version__
 
 if TYPE_CHECKING:
@@ -79,7 +80,12 @@ _NPY_HEADER_SLACK = 4096
 _MAX_PENDING_DRAWS_BYTES = 2**20
 # JSON integers are unbounded; every int the model keeps must fit numpy's int64.
 _INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
-_ARRAY_DTYPES = {"q_table": ("float64", "float32"), "visits": ("int64",), "pending_draws": ("float64",)}
+_ARRAY_DTYPES = {
+    "q_table": ("float64", "float32"),
+    "visits": ("int64",),
+    "pending_draws": ("float64",),
+    "traces": ("float64",),
+}
 _SB3_MEMBERS = ("policy.pth", "pytorch_variables.pth", "policy.optimizer.pth")
 
 
@@ -254,11 +260,16 @@ def _member_caps(data: dict[str, Any], kind: str, max_table_bytes: int | None) -
     except ValueError as error:
         raise InvalidModelFile(str(error)) from None
     cells = math.prod(shape)
-    return {
+    caps = {
         "q_table.npy": cells * dtype.itemsize + _NPY_HEADER_SLACK,
         "visits.npy": cells * np.dtype(np.int64).itemsize + _NPY_HEADER_SLACK,
         "pending_draws.npy": _MAX_PENDING_DRAWS_BYTES,
     }
+    if kind == "model":
+        # One trace per env and table entry; the table-size limit bounds them too.
+        n_envs = _int("n_envs", data.get("n_envs"), low=1)
+        caps["traces.npy"] = min(n_envs * cells * 8, limit) + _NPY_HEADER_SLACK
+    return caps
 
 
 def _read_member(archive: zipfile.ZipFile, name: str, cap: int) -> bytes:
@@ -390,6 +401,8 @@ def space_to_json(space: spaces.Space) -> dict[str, Any]:
         }
     if isinstance(space, spaces.Tuple):
         return {"type": "Tuple", "spaces": [space_to_json(sub) for sub in space.spaces]}
+    if isinstance(space, TileSpace):
+        return {"type": "TileSpace", "n_tilings": space.n_tilings, "tiles_per_tiling": space.tiles_per_tiling}
     raise TypeError(f"cannot store {space} in a model file")
 
 
@@ -421,6 +434,12 @@ def space_from_json(data: Any, name: str) -> spaces.Space:
             raise InvalidModelFile(f"{name}.spaces must be a non-empty list")
         # Only Discrete parts are read, so nesting cannot recurse.
         return spaces.Tuple([_discrete_from_json(sub, f"{name}.spaces[{i}]") for i, sub in enumerate(parts)])
+    if kind == "TileSpace":
+        _exact_keys(name, fields, {"type", "n_tilings", "tiles_per_tiling"})
+        return TileSpace(
+            _int(f"{name}.n_tilings", fields["n_tilings"], low=1),
+            _int(f"{name}.tiles_per_tiling", fields["tiles_per_tiling"], low=1),
+        )
     raise InvalidModelFile(f"{name} has an unsupported space type {kind!r:.80}")
 
 
@@ -478,8 +497,10 @@ def model_to_data(model: TabularQ) -> tuple[dict[str, Any], dict[str, np.ndarray
         "verbose": int(model.verbose),
         "tensorboard_log": model.tensorboard_log,
         "rng_state": model._rng.bit_generator.state,
+        "trace_lambda": model.trace_lambda,
         "env_spec": None if model.env_spec is None else model.env_spec.to_json(),
         "discretizer": None if model.discretizer is None else model.discretizer.config(),
+        "tile_coder": None if model.tile_coder is None else model.tile_coder.config(),
         "system_info": system_info(),
     }
     if model._last_obs is not None:
@@ -492,6 +513,7 @@ def model_to_data(model: TabularQ) -> tuple[dict[str, Any], dict[str, np.ndarray
         "q_table": model.policy.q_table,
         "visits": model.policy.visits,
         "pending_draws": np.asarray(model._pending_draws, dtype=np.float64),
+        "traces": model._traces if model._traces is not None else np.zeros((0, 0)),
     }
     return data, arrays
 
@@ -541,8 +563,10 @@ _REQUIRED_FIELDS = frozenset(
         "policy_kwargs",
         "verbose",
         "rng_state",
+        "trace_lambda",
         "env_spec",
         "discretizer",
+        "tile_coder",
     }
 )
 _HEADER_FIELDS = frozenset({"format_version", "file_kind", "tabular_sb3_version", "checksums"})
@@ -566,8 +590,9 @@ def model_state_from_data(
         raise InvalidModelFile(
             f"'data' has fields unknown to format_version {data['format_version']}: {sorted(unknown)}"
         )
-    if "pending_draws" not in arrays:
-        raise InvalidModelFile("the member 'pending_draws.npy' is missing")
+    for member in ("pending_draws", "traces"):
+        if member not in arrays:
+            raise InvalidModelFile(f"the member '{member}.npy' is missing")
 
     trusted = dict(custom_objects)
 
@@ -585,6 +610,7 @@ def model_state_from_data(
         "exploration_fraction": field("exploration_fraction", _unit_float),
         "exploration_initial_eps": field("exploration_initial_eps", _unit_float),
         "exploration_final_eps": field("exploration_final_eps", _unit_float),
+        "trace_lambda": field("trace_lambda", _unit_float),
         "q_init": field("q_init", _q_init),
         "stats_window_size": field("_stats_window_size", lambda n, v: _int(n, v, low=1)),
         "policy_kwargs": policy_kwargs,
@@ -610,6 +636,7 @@ def model_state_from_data(
     attributes["exploration_schedule"] = field("exploration_schedule", _exploration_schedule)
     attributes["env_spec"] = field("env_spec", _env_spec)
     attributes["discretizer"] = field("discretizer", _discretizer)
+    attributes["tile_coder"] = field("tile_coder", _tile_coder)
     attributes["_last_obs"] = (
         field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space, n_envs))
         if "_last_obs" in data
@@ -622,6 +649,7 @@ def model_state_from_data(
     if "ep_success_buffer" in data:
         successes = field("ep_success_buffer", _bool_list)
         attributes["ep_success_buffer"] = deque(successes, maxlen=window)
+    attributes["_traces"] = _traces(arrays["traces"], n_envs, arrays["q_table"].size)
     pending = arrays["pending_draws"]
     if pending.ndim != 1 or not np.all((pending >= 0.0) & (pending < 1.0)):
         raise InvalidModelFile("pending_draws must be a 1-D array of uniforms in [0, 1)")
@@ -634,6 +662,17 @@ def model_state_from_data(
         rng_state=field("rng_state", _rng_state),
         pending_draws=pending.tolist(),
     )
+
+
+def _traces(traces: np.ndarray, n_envs: int, cells: int) -> np.ndarray | None:
+    """Saved eligibility traces: an empty array for none, else one replacing trace per env and entry."""
+    if traces.size == 0:
+        return None
+    if traces.shape != (n_envs, cells):
+        raise InvalidModelFile(f"traces has shape {traces.shape}, expected {(n_envs, cells)}")
+    if not np.all((traces >= 0.0) & (traces <= 1.0)):
+        raise InvalidModelFile("traces must lie in [0, 1]")
+    return traces
 
 
 def check_table_arrays(
@@ -841,6 +880,17 @@ def _discretizer(name: str, value: Any) -> Any:
         raise InvalidModelFile(f"{name} is invalid: {error}") from None
 
 
+def _tile_coder(name: str, value: Any) -> Any:
+    from tabular_sb3.tile_coding import TileCoder
+
+    if value is None:
+        return None
+    try:
+        return TileCoder.from_config(value)
+    except ValueError as error:
+        raise InvalidModelFile(f"{name} is invalid: {error}") from None
+
+
 def _obs_to_json(observation: Any) -> list[list[int]]:
     """A VecEnv observation as one list of ints per component."""
     if isinstance(observation, tuple):
@@ -877,6 +927,8 @@ def _component_bounds(space: spaces.Space) -> tuple[list[int], list[int]]:
         return [int(space.start)], [int(space.start + space.n)]
     if isinstance(space, spaces.MultiDiscrete):
         return space.start.tolist(), (space.start + space.nvec).tolist()
+    if isinstance(space, TileSpace):
+        return [0] * space.n_tilings, [space.tiles_per_tiling] * space.n_tilings
     parts = space.spaces  # type: ignore[attr-defined]
     return [int(p.start) for p in parts], [int(p.start + p.n) for p in parts]
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 
-from tabular_sb3.tabular_q.updates import RowCache
-
-__all__ = ["EpsilonGreedy"]
+__all__ = ["DRAW_BLOCK", "EpsilonGreedy"]
 
 # One numpy call per block instead of one per step. The unused rest of a block is saved with the
 # model, so a resumed run draws exactly the numbers an uninterrupted one would.
@@ -14,51 +15,66 @@ DRAW_BLOCK = 4096
 
 
 class EpsilonGreedy:
-    """Choose one action per row: a uniform random action with probability epsilon, else greedy.
+    """Choose one action per state: a uniform random action with probability epsilon, else greedy.
 
     Greedy ties are broken at random, or a zero-initialised table keeps choosing action 0 wherever
     it has learned nothing yet. Every decision uses one uniform draw, a random action or a tie one
     more, all from ``rng`` in blocks of ``DRAW_BLOCK``.
 
-    :param cache: the row cache of the table
+    :param values: ``values(state) -> list[float]``, the action values of a state
     :param n_actions: the number of actions
     :param rng: the model's generator
     :param pending: draws left over from a previous block, used first
+    :param track_greedy: record in ``greedy`` whether each chosen action was greedy (eligibility
+        traces are cut after exploratory actions)
     """
 
     def __init__(
-        self, cache: RowCache, n_actions: int, rng: np.random.Generator, pending: list[float]
+        self,
+        values: Callable[[Any], list[float]],
+        n_actions: int,
+        rng: np.random.Generator,
+        pending: list[float],
+        track_greedy: bool = False,
     ) -> None:
-        self._cache = cache
+        self._values = values
         self._n_actions = n_actions
         self._rng = rng
         self._draws = pending
         self._position = 0
+        self._track_greedy = track_greedy
+        self.greedy: list[bool] = []
 
     def pending(self) -> list[float]:
         """The draws not used yet, to save with the model."""
         return self._draws[self._position :]
 
-    def select(self, rows: list[int], epsilon: float) -> list[int]:
-        """The action indices (from 0) for the given table rows.
+    def select(self, states: list[Any], epsilon: float) -> list[int]:
+        """The action indices (from 0) for the given states.
 
-        :param rows: one table row per env
+        :param states: one state per env (a table row, or the active rows under tile coding)
         :param epsilon: the probability of a random action
-        :return: one action index per row
+        :return: one action index per state
         """
-        cache, draws, position = self._cache, self._draws, self._position
+        values_of, draws, position = self._values, self._draws, self._position
+        track = self._track_greedy
         chosen = []
-        for row in rows:
+        greedy = []
+        for state in states:
             if position >= len(draws) - 1:  # a decision needs up to two draws
                 draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
                 position = 0
             if draws[position] < epsilon:
                 # uniform in [0, 1) times n_actions floors to a uniform action index
-                chosen.append(int(draws[position + 1] * self._n_actions))
+                action = int(draws[position + 1] * self._n_actions)
                 position += 2
+                if track:
+                    values = values_of(state)
+                    greedy.append(values[action] == max(values))
+                chosen.append(action)
                 continue
             position += 1
-            values = cache[row]
+            values = values_of(state)
             best = max(values)
             if values.count(best) == 1:
                 chosen.append(values.index(best))
@@ -66,5 +82,7 @@ class EpsilonGreedy:
                 ties = [action for action, value in enumerate(values) if value == best]
                 chosen.append(ties[int(draws[position] * len(ties))])
                 position += 1
+            greedy.append(True)
         self._position = position
+        self.greedy = greedy
         return chosen

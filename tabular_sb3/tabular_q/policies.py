@@ -13,6 +13,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from tabular_sb3 import serialization
+from tabular_sb3.tile_coding import TileSpace
 
 __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
 
@@ -39,13 +40,14 @@ def _space_parts(space: spaces.Space) -> list[spaces.Discrete] | None:
 def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
     """Raise a ``TypeError`` naming the space unless a table can be built for these spaces.
 
-    Observations may be ``Discrete`` (any ``start``), a 1-D ``MultiDiscrete`` or a ``Tuple`` of
-    ``Discrete``; actions must be ``Discrete`` (any ``start``).
+    Observations may be ``Discrete`` (any ``start``), a 1-D ``MultiDiscrete``, a ``Tuple`` of
+    ``Discrete``, or tile-coded (a :class:`~tabular_sb3.tile_coding.TileSpace`); actions must be
+    ``Discrete`` (any ``start``).
 
     :param observation_space: the env's observation space
     :param action_space: the env's action space
     """
-    if _space_parts(observation_space) is None:
+    if not isinstance(observation_space, TileSpace) and _space_parts(observation_space) is None:
         hint = f"; {_NETWORK_POLICY_HINT}" if isinstance(observation_space, spaces.Box) else ""
         raise TypeError(
             f"TabularQ needs a Discrete, MultiDiscrete or Tuple-of-Discrete observation space, "
@@ -55,20 +57,25 @@ def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) ->
         raise TypeError(f"TabularQ needs a Discrete action space, got action_space={action_space}")
 
 
-def _checked_parts(observation_space: spaces.Space, action_space: spaces.Space) -> list[spaces.Discrete]:
+def _observation_sizes(observation_space: spaces.Space, action_space: spaces.Space) -> tuple[int, ...]:
+    """The table's leading axes: one per grid component, or (tilings, tiles per tiling)."""
     check_spaces(observation_space, action_space)
-    return _space_parts(observation_space) or []
+    if isinstance(observation_space, TileSpace):
+        return (observation_space.n_tilings, observation_space.tiles_per_tiling)
+    return tuple(int(part.n) for part in _space_parts(observation_space) or [])
 
 
 def table_shape(observation_space: spaces.Space, action_space: spaces.Space) -> tuple[int, ...]:
     """The Q-table's shape for these spaces: the observation components' sizes, then the actions.
 
+    For a tile-coded space it is ``(n_tilings, tiles_per_tiling, n_actions)``: one weight per
+    tiling, tile and action.
+
     :param observation_space: the observation space
     :param action_space: the action space
     :return: ``(*observation_sizes, n_actions)``
     """
-    parts = _checked_parts(observation_space, action_space)
-    return (*(int(part.n) for part in parts), int(action_space.n))  # type: ignore[attr-defined]
+    return (*_observation_sizes(observation_space, action_space), int(action_space.n))  # type: ignore[attr-defined]
 
 
 class TabularPolicy(BasePolicy):
@@ -77,6 +84,10 @@ class TabularPolicy(BasePolicy):
     ``q_table`` has the shape ``(*observation_sizes, n_actions)``: ``(n, A)`` for ``Discrete(n)``,
     ``(n1, ..., nk, A)`` for ``MultiDiscrete([n1, ..., nk])`` or a ``Tuple`` of ``Discrete``. The
     greedy action is the argmax of a row; ties go to the lowest action index, as ``numpy.argmax``.
+
+    Under tile coding (a :class:`~tabular_sb3.tile_coding.TileSpace`), ``q_table`` has the shape
+    ``(n_tilings, tiles_per_tiling, n_actions)`` and holds weights: an observation activates one
+    row per tiling, and its action values are the sum of those rows (see :meth:`values`).
 
     :param observation_space: a ``Discrete``, 1-D ``MultiDiscrete`` or ``Tuple`` of ``Discrete`` space
     :param action_space: a ``Discrete`` space
@@ -99,7 +110,7 @@ class TabularPolicy(BasePolicy):
         dtype: str = "float64",
         max_table_bytes: int = DEFAULT_MAX_TABLE_BYTES,
     ) -> None:
-        parts = _checked_parts(observation_space, action_space)
+        sizes = _observation_sizes(observation_space, action_space)
         if dtype not in _DTYPES:
             raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
         if isinstance(max_table_bytes, bool) or not isinstance(max_table_bytes, int) or max_table_bytes <= 0:
@@ -107,15 +118,21 @@ class TabularPolicy(BasePolicy):
         super().__init__(observation_space, action_space)
         self.dtype = dtype
         self.max_table_bytes = max_table_bytes
+        self.tiled = isinstance(observation_space, TileSpace)
+        parts = [] if self.tiled else _space_parts(observation_space) or []
         self._parts = parts
-        self.observation_sizes = tuple(int(part.n) for part in parts)
-        self._starts = np.array([int(part.start) for part in parts], dtype=np.int64)
-        self._sizes = np.array(self.observation_sizes, dtype=np.int64)
+        self.observation_sizes = sizes
+        self._starts = np.array([int(part.start) for part in parts] or [0], dtype=np.int64)
         # Row-major strides turn an observation's components into one row number.
         self._strides = np.array(
             [math.prod(self.observation_sizes[i + 1 :]) for i in range(len(parts))], dtype=np.int64
         )
+        # Rows of q_rows: one per grid cell, or one per (tiling, tile).
         self.n_states = math.prod(self.observation_sizes)
+        # Under tile coding, tiling t's tile k is row t * tiles_per_tiling + k.
+        self._tile_offsets = (
+            np.arange(sizes[0], dtype=np.int64) * sizes[1] if self.tiled else np.zeros(1, dtype=np.int64)
+        )
         self.n_actions = int(action_space.n)  # type: ignore[attr-defined]
         self.action_start = int(action_space.start)  # type: ignore[attr-defined]
         shape = (*self.observation_sizes, self.n_actions)
@@ -161,6 +178,8 @@ class TabularPolicy(BasePolicy):
             raise ValueError(
                 "observation is an (obs, info) pair: pass only obs (Gymnasium's reset() returns both)"
             )
+        if self.tiled:
+            return self._tile_rows(observation)
         components, vectorized = self._components(observation)
         index = np.zeros(components[0].shape, dtype=np.int64)
         for position, (values, part) in enumerate(zip(components, self._parts, strict=True)):
@@ -174,11 +193,29 @@ class TabularPolicy(BasePolicy):
             index += offset * self._strides[position]
         return index, vectorized
 
-    def vec_obs_to_rows(self, observation: Any) -> list[int]:
+    def _tile_rows(self, observation: Any) -> tuple[np.ndarray, bool]:
+        """The active rows of tile-coded observations: shape ``(batch, n_tilings)``."""
+        array = _integer_array(observation)
+        n_tilings, tiles = self.observation_sizes
+        if array.shape == (n_tilings,):
+            array, vectorized = array.reshape(1, n_tilings), False
+        elif array.ndim == 2 and array.shape[1] == n_tilings:
+            vectorized = True
+        else:
+            raise ValueError(
+                f"observation must have shape ({n_tilings},) or (batch, {n_tilings}) for "
+                f"{self.observation_space}, got {array.shape}"
+            )
+        bad = (array < 0) | (array >= tiles)
+        if bad.any():
+            raise ValueError(f"observation {array[bad][0]} is out of range for {self.observation_space}")
+        return array + self._tile_offsets, vectorized
+
+    def vec_obs_to_rows(self, observation: Any) -> list[Any]:
         """Rows of a VecEnv's batched observation as Python ints (the learn loop's fast path).
 
         :param observation: a batch of observations, as ``VecEnv.step`` returns them
-        :return: one row number per env
+        :return: one row number per env (under tile coding, one list of active rows per env)
         """
         if (
             self._single_discrete
@@ -232,9 +269,15 @@ class TabularPolicy(BasePolicy):
         )
 
     # ------------------------------------------------------------------ prediction
+    def values(self, rows: np.ndarray) -> np.ndarray:
+        """The action values of each observation's rows (from :meth:`obs_to_index`): its row, or
+        the sum of its active rows under tile coding. Shape ``(batch, n_actions)``."""
+        values = self.q_rows[rows]
+        return values.sum(axis=1) if self.tiled else values
+
     def greedy_actions(self, rows: np.ndarray) -> np.ndarray:
-        """The argmax action of each row (ties to the lowest index), as action-space values."""
-        return self.q_rows[rows].argmax(axis=1) + self.action_start
+        """The argmax action of each observation (ties to the lowest index), as action-space values."""
+        return self.values(rows).argmax(axis=1) + self.action_start
 
     def _predict(self, observation: Any, deterministic: bool = True) -> th.Tensor:
         rows, _ = self.obs_to_index(np.asarray(observation))

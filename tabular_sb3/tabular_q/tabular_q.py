@@ -30,10 +30,11 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import serialization
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
-from tabular_sb3.schedules import check_schedule
+from tabular_sb3.schedules import PerVisitStepSize, check_schedule
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
-from tabular_sb3.tabular_q.updates import RowCache, TDStats, q_learning_update
+from tabular_sb3.tabular_q.updates import TDStats, make_learner
+from tabular_sb3.tile_coding import find_tile_coder
 from tabular_sb3.wrappers import describe_grid_difference, find_discretizer
 
 __all__ = ["TabularQ"]
@@ -61,7 +62,14 @@ _EXPLORATION_ARGUMENTS = frozenset(
     {"exploration_fraction", "exploration_initial_eps", "exploration_final_eps"}
 )
 # What load(**kwargs) may change: the constructor's hyperparameters, checked by the constructor.
-_LOAD_OVERRIDES = _EXPLORATION_ARGUMENTS | {"learning_rate", "gamma", "verbose", "tensorboard_log", "seed"}
+_LOAD_OVERRIDES = _EXPLORATION_ARGUMENTS | {
+    "learning_rate",
+    "gamma",
+    "trace_lambda",
+    "verbose",
+    "tensorboard_log",
+    "seed",
+}
 # Library defaults; an env id's preset overrides them, and explicit arguments override both.
 _DEFAULTS: dict[str, Any] = {
     "learning_rate": 0.1,
@@ -70,6 +78,7 @@ _DEFAULTS: dict[str, Any] = {
     "exploration_initial_eps": 1.0,
     "exploration_final_eps": 0.05,
     "q_init": 0.0,
+    "trace_lambda": 0.0,
 }
 _NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
 
@@ -123,6 +132,9 @@ class TabularQ(BaseAlgorithm):
         (default: the preset's, else 0.05)
     :param q_init: initial action values: a constant, or a ``(low, high)`` pair drawn uniformly
         from the model's generator, as the seed lab's ``(-1, 1)`` (default: the preset's, else 0.0)
+    :param trace_lambda: lambda of Watkins's Q(lambda) with replacing eligibility traces, in [0, 1];
+        0 (the default, unless the preset sets it) is one-step Q-learning. Traces are cut after
+        exploratory actions and cleared at episode ends; a time-limit truncation still bootstraps
     :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``
     :param tensorboard_log: the folder for TensorBoard runs (None: no TensorBoard)
     :param policy_kwargs: arguments of :class:`TabularPolicy` (``dtype``, ``max_table_bytes``)
@@ -153,6 +165,7 @@ class TabularQ(BaseAlgorithm):
         exploration_initial_eps: float | None = None,
         exploration_final_eps: float | None = None,
         q_init: float | tuple[float, float] | None = None,
+        trace_lambda: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -184,13 +197,19 @@ class TabularQ(BaseAlgorithm):
             "exploration_initial_eps": exploration_initial_eps,
             "exploration_final_eps": exploration_final_eps,
             "q_init": q_init,
+            "trace_lambda": trace_lambda,
         }
         values = {**_DEFAULTS, **preset_values, **{k: v for k, v in given.items() if v is not None}}
         check_schedule("learning_rate", values["learning_rate"])
         if isinstance(values["learning_rate"], (int, float)):
             _check_range("learning_rate", values["learning_rate"], 0.0, None, low_open=True)
         _check_range("gamma", values["gamma"], 0.0, 1.0)
-        for name in ("exploration_fraction", "exploration_initial_eps", "exploration_final_eps"):
+        for name in (
+            "exploration_fraction",
+            "exploration_initial_eps",
+            "exploration_final_eps",
+            "trace_lambda",
+        ):
             _check_range(name, values[name], 0.0, 1.0)
         self.q_init = _check_q_init(values["q_init"])
 
@@ -211,8 +230,11 @@ class TabularQ(BaseAlgorithm):
         self.exploration_fraction = float(values["exploration_fraction"])
         self.exploration_initial_eps = float(values["exploration_initial_eps"])
         self.exploration_final_eps = float(values["exploration_final_eps"])
+        self.trace_lambda = float(values["trace_lambda"])
+        self._traces: np.ndarray | None = None
         self.exploration_rate = self.exploration_initial_eps
         self.discretizer = find_discretizer(self.env) if self.env is not None else None
+        self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
         self._td_stats = TDStats()
         self._rng = np.random.default_rng(seed)
         self._pending_draws: list[float] = []
@@ -299,7 +321,14 @@ class TabularQ(BaseAlgorithm):
         return None if self.env_spec is None else self.env_spec.success
 
     def _check_same_discretizer(self, env: GymEnv) -> None:
-        """Refuse an env whose discretizer differs from the model's, even when the spaces are equal."""
+        """Refuse an env whose discretizer or tile coder differs from the model's, even when the
+        spaces are equal."""
+        if self.tile_coder is not None:
+            coder = find_tile_coder(env)
+            if coder != self.tile_coder:
+                raise ValueError(
+                    f"the env's TileCoding ({coder!r}) differs from the model's ({self.tile_coder!r})"
+                )
         if self.discretizer is None:
             return
         found = find_discretizer(env)
@@ -378,7 +407,7 @@ class TabularQ(BaseAlgorithm):
         :return: shape ``(n_actions,)`` for one observation, ``(batch, n_actions)`` for a batch
         """
         rows, vectorized = self.policy.obs_to_index(observation)
-        values = self.policy.q_rows[rows]
+        values = self.policy.values(rows)
         return values if vectorized else values[0]
 
     # ---------------------------------------------------------------------- learn
@@ -419,6 +448,8 @@ class TabularQ(BaseAlgorithm):
                 "learn() needs an environment: pass one to TabularQ(env) or TabularQ.load(path, env=env), "
                 "or call model.set_env(env)"
             )
+        if reset_num_timesteps or self._last_obs is None:
+            self._traces = None  # the env is about to be reset: no episode continues
         total_timesteps, callback = self._setup_learn(
             int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -432,7 +463,7 @@ class TabularQ(BaseAlgorithm):
     def _learn_online(self, callback: BaseCallback, total_timesteps: int, log_interval: int | None) -> None:
         """The hot loop: act epsilon-greedily, step, run the callbacks, update the table.
 
-        Per-step work that can be hoisted is: rows are read from a :class:`RowCache`, random draws
+        Per-step work that can be hoisted is: rows are read from a row cache (see ``updates``), random draws
         come in blocks (:class:`EpsilonGreedy`), a constant learning rate is read once, the info
         buffer is only read on steps where an episode ended (the only steps where it holds episode
         stats), and the callbacks get one locals dict updated in place rather than a fresh
@@ -444,10 +475,23 @@ class TabularQ(BaseAlgorithm):
         n_actions = policy.n_actions
         action_start = policy.action_start
         to_rows = policy.vec_obs_to_rows
-        cache = RowCache(policy.q_rows)
-        update = q_learning_update(policy.q_rows, policy.visits, cache, self.gamma, self._td_stats)
-        constant_lr = _constant_value(self.lr_schedule)
-        explorer = EpsilonGreedy(cache, n_actions, self._rng, self._pending_draws)
+        step_size = _per_visit_step_size(self.lr_schedule)
+        learner = make_learner(
+            policy.q_rows,
+            policy.visits,
+            policy.tiled,
+            self.gamma,
+            self._td_stats,
+            trace_lambda=self.trace_lambda,
+            n_envs=n_envs,
+            step_size=step_size,
+            traces=self._traces,
+        )
+        update = learner.update
+        constant_lr = _constant_value(self.lr_schedule) if step_size is None else step_size.initial
+        explorer = EpsilonGreedy(
+            learner.values, n_actions, self._rng, self._pending_draws, track_greedy=learner.traces
+        )
         rows = to_rows(self._last_obs)
         step_locals: dict[str, Any] = {
             "self": self,
@@ -464,6 +508,9 @@ class TabularQ(BaseAlgorithm):
                     callback.on_rollout_start()
                     in_rollout = True
                 chosen = explorer.select(rows, self.exploration_rate)
+                if learner.traces:
+                    for i, greedy in enumerate(explorer.greedy):
+                        learner.after_action(i, greedy)
                 actions = np.array(chosen) + action_start if action_start else np.array(chosen)
                 new_obs, rewards, dones, infos = env.step(actions)
                 self.num_timesteps += n_envs
@@ -489,12 +536,14 @@ class TabularQ(BaseAlgorithm):
                 for i, reward in enumerate(rewards.tolist()):
                     next_row = next_rows[i] if not done_list[i] else self._bootstrap_row(infos[i])
                     try:
-                        update(rows[i], chosen[i], reward, next_row, lr)
+                        update(i, rows[i], chosen[i], reward, next_row, lr)
                     except FloatingPointError as error:
                         raise ValueError(
                             f"non-finite TD update at timestep {self.num_timesteps} (env {i}): {error}; "
                             "the table was left as it was before this step"
                         ) from None
+                    if done_list[i] and learner.traces:
+                        learner.end_episode(i)
                 self._n_updates += n_envs
                 self._last_obs = new_obs  # type: ignore[assignment]
                 rows = next_rows
@@ -511,14 +560,15 @@ class TabularQ(BaseAlgorithm):
         finally:
             policy.q_table.flags.writeable = True
             self._pending_draws = explorer.pending()
+            self._traces = learner.trace_state()
         if in_rollout:
             callback.on_rollout_end()
 
-    def _bootstrap_row(self, info: dict[str, Any]) -> int | None:
-        """The row to bootstrap from at an episode's end: the terminal observation if truncated."""
+    def _bootstrap_row(self, info: dict[str, Any]) -> Any:
+        """The state to bootstrap from at an episode's end: the terminal observation if truncated."""
         if info.get("TimeLimit.truncated", False) and "terminal_observation" in info:
             rows, _ = self.policy.obs_to_index(info["terminal_observation"])
-            return int(rows[0])
+            return rows[0].tolist()
         return None
 
     # -------------------------------------------------------------------- logging
@@ -696,6 +746,11 @@ class TabularQ(BaseAlgorithm):
             model.env = wrapped
             model.n_envs = wrapped.num_envs
         return model
+
+
+def _per_visit_step_size(schedule: Schedule) -> PerVisitStepSize | None:
+    inner = schedule.value_schedule if isinstance(schedule, FloatSchedule) else schedule
+    return inner if isinstance(inner, PerVisitStepSize) else None
 
 
 def _constant_value(schedule: Schedule) -> float | None:

@@ -1,22 +1,40 @@
 """The TD update rules that ``TabularQ.learn`` applies to each transition.
 
-This is the seam between the learn loop (env steps, callbacks, logging) and the table. The loop
-calls ``update(s, a, r, s_next, lr)`` once per transition; ``s_next`` is None when the episode
-terminated (no bootstrap). The rule reads rows through a :class:`RowCache` and writes every change
-through to the numpy table at once, so ``q_table`` is exact whenever user code can look at it.
+This is the seam between the learn loop (env steps, callbacks, logging) and the table. A
+:class:`Learner` gives the loop two functions: ``values(state)``, the action values the explorer
+acts on, and ``update(env, state, action, reward, next_state, lr)``, called once per transition
+(``next_state`` is None when the episode terminated: no bootstrap). A state is what
+``TabularPolicy.vec_obs_to_rows`` returns for one env: a row of the table, or under tile coding the
+list of active rows. Every change is written to the numpy table at once, so ``q_table`` is exact
+whenever user code can look at it.
+
+Three rules, picked by :func:`make_learner`:
+
+- one-step Q-learning on a grid, reading rows through a :class:`RowCache` of Python lists (a tenth
+  of the cost of numpy for a handful of actions);
+- the same on tile-coded states, where ``Q(s, a)`` is the sum of the active rows' entries and each
+  active weight moves by ``lr / n_tilings`` times the TD error;
+- Watkins's Q(lambda) with replacing traces (either representation): traces are set to 1 on the
+  taken pair, decay by ``gamma * lambda`` per step, are cut when the next action is exploratory
+  (not greedy), and are cleared at episode ends. Traces are dense numpy arrays, one per env, so a
+  step costs time in proportion to the table's size.
+
+The step size is the ``lr`` the loop passes (a constant or a schedule of progress), or with a
+:class:`~tabular_sb3.schedules.PerVisitStepSize` ``initial / n ** power`` for each table entry,
+``n`` counting that entry's updates.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-__all__ = ["RowCache", "TDStats", "UpdateFn", "q_learning_update"]
+from tabular_sb3.schedules import PerVisitStepSize
 
-#: ``update(state_row, action, reward, next_row_or_None, learning_rate) -> td_error``
-UpdateFn = Callable[[int, int, float, "int | None", float], float]
+__all__ = ["Learner", "RowCache", "TDStats", "make_learner"]
 
 
 class TDStats:
@@ -28,6 +46,11 @@ class TDStats:
     def __init__(self) -> None:
         self.loss_sum = 0.0
         self.count = 0
+
+    def add(self, delta: float) -> None:
+        magnitude = abs(delta)
+        self.loss_sum += 0.5 * delta * delta if magnitude < 1.0 else magnitude - 0.5
+        self.count += 1
 
     def mean_loss(self) -> float:
         return self.loss_sum / self.count
@@ -57,45 +80,220 @@ class RowCache(dict):
         return values
 
 
-def q_learning_update(
-    q_rows: np.ndarray, visits: np.ndarray, cache: RowCache, gamma: float, stats: TDStats
-) -> UpdateFn:
-    """One-step Q-learning, ``Q(s, a) += lr * (r + gamma * max_a' Q(s', a') - Q(s, a))``.
+class Learner:
+    """What the learn loop calls: ``values``, ``update``, and for traces the two episode hooks.
 
-    Values are computed in float64 and stored rounded to the table's dtype, and the cache keeps the
-    stored value, so a float32 table learns exactly what it holds.
+    :param values: ``values(state) -> list[float]``, the action values of a state
+    :param update: ``update(env, state, action, reward, next_state, lr) -> None``
+    :param traces: whether ``after_action`` and ``end_episode`` must be called
+    """
 
-    :param q_rows: the ``(n_states, n_actions)`` table, written in place
+    def __init__(
+        self, values: Callable[[Any], list[float]], update: Callable[..., None], traces: bool = False
+    ):
+        self.values = values
+        self.update = update
+        self.traces = traces
+
+    def after_action(self, env: int, greedy: bool) -> None:
+        """Called with whether the action just chosen for ``env`` was greedy."""
+
+    def end_episode(self, env: int) -> None:
+        """Called when ``env``'s episode ended (after its last update)."""
+
+    def trace_state(self) -> np.ndarray | None:
+        """The eligibility traces, to save with the model (None without traces)."""
+        return None
+
+
+def make_learner(
+    q_rows: np.ndarray,
+    visits: np.ndarray,
+    tiled: bool,
+    gamma: float,
+    stats: TDStats,
+    trace_lambda: float = 0.0,
+    n_envs: int = 1,
+    step_size: PerVisitStepSize | None = None,
+    traces: np.ndarray | None = None,
+) -> Learner:
+    """The update rule for a table: grid or tiles, one-step or Q(lambda).
+
+    Values are computed in float64 and stored rounded to the table's dtype, so a float32 table
+    learns exactly what it holds. A non-finite update raises ``FloatingPointError`` before anything
+    is written.
+
+    :param q_rows: the ``(rows, n_actions)`` table, written in place
     :param visits: the visit counts of the same shape, incremented in place
-    :param cache: the row cache of ``q_rows``
+    :param tiled: whether states are lists of active rows (tile coding)
     :param gamma: the discount factor
     :param stats: where the Huber loss of each TD error is added up
-    :return: the update function
+    :param trace_lambda: lambda of Watkins's Q(lambda); 0 is one-step Q-learning
+    :param n_envs: the number of envs (each has its own traces)
+    :param step_size: per-visit step sizes, or None to use the ``lr`` the loop passes
+    :param traces: traces saved by a previous ``learn`` call, shape ``(n_envs, q_rows.size)``
+    :return: the learner
     """
-    n_actions = q_rows.shape[1]
-    flat_q = q_rows.reshape(-1)
-    flat_visits = visits.reshape(-1)
-    store: Callable[[float], float] = float if q_rows.dtype == np.float64 else _round_to_float32
-    isfinite = math.isfinite
+    if trace_lambda > 0.0:
+        return WatkinsQLambda(q_rows, visits, tiled, gamma, stats, trace_lambda, n_envs, step_size, traces)
+    cache = RowCache(q_rows)
+    if tiled:
+        return Learner(_summed_values(cache), _tile_update(q_rows, visits, cache, gamma, stats, step_size))
+    return Learner(cache.__getitem__, _grid_update(q_rows, visits, cache, gamma, stats, step_size))
 
-    def update(row: int, action: int, reward: float, next_row: int | None, lr: float) -> float:
-        values = cache[row]
-        target = reward if next_row is None else reward + gamma * max(cache[next_row])
-        delta = target - values[action]
-        new_value = store(values[action] + lr * delta)
-        if not isfinite(new_value):
-            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        values[action] = new_value
-        cell = row * n_actions + action
-        flat_q[cell] = new_value
-        flat_visits[cell] += 1
-        magnitude = abs(delta)
-        stats.loss_sum += 0.5 * delta * delta if magnitude < 1.0 else magnitude - 0.5
-        stats.count += 1
-        return delta
 
-    return update
+def _store_function(q_rows: np.ndarray) -> Callable[[float], float]:
+    return float if q_rows.dtype == np.float64 else _round_to_float32
 
 
 def _round_to_float32(value: float) -> float:
     return float(np.float32(value))
+
+
+def _summed_values(cache: RowCache) -> Callable[[list[int]], list[float]]:
+    def values(rows: list[int]) -> list[float]:
+        return [sum(column) for column in zip(*[cache[row] for row in rows], strict=True)]
+
+    return values
+
+
+def _grid_update(
+    q_rows: np.ndarray,
+    visits: np.ndarray,
+    cache: RowCache,
+    gamma: float,
+    stats: TDStats,
+    step_size: PerVisitStepSize | None,
+) -> Callable[..., None]:
+    n_actions = q_rows.shape[1]
+    flat_q = q_rows.reshape(-1)
+    flat_visits = visits.reshape(-1)
+    store = _store_function(q_rows)
+    isfinite = math.isfinite
+
+    def update(env: int, row: int, action: int, reward: float, next_row: int | None, lr: float) -> None:
+        values = cache[row]
+        target = reward if next_row is None else reward + gamma * max(cache[next_row])
+        delta = target - values[action]
+        cell = row * n_actions + action
+        count = flat_visits[cell] + 1
+        if step_size is not None:
+            lr = step_size.at(count)
+        new_value = store(values[action] + lr * delta)
+        if not isfinite(new_value):
+            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+        values[action] = new_value
+        flat_q[cell] = new_value
+        flat_visits[cell] = count
+        stats.add(delta)
+
+    return update
+
+
+def _tile_update(
+    q_rows: np.ndarray,
+    visits: np.ndarray,
+    cache: RowCache,
+    gamma: float,
+    stats: TDStats,
+    step_size: PerVisitStepSize | None,
+) -> Callable[..., None]:
+    n_actions = q_rows.shape[1]
+    flat_q = q_rows.reshape(-1)
+    flat_visits = visits.reshape(-1)
+    store = _store_function(q_rows)
+    values_of = _summed_values(cache)
+    isfinite = math.isfinite
+
+    def update(
+        env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        current = sum(cache[row][action] for row in rows)
+        target = reward if next_rows is None else reward + gamma * max(values_of(next_rows))
+        delta = target - current
+        if not isfinite(delta):
+            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+        share = 1.0 / len(rows)  # the step size is split across tilings
+        for row in rows:
+            values = cache[row]
+            cell = row * n_actions + action
+            count = flat_visits[cell] + 1
+            rate = (step_size.at(count) if step_size is not None else lr) * share
+            new_value = store(values[action] + rate * delta)
+            if not isfinite(new_value):
+                raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+            values[action] = new_value
+            flat_q[cell] = new_value
+            flat_visits[cell] = count
+        stats.add(delta)
+
+    return update
+
+
+class WatkinsQLambda(Learner):
+    """Watkins's Q(lambda) with replacing traces, on a grid or on tiles (see the module docstring)."""
+
+    def __init__(
+        self,
+        q_rows: np.ndarray,
+        visits: np.ndarray,
+        tiled: bool,
+        gamma: float,
+        stats: TDStats,
+        trace_lambda: float,
+        n_envs: int,
+        step_size: PerVisitStepSize | None,
+        traces: np.ndarray | None,
+    ) -> None:
+        super().__init__(self._values, self._update, traces=True)
+        self._q_rows = q_rows
+        self._flat_q = q_rows.reshape(-1)
+        self._flat_visits = visits.reshape(-1)
+        self._n_actions = q_rows.shape[1]
+        self._tiled = tiled
+        self._gamma = gamma
+        self._decay = gamma * trace_lambda
+        self._stats = stats
+        self._step_size = step_size
+        shape = (n_envs, self._flat_q.size)
+        self._traces = np.zeros(shape) if traces is None or traces.shape != shape else traces.copy()
+        # Per-visit step sizes of every entry, kept up to date for the entries that are visited.
+        self._rates = None if step_size is None else step_size.at_array(self._flat_visits + 1)
+        self._dtype = q_rows.dtype
+
+    def _values(self, state: Any) -> list[float]:
+        values = self._q_rows[state]
+        return (values.sum(axis=0) if self._tiled else values).tolist()
+
+    def _update(self, env: int, state: Any, action: int, reward: float, next_state: Any, lr: float) -> None:
+        rows = state if self._tiled else [state]
+        current = float(self._q_rows[rows, action].sum())
+        target = reward if next_state is None else reward + self._gamma * max(self._values(next_state))
+        delta = target - current
+        if not math.isfinite(delta):
+            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+        cells = np.asarray(rows, dtype=np.int64) * self._n_actions + action
+        trace = self._traces[env]
+        trace[cells] = 1.0  # replacing traces
+        share = 1.0 / len(rows)
+        rates = lr if self._rates is None else self._rates  # a scalar, or per-entry step sizes
+        change = (share * delta) * rates * trace
+        updated = self._flat_q + change
+        if not np.all(np.isfinite(updated[cells])):
+            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+        self._flat_q[...] = updated.astype(self._dtype, copy=False)
+        self._flat_visits[cells] += 1
+        if self._rates is not None and self._step_size is not None:
+            self._rates[cells] = self._step_size.at_array(self._flat_visits[cells] + 1)
+        trace *= self._decay
+        self._stats.add(delta)
+
+    def after_action(self, env: int, greedy: bool) -> None:
+        if not greedy:
+            self._traces[env].fill(0.0)  # Watkins: an exploratory action ends the backup
+
+    def end_episode(self, env: int) -> None:
+        self._traces[env].fill(0.0)
+
+    def trace_state(self) -> np.ndarray | None:
+        return self._traces
