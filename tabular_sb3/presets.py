@@ -20,6 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from tabular_sb3.schedules import PerVisitStepSize
 from tabular_sb3.tile_coding import TileCoder, TileCoding
 from tabular_sb3.wrappers import DiscretizeObservation, EarlyTerminationPenalty
 
@@ -253,7 +254,24 @@ PRESETS: dict[tuple[str, str], Preset] = {
         Preset(
             "MountainCar-v0",
             "default",
-            "A 10x10 grid; optimistic zero values with gamma=1 explore without random actions.",
+            "Tile coding (8 tilings of 9x9 tiles) with Watkins's Q(lambda=0.9) and per-visit step sizes; "
+            "optimistic zero values with gamma=1 explore without random actions.",
+            hyperparameters={
+                "learning_rate": PerVisitStepSize(0.5, power=1.0, offset=500),
+                "gamma": 1.0,
+                "trace_lambda": 0.9,
+                "exploration_initial_eps": 0.0,
+                "exploration_final_eps": 0.0,
+                "exploration_fraction": 0.0,
+            },
+            tile_code={"tiles": 8, "n_tilings": 8},
+            success=_REACHES_GOAL,
+        ),
+        Preset(
+            "MountainCar-v0",
+            "grid",
+            "A plain 10x10 grid, the tabular baseline without generalization; optimistic zero values "
+            "with gamma=1 explore without random actions.",
             hyperparameters={
                 "learning_rate": 0.1,
                 "gamma": 1.0,

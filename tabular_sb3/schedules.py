@@ -143,40 +143,50 @@ class CountdownSchedule(SerializableSchedule):
 
 
 class PerVisitStepSize(SerializableSchedule):
-    """A step size per table entry: ``initial / n ** power`` at the entry's ``n``-th update.
+    """A step size per table entry that shrinks with the number of times the entry was updated.
 
+    At an entry's ``n``-th update the step size is
+    ``max(initial * (offset / (offset + n - 1)) ** power, floor)``: ``initial`` for the first
+    update, about ``initial`` for the first ``offset`` updates, then falling like ``n ** -power``.
     Pass it as ``TabularQ(learning_rate=PerVisitStepSize(...))``. Each (state, action) entry (each
-    weight, under tile coding) gets its own step size, shrinking as it is updated more often, so
-    often-visited values settle while rare ones still learn fast. With ``power`` in (0.5, 1] the
-    step sizes meet the Robbins-Monro conditions; ``power=1, initial=1`` averages the targets.
-    Called like any schedule (as for the ``train/learning_rate`` log), it returns ``initial``.
+    weight, under tile coding) gets its own step size, so often-visited values settle while rare
+    ones still learn fast. With ``power`` in (0.5, 1] and no floor the step sizes meet the
+    Robbins-Monro conditions; ``initial=1, power=1, offset=1`` averages the targets. Called like
+    any schedule (as for the ``train/learning_rate`` log), it returns ``initial``.
 
     :param initial: the step size of an entry's first update, in (0, 1]
     :param power: how fast it shrinks with the number of updates, in [0, 1]
     :param floor: a lower bound on the step size, in [0, initial]
+    :param offset: the number of updates before the decay takes hold, >= 1
 
-    >>> step = PerVisitStepSize(0.5, power=0.5)
+    >>> step = PerVisitStepSize(0.5, power=1.0)
     >>> step.at(1), step.at(4)
-    (0.5, 0.25)
+    (0.5, 0.125)
+    >>> PerVisitStepSize(0.5, power=1.0, offset=100).at(101)
+    0.25
     """
 
-    json_fields = ("initial", "power", "floor")
+    json_fields = ("initial", "power", "floor", "offset")
 
-    def __init__(self, initial: float, power: float = 1.0, floor: float = 0.0) -> None:
+    def __init__(self, initial: float, power: float = 1.0, floor: float = 0.0, offset: float = 1.0) -> None:
         self.initial = _number("initial", initial, low=0.0, high=1.0, low_open=True)
         self.power = _number("power", power, low=0.0, high=1.0)
         self.floor = _number("floor", floor, low=0.0, high=self.initial)
+        self.offset = _number("offset", offset, low=1.0)
 
     def __call__(self, progress_remaining: float) -> float:
         return self.initial
 
     def at(self, count: int) -> float:
         """The step size of an entry's ``count``-th update (``count >= 1``)."""
-        return max(self.initial / count**self.power, self.floor)
+        return max(self.initial * (self.offset / (self.offset + count - 1)) ** self.power, self.floor)
 
     def at_array(self, counts: Any) -> Any:
         """:meth:`at` for an array of counts."""
-        return np.maximum(self.initial / np.asarray(counts, dtype=np.float64) ** self.power, self.floor)
+        counts = np.asarray(counts, dtype=np.float64)
+        return np.maximum(
+            self.initial * (self.offset / (self.offset + counts - 1.0)) ** self.power, self.floor
+        )
 
 
 def _count(name: str, value: Any, low: int = 0) -> int:

@@ -284,7 +284,7 @@ def _pump_energy_table(model: TabularQ) -> None:
 def test_mountain_car_success_means_reaching_the_goal(algo):
     evaluation = PeriodicEvalCallback("MountainCar-v0", eval_freq=200, n_eval_episodes=5, verbose=0)
     if algo == "tabular_q":
-        model = TabularQ("MountainCar-v0", learning_rate=1e-9, seed=0)
+        model = TabularQ("MountainCar-v0", preset="grid", learning_rate=1e-9, seed=0)
         _pump_energy_table(model)
     else:
         model = build(algo, "MountainCar-v0")

@@ -13,6 +13,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from tabular_sb3 import DiscretizeObservation, TabularQ
 from tabular_sb3.presets import PRESETS, EnvSpec, SuccessCriterion, get_preset, preset_names
+from tabular_sb3.tile_coding import TileSpace
 
 CONTINUOUS_IDS = ["MountainCar-v0", "CartPole-v0", "CartPole-v1", "Acrobot-v1"]
 DISCRETE_IDS = ["FrozenLake-v1", "Taxi-v4", "CliffWalking-v1", "Blackjack-v1"]
@@ -21,8 +22,9 @@ DISCRETE_IDS = ["FrozenLake-v1", "Taxi-v4", "CliffWalking-v1", "Blackjack-v1"]
 @pytest.mark.parametrize("env_id", CONTINUOUS_IDS)
 def test_continuous_ids_are_discretized_automatically(env_id):
     model = TabularQ(env_id, seed=0)
-    assert isinstance(model.observation_space, spaces.Discrete)
-    assert model.discretizer is not None
+    encoded = model.discretizer is not None or model.tile_coder is not None
+    assert encoded
+    assert isinstance(model.observation_space, (spaces.Discrete, TileSpace))
     assert model.env_spec.preset == "default"
     model.learn(500)
     obs = model.get_env().reset()
@@ -135,7 +137,7 @@ def test_a_box_id_without_preset_says_how_to_wrap_it():
 
 
 def test_discretizer_and_preset_are_saved_and_rebuild_the_env(tmp_path):
-    model = TabularQ("MountainCar-v0", seed=0).learn(1_000)
+    model = TabularQ("MountainCar-v0", preset="grid", seed=0).learn(1_000)
     model.save(tmp_path / "model")
     loaded = TabularQ.load(tmp_path / "model")
     assert loaded.env_spec == model.env_spec
@@ -148,7 +150,7 @@ def test_discretizer_and_preset_are_saved_and_rebuild_the_env(tmp_path):
 
 
 def test_load_refuses_another_discretization_with_equal_spaces(tmp_path):
-    TabularQ("MountainCar-v0", seed=0).save(tmp_path / "model")
+    TabularQ("MountainCar-v0", preset="grid", seed=0).save(tmp_path / "model")
     other = DiscretizeObservation(gym.make("MountainCar-v0"), 10, low=[-1.0, -0.07])
     assert other.observation_space == spaces.Discrete(100)
     with pytest.raises(ValueError, match="DiscretizeObservation differs from the model's: low"):
@@ -178,3 +180,10 @@ def test_models_built_from_env_objects_cannot_rebuild_their_env():
 def test_cartpole_preset_balances_within_a_few_seconds(seed):
     model = TabularQ("CartPole-v1", seed=seed).learn(40_000)
     assert greedy_return(model, model.make_env, episodes=20, seed=1_000) >= 195
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_mountain_car_preset_learns_within_seconds(seed):
+    # Tile coding with Q(lambda): well past the grid preset's -160 target after 30k steps.
+    model = TabularQ("MountainCar-v0", seed=seed).learn(30_000)
+    assert greedy_return(model, model.make_env, episodes=30, seed=1_000) >= -130

@@ -11,13 +11,13 @@ from tabular_sb3 import TabularQ
 from tabular_sb3.presets import get_preset
 
 
-def reference_q_learning(env_id: str, steps: int, seed: int, **hyperparameters) -> np.ndarray:
+def reference_q_learning(env_id: str, preset: str, steps: int, seed: int, **hyperparameters) -> np.ndarray:
     """Q-learning written the obvious way: numpy rows, one draw at a time, no caches.
 
     It consumes the generator in the order TabularQ documents: one uniform per decision, then one
     more for a random action or for breaking a greedy tie.
     """
-    model = TabularQ(env_id, seed=seed, **hyperparameters)  # only to build the same env and spaces
+    model = TabularQ(env_id, preset=preset, seed=seed, **hyperparameters)  # builds the same env and spaces
     env = make_vec_env(model.env_spec.make_env, n_envs=1, seed=seed)
     q_init = model.q_init
     table = np.zeros(model.q_table.shape).reshape(-1, model.policy.n_actions)
@@ -55,28 +55,19 @@ def reference_q_learning(env_id: str, steps: int, seed: int, **hyperparameters) 
 
 
 @pytest.mark.parametrize(
-    ("env_id", "hyperparameters"),
+    ("env_id", "preset", "hyperparameters"),
     [
-        ("FrozenLake-v1", {}),
-        ("Taxi-v4", {"q_init": (-1.0, 1.0)}),
-        ("MountainCar-v0", {}),
-        ("MountainCar-v0", {"exploration_initial_eps": 0.5, "exploration_fraction": 0.5}),
-        ("CartPole-v1", {"q_init": (0.0, 0.5)}),
+        ("FrozenLake-v1", "default", {}),
+        ("Taxi-v4", "default", {"q_init": (-1.0, 1.0)}),
+        ("MountainCar-v0", "grid", {}),
+        ("MountainCar-v0", "grid", {"exploration_initial_eps": 0.5, "exploration_fraction": 0.5}),
+        ("CartPole-v1", "default", {"q_init": (0.0, 0.5)}),
     ],
 )
-def test_learn_equals_the_reference_loop(env_id, hyperparameters):
+def test_learn_equals_the_reference_loop(env_id, preset, hyperparameters):
     steps = 3_000
-    model = TabularQ(
-        make_vec_env(_preset_env(env_id), n_envs=1, seed=5), seed=5, **_preset(env_id, hyperparameters)
-    )
-    model.learn(steps)
-    expected = reference_q_learning(env_id, steps, seed=5, **hyperparameters)
+    found = get_preset(env_id, preset)
+    env = make_vec_env(found.env_spec().make_env, n_envs=1, seed=5)
+    model = TabularQ(env, seed=5, **{**found.hyperparameters, **hyperparameters}).learn(steps)
+    expected = reference_q_learning(env_id, preset, steps, seed=5, **hyperparameters)
     np.testing.assert_array_equal(model.q_table, expected)
-
-
-def _preset_env(env_id: str):
-    return get_preset(env_id).env_spec().make_env
-
-
-def _preset(env_id: str, overrides: dict) -> dict:
-    return {**get_preset(env_id).hyperparameters, **overrides}

@@ -110,7 +110,7 @@ def reference_q_lambda(make_env, steps: int, seed: int, **hyperparameters) -> np
         cells = np.asarray(rows) * q.shape[1] + action
         traces[cells] = 1.0
         flat = q.reshape(-1)
-        flat[...] = flat + ((1.0 / len(rows)) * delta) * lr * traces
+        flat[...] = flat + traces * (((1.0 / len(rows)) * delta) * lr)
         traces *= decay
         if dones[0]:
             traces[:] = 0.0

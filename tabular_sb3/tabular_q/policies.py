@@ -133,6 +133,7 @@ class TabularPolicy(BasePolicy):
         self._tile_offsets = (
             np.arange(sizes[0], dtype=np.int64) * sizes[1] if self.tiled else np.zeros(1, dtype=np.int64)
         )
+        self._tile_offset_list: list[int] = self._tile_offsets.tolist()
         self.n_actions = int(action_space.n)  # type: ignore[attr-defined]
         self.action_start = int(action_space.start)  # type: ignore[attr-defined]
         shape = (*self.observation_sizes, self.n_actions)
@@ -231,6 +232,16 @@ class TabularPolicy(BasePolicy):
                 if row < 0 or row >= n_states:
                     self.obs_to_index(observation)  # raises, naming the offending value
             return rows
+        if self.tiled and type(observation) is np.ndarray and observation.ndim == 2:
+            tiles = self.observation_sizes[1]
+            indices = observation.tolist()
+            for per_env in indices:
+                if min(per_env) < 0 or max(per_env) >= tiles:
+                    self.obs_to_index(observation)  # raises, naming the offending value
+            offsets = self._tile_offset_list
+            return [
+                [tile + offset for tile, offset in zip(per_env, offsets, strict=True)] for per_env in indices
+            ]
         return self.obs_to_index(observation)[0].tolist()
 
     def _components(self, observation: Any) -> tuple[list[np.ndarray], bool]:

@@ -259,32 +259,42 @@ class WatkinsQLambda(Learner):
         self._traces = np.zeros(shape) if traces is None or traces.shape != shape else traces.copy()
         # Per-visit step sizes of every entry, kept up to date for the entries that are visited.
         self._rates = None if step_size is None else step_size.at_array(self._flat_visits + 1)
-        self._dtype = q_rows.dtype
+        self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
+        self._float64 = q_rows.dtype == np.float64
 
     def _values(self, state: Any) -> list[float]:
         values = self._q_rows[state]
         return (values.sum(axis=0) if self._tiled else values).tolist()
 
     def _update(self, env: int, state: Any, action: int, reward: float, next_state: Any, lr: float) -> None:
-        rows = state if self._tiled else [state]
-        current = float(self._q_rows[rows, action].sum())
+        rows = state if self._tiled else (state,)
+        n_actions = self._n_actions
+        cells = [row * n_actions + action for row in rows]
+        flat_q = self._flat_q
+        current = float(flat_q[cells].sum())
         target = reward if next_state is None else reward + self._gamma * max(self._values(next_state))
         delta = target - current
-        if not math.isfinite(delta):
+        scale = (1.0 / len(rows)) * delta  # the step size is split across tilings
+        # Traces lie in [0, 1] and step sizes in (0, 1]: a finite scale keeps every change finite.
+        if not math.isfinite(scale * (lr if self._rates is None else 1.0)):
             raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        cells = np.asarray(rows, dtype=np.int64) * self._n_actions + action
         trace = self._traces[env]
         trace[cells] = 1.0  # replacing traces
-        share = 1.0 / len(rows)
-        rates = lr if self._rates is None else self._rates  # a scalar, or per-entry step sizes
-        change = (share * delta) * rates * trace
-        updated = self._flat_q + change
-        if not np.all(np.isfinite(updated[cells])):
-            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        self._flat_q[...] = updated.astype(self._dtype, copy=False)
-        self._flat_visits[cells] += 1
+        change = self._change
+        if self._rates is None:
+            np.multiply(trace, scale * lr, out=change)
+        else:
+            np.multiply(self._rates, scale, out=change)
+            change *= trace
+        if self._float64:
+            flat_q += change
+        else:
+            flat_q[...] = (flat_q + change).astype(flat_q.dtype)
+        counts = self._flat_visits[cells] + 1
+        self._flat_visits[cells] = counts
         if self._rates is not None and self._step_size is not None:
-            self._rates[cells] = self._step_size.at_array(self._flat_visits[cells] + 1)
+            at = self._step_size.at
+            self._rates[cells] = [at(count) for count in counts.tolist()]
         trace *= self._decay
         self._stats.add(delta)
 
