@@ -21,9 +21,10 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.utils import ConstantSchedule
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
 from tabular_sb3.presets import SuccessCriterion, get_preset
 from tabular_sb3.schedules import CountdownSchedule
@@ -255,6 +256,7 @@ class PeriodicEvalCallback(EvalCallback):
         self._training_episodes = 0
         self._start_time = 0.0
         self._eval_seconds = 0.0
+        self._log_episode_lengths = True
 
     # ------------------------------------------------------------------ set-up
     def _init_callback(self) -> None:
@@ -307,6 +309,41 @@ class PeriodicEvalCallback(EvalCallback):
                 return False
         return continue_training
 
+    def evaluate_once(self, n_eval_episodes: int | None = None) -> EvaluationRecord:
+        """Evaluate now, off the cadence, by the periodic evaluations' rule.
+
+        The same eval env, ``deterministic`` and success rule as every periodic evaluation, so a
+        final evaluation after ``learn`` is measured as the learning curve was. The record is
+        returned only: it is not added to ``history`` or ``solved_at``, and nothing is logged or
+        saved. Its ``train_time`` and ``wall_time`` still count from the start of training.
+
+        :param n_eval_episodes: episodes to run (default: the callback's ``n_eval_episodes``)
+        :return: the evaluation's record
+        """
+        if getattr(self, "model", None) is None:
+            raise RuntimeError("evaluate_once needs a model: pass the callback to learn() first")
+        episodes = self.n_eval_episodes if n_eval_episodes is None else n_eval_episodes
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise ValueError(f"n_eval_episodes must be a positive int, got {episodes!r}")
+        if self.model.get_vec_normalize_env() is not None:
+            sync_envs_normalization(self.training_env, self.eval_env)
+        self._episodes = []
+        self._is_success_buffer = []
+        self._log_episode_lengths = False  # training is over: leave nothing for a later dump
+        try:
+            evaluate_policy(
+                self.model,
+                self.eval_env,
+                n_eval_episodes=episodes,
+                render=self.render,
+                deterministic=self.deterministic,
+                warn=self.warn,
+                callback=self._log_success_callback,
+            )
+        finally:
+            self._log_episode_lengths = True
+        return self._record(int(self.model._episode_num), time.perf_counter())
+
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         """Called by ``evaluate_policy`` at every eval step: note each finished episode."""
         if not locals_["done"]:
@@ -319,6 +356,8 @@ class PeriodicEvalCallback(EvalCallback):
         self._episodes.append((episode_return, length))
         if success is not None:
             self._is_success_buffer.append(success)
+        if not self._log_episode_lengths:
+            return
         lengths = [entry[1] for entry in self._episodes]
         # Recorded now, because EvalCallback dumps the logger right after evaluate_policy returns.
         self.logger.record("eval/min_ep_length", min(lengths))

@@ -324,3 +324,21 @@ def test_explicit_success_arguments_win_over_the_preset():
 def test_periodic_eval_refuses_bad_arguments(kwargs, error, message):
     with pytest.raises(error, match=message):
         PeriodicEvalCallback(ThreeStepEpisodes(), **kwargs)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_evaluate_once_follows_the_periodic_rule_off_the_record(algo):
+    evaluation = PeriodicEvalCallback(ThreeStepEpisodes(), eval_freq=30, n_eval_episodes=2, verbose=0)
+    model = build(algo, ThreeStepEpisodes())
+    with pytest.raises(RuntimeError, match="pass the callback to learn"):
+        evaluation.evaluate_once()
+    model.learn(60, callback=evaluation)
+    history = list(evaluation.history)
+    record = evaluation.evaluate_once(5)
+    assert evaluation.history == history  # not added to the record of periodic evaluations
+    assert record["episode_rewards"] == [3.0] * 5
+    assert (record["mean_reward"], record["min_ep_length"], record["max_ep_length"]) == (3.0, 3, 3)
+    assert record["timestep"] == model.num_timesteps
+    assert evaluation.evaluate_once()["episode_lengths"] == [3, 3]  # default: n_eval_episodes
+    with pytest.raises(ValueError, match="n_eval_episodes must be a positive int"):
+        evaluation.evaluate_once(0)

@@ -25,6 +25,7 @@ PAGES = (
     "guide/install",
     "guide/quickstart",
     "guide/tensorboard",
+    "guide/compare",
     "guide/save_format",
     "modules/tabular_q",
     "modules/api",

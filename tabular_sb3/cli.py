@@ -1,0 +1,168 @@
+"""The ``tabular-sb3`` command line (also ``python -m tabular_sb3``).
+
+Each subcommand is one ``add_<name>_parser(subparsers)`` function, listed in :data:`SUBCOMMANDS`:
+it adds its parser and sets ``handler``, a function of the parsed arguments that returns the exit
+code. Handlers import their modules when they run, so ``tabular-sb3 --help`` stays fast and a
+subcommand's optional dependencies are needed only by that subcommand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from tabular_sb3.version import __version__
+
+__all__ = ["SUBCOMMANDS", "add_compare_parser", "build_parser", "compare_config", "main"]
+
+Subparsers = Any  # argparse's _SubParsersAction, which it does not export
+
+
+def compare_config(args: argparse.Namespace) -> Any:
+    """The :class:`~tabular_sb3.compare.CompareConfig` of parsed ``compare`` arguments.
+
+    :param args: the parsed arguments
+    :raises ValueError: naming the argument at fault
+    """
+    from tabular_sb3.compare import BACKENDS, CompareConfig
+    from tabular_sb3.compare.config import check_env_id, parse_algos, parse_timesteps
+
+    check_env_id(args.env_id)
+    if args.backend not in BACKENDS:
+        raise ValueError(f"--backend: unknown {args.backend!r}; choose from {', '.join(sorted(BACKENDS))}")
+    if args.threshold is not None and not math.isfinite(args.threshold):
+        raise ValueError(f"--threshold must be finite, got {args.threshold}")
+    return CompareConfig.create(
+        args.env_id,
+        algos=parse_algos(args.algos),
+        seeds=args.seeds,
+        timesteps=None if args.timesteps is None else parse_timesteps(args.timesteps),
+        eval_freq=args.eval_freq,
+        n_eval_episodes=args.n_eval_episodes,
+        final_eval_episodes=args.final_eval_episodes,
+        threshold=args.threshold,
+        out=args.out,
+        jobs=args.jobs,
+        backend=args.backend,
+        quick=args.quick,
+    )
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from tabular_sb3.compare import MissingExtraError, run_compare
+
+    try:
+        config = compare_config(args)
+    except ValueError as error:
+        args.parser.error(str(error))
+    try:
+        done = run_compare(config, command=args.command_line)
+    except MissingExtraError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished runs are kept; run the same command again to go on", file=sys.stderr)
+        return 130
+    return done.exit_code
+
+
+def add_compare_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """Add ``compare ENV_ID``: TabularQ against DQN, over seeds.
+
+    :param subparsers: the top-level parser's subparsers
+    :return: the subcommand's parser
+    """
+    parser = subparsers.add_parser(
+        "compare",
+        help="train TabularQ and SB3's DQN side by side over seeds, and report honest statistics",
+        description=(
+            "Train TabularQ (its preset) and SB3's DQN (rl-zoo's tuned hyperparameters) on ENV_ID over "
+            "seeds, evaluate both by one protocol, and write results.csv, summary.json, summary.md, "
+            "learning-curve PNGs and TensorBoard logs to --out. Finished runs are kept: running the "
+            "same command again runs only what is missing or changed."
+        ),
+    )
+    parser.add_argument("env_id", metavar="ENV_ID", help="a Gymnasium env id, e.g. MountainCar-v0")
+    parser.add_argument(
+        "--algos", default="tabular_q,dqn", help="comma-separated: tabular_q, dqn (default: both)"
+    )
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="number of seeds, 0 to N-1 (default 5; --quick: 2). The interquartile mean cuts a "
+        "quarter at each end only from 4 seeds on: over 3 seeds it is a plain mean",
+    )
+    parser.add_argument(
+        "--timesteps",
+        default=None,
+        help="training steps: one number for every algorithm, or per algorithm as "
+        "tabular_q=300000,dqn=120000 (default: DQN's rl-zoo budget for the env, 100000 without one, "
+        "the same for TabularQ; --quick: 10000)",
+    )
+    parser.add_argument(
+        "--eval-freq", type=int, default=None, help="evaluate every N env steps (default 5000; --quick: 2000)"
+    )
+    parser.add_argument(
+        "--n-eval-episodes", type=int, default=None, help="episodes per evaluation (default 20; --quick: 5)"
+    )
+    parser.add_argument(
+        "--final-eval-episodes",
+        type=int,
+        default=None,
+        help="episodes of the final evaluation (default 100; --quick: 20)",
+    )
+    parser.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="the mean return that counts as solved (default: MountainCar-v0 -110, CartPole-v1 475, "
+        "CartPole-v0 195, Acrobot-v1 -100; none for other envs)",
+    )
+    parser.add_argument("--out", default=None, help="output folder (default: runs/compare/ENV_ID)")
+    parser.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the number of cores)")
+    parser.add_argument(
+        "--backend",
+        default="local",
+        help="where runs execute (default local: a process pool on this machine)",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a first look in about a minute: 2 seeds, 10000 steps, an evaluation every 2000 steps "
+        "of 5 episodes, a final one of 20; options given explicitly win",
+    )
+    parser.set_defaults(handler=_compare, parser=parser)
+    return parser
+
+
+SUBCOMMANDS: list[Callable[[Subparsers], argparse.ArgumentParser]] = [add_compare_parser]
+"""The subcommands' ``add_<name>_parser`` functions, in ``--help``'s order."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``tabular-sb3`` parser, with every subcommand of :data:`SUBCOMMANDS`."""
+    parser = argparse.ArgumentParser(
+        prog="tabular-sb3", description="Tabular Q-learning for Stable-Baselines3."
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in SUBCOMMANDS:
+        add(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    :return: the exit code: 0 on success, 1 if some runs failed, 2 for bad arguments
+    """
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(arguments)
+    args.command_line = shlex.join(["tabular-sb3", *arguments])
+    return int(args.handler(args))

@@ -1,0 +1,113 @@
+"""The compare command from start to end: plan the runs, keep the finished ones, execute the rest
+on a backend with a progress display, and rebuild the report from every finished run."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from tabular_sb3.compare.config import LABELS, CompareConfig, RunSpec
+from tabular_sb3.compare.extras import check_extra
+from tabular_sb3.compare.report import results_table, write_report
+from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, write_result
+
+__all__ = ["CompareRun", "run_compare"]
+
+
+@dataclasses.dataclass
+class CompareRun:
+    """What :func:`run_compare` did.
+
+    :param specs: every run of the configuration
+    :param kept: run ids whose results were already stored and were reused
+    :param executed: the outcomes of the runs executed now
+    :param summary: the report's summary
+    """
+
+    specs: list[RunSpec]
+    kept: list[str]
+    executed: list[RunOutcome]
+    summary: dict[str, Any]
+
+    @property
+    def failures(self) -> list[RunOutcome]:
+        return [outcome for outcome in self.executed if outcome.status != "finished"]
+
+    @property
+    def exit_code(self) -> int:
+        """0 if every run finished, 1 if some failed."""
+        return 1 if self.failures else 0
+
+
+def _describe(outcome: RunOutcome) -> str:
+    name = f"{LABELS[outcome.spec.algo]} seed {outcome.spec.seed}"
+    if outcome.status != "finished" or outcome.result is None:
+        where = escape(str(outcome.traceback_path))
+        return f"[red]failed[/] {name}: {escape(str(outcome.error))} (traceback: {where})"
+    result = outcome.result
+    return (
+        f"[green]done[/] {name}: final return {result['final']['mean_reward']:.1f}, "
+        f"{result['steps_per_second']:,.0f} steps/s, training {result['train_seconds']:.1f} s "
+        f"({result['wall_seconds']:.1f} s with evaluation)"
+    )
+
+
+def _execute(backend: Backend, specs: Sequence[RunSpec], console: Console) -> list[RunOutcome]:
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("runs"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, console=console, transient=False) as progress:
+        task = progress.add_task("training", total=len(specs))
+
+        def on_outcome(outcome: RunOutcome) -> None:
+            # A backend whose workers could not write locally returns the result: store it here.
+            if outcome.result is not None and load_result(outcome.spec) is None:
+                outcome.spec.run_dir.mkdir(parents=True, exist_ok=True)
+                write_result(outcome.spec.run_dir, outcome.result)
+            progress.console.print(_describe(outcome), soft_wrap=True)
+            progress.advance(task)
+
+        return backend.run(specs, on_outcome)
+
+
+def run_compare(config: CompareConfig, command: str = "", console: Console | None = None) -> CompareRun:
+    """Run a comparison and write its report; runs stored with the same key are not run again.
+
+    :param config: the comparison
+    :param command: the command line, recorded in the summary
+    :param console: where to print (default: stderr)
+    :return: what was done; ``exit_code`` says whether some runs failed
+    """
+    check_extra()
+    console = console or Console(stderr=True)
+    specs = config.run_specs()
+    stored = {spec.run_id: load_result(spec) for spec in specs}
+    results = {run_id: result for run_id, result in stored.items() if result is not None}
+    todo = [spec for spec in specs if spec.run_id not in results]
+    if results:
+        console.print(
+            f"Keeping {len(results)} finished runs of this configuration (in {config.out / 'runs'})."
+        )
+    outcomes: list[RunOutcome] = []
+    if todo:
+        console.print(
+            f"Running {len(todo)} runs of {config.env_id}, {min(config.jobs, len(todo))} at a time."
+        )
+        outcomes = _execute(BACKENDS[config.backend](config.jobs), todo, console)
+    results.update({o.spec.run_id: o.result for o in outcomes if o.status == "finished" and o.result})
+    failures = [outcome for outcome in outcomes if outcome.status != "finished"]
+    summary = write_report(config, specs, results, failures, command)
+    console.print(results_table(summary), markup=False, highlight=False, soft_wrap=True)
+    console.print(f"Report: {config.out / 'summary.md'}")
+    if failures:
+        console.print(f"[red]{len(failures)} of {len(specs)} runs failed[/]; the report covers the others.")
+    return CompareRun(specs, sorted(set(results) - {o.spec.run_id for o in outcomes}), outcomes, summary)
