@@ -109,5 +109,6 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
     console.print(results_table(summary), markup=False, highlight=False, soft_wrap=True)
     console.print(f"Report: {config.out / 'summary.md'}")
     if failures:
-        console.print(f"[red]{len(failures)} of {len(specs)} runs failed[/]; the report covers the others.")
+        covered = "the others" if len(results) else "no run: none finished"
+        console.print(f"[red]{len(failures)} of {len(specs)} runs failed[/]; the report covers {covered}.")
     return CompareRun(specs, sorted(set(results) - {o.spec.run_id for o in outcomes}), outcomes, summary)

@@ -85,7 +85,8 @@ def plot_learning_curves(
         axes.set_ylabel("mean evaluation return")
         axes.set_title(f"{title}: greedy evaluation return\n{BAND}", fontsize=10)
         axes.grid(alpha=0.3)
-        axes.legend(fontsize=8)
+        if axes.get_legend_handles_labels()[0]:
+            axes.legend(fontsize=8)
         figure.tight_layout()
         path = out / filename
         figure.savefig(path)

@@ -237,6 +237,8 @@ def build_summary(
     :param command: the command line, for the record
     """
     algorithms = {algo: algorithm_summary(config, algo, specs, results) for algo in config.algos}
+    loads = [result["worker"].get("load_average") for result in results.values()]
+    loads = [load for load in loads if load is not None]
     started = sorted(result["started"] for result in results.values())
     finished = sorted(result["finished"] for result in results.values())
     return {
@@ -246,6 +248,7 @@ def build_summary(
         "runs_finished": finished[-1] if finished else None,
         "command": command,
         "machine": machine_info(),
+        "runs_load_average": [round(min(loads), 2), round(max(loads), 2)] if loads else None,
         "versions": package_versions(),
         "jobs": config.jobs,
         "backend": config.backend,
@@ -356,7 +359,9 @@ def results_table(summary: dict[str, Any]) -> str:
     row(
         "Training time per run, IQM: evaluation excluded / included",
         [
-            f"{_number(entry['train_seconds']['iqm'])} s / {_number(entry['wall_seconds']['iqm'])} s"
+            "n/a"
+            if entry["train_seconds"]["iqm"] is None
+            else f"{_number(entry['train_seconds']['iqm'])} s / {_number(entry['wall_seconds']['iqm'])} s"
             for entry in algorithms.values()
         ],
     )
@@ -428,10 +433,25 @@ def render_markdown(summary: dict[str, Any]) -> str:
     lines = [
         f"# TabularQ vs DQN on {summary['env_id']}",
         "",
-        f"Report written {summary['created']}; runs from {summary['runs_started']} to "
-        f"{summary['runs_finished']}. Machine: {machine['platform']}, {machine['cpu']}, "
+        f"Report written {summary['created']}; "
+        + (
+            f"runs from {summary['runs_started']} to {summary['runs_finished']}"
+            if summary["runs_started"]
+            else "no run finished"
+        )
+        + f". Machine: {machine['platform']}, {machine['cpu']}, "
         f"{machine['cpu_count']} CPUs, Python {machine['python']}"
-        + (f", load average {machine['load_average']}" if "load_average" in machine else "")
+        + (
+            f", 1-minute load average {machine['load_average'][0]} when the report was written"
+            if "load_average" in machine
+            else ""
+        )
+        + (
+            f" and from {summary['runs_load_average'][0]} to {summary['runs_load_average'][1]} as "
+            "the runs ended"
+            if summary.get("runs_load_average")
+            else ""
+        )
         + f"; {summary['jobs']} parallel runs ({summary['backend']} backend).",
         "",
         f"Versions: {versions}.",

@@ -241,7 +241,12 @@ def _train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
         },
         "effective_hyperparameters": _effective_hyperparameters(spec, model),
         "tensorboard": [str(spec.tensorboard_dir / name) for name in tensorboard_runs],
-        "worker": {"pid": os.getpid(), "torch_threads": torch.get_num_threads()},
+        "worker": {
+            "pid": os.getpid(),
+            "torch_threads": torch.get_num_threads(),
+            # The machine's load over the last minute as the run ended: timings depend on it.
+            "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        },
     }
 
 
