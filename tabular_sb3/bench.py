@@ -105,17 +105,18 @@ def _ns_per_call(function: Callable[[Any], Any], inputs: list[Any], repeat: int 
 
 
 def discretizer_costs(env_id: str, n_observations: int = 2_000) -> dict[str, float] | None:
-    """ns per observation of the preset's discretizer and of the lab's inline rounding.
+    """ns per observation of ``DiscretizeObservation`` and of the seed lab's inline rounding.
+
+    The grid is the lab's own on MountainCar (``spacing=(0.1, 0.01)``) and the preset's on CartPole.
+    When the env's default preset tile-codes instead, the tile coder's cost is reported too.
 
     :param env_id: the env id (None is returned for natively discrete envs)
     :param n_observations: observations from a random rollout to time over
-    :return: ``{"ours_ns", "lab_rounding_ns", "ratio"}``, or None
+    :return: ``{"ours_ns", "lab_rounding_ns", "ratio"}`` (and ``"tile_coding_ns"``), or None
     """
     if env_id not in _LAB_SCALES:
         return None
-    wrapper: Any = get_preset(env_id).env_spec().make_env()  # type: ignore[union-attr]
-    while not hasattr(wrapper, "discretizer"):
-        wrapper = wrapper.env
+    preset = get_preset(env_id, "lab" if env_id == "MountainCar-v0" else "default")
     observations = _rollout_observations(env_id, n_observations)
     low = gym.make(env_id).observation_space.low  # type: ignore[attr-defined]
     scales = _LAB_SCALES[env_id]
@@ -123,9 +124,21 @@ def discretizer_costs(env_id: str, n_observations: int = 2_000) -> dict[str, flo
     def lab_rounding(state: np.ndarray) -> np.ndarray:
         return np.round((state - low) * np.array(scales)).astype(int)
 
-    ours = _ns_per_call(wrapper.observation, observations)
+    ours = _ns_per_call(_innermost(preset.env_spec().make_env(), "discretizer").observation, observations)  # type: ignore[union-attr]
     lab = _ns_per_call(lab_rounding, observations)
-    return {"ours_ns": ours, "lab_rounding_ns": lab, "ratio": ours / lab}
+    costs = {"ours_ns": ours, "lab_rounding_ns": lab, "ratio": ours / lab}
+    default = get_preset(env_id)
+    if default is not None and default.tile_code is not None:
+        coder = _innermost(default.env_spec().make_env(), "tile_coder")
+        costs["tile_coding_ns"] = _ns_per_call(coder.observation, observations)
+    return costs
+
+
+def _innermost(env: Any, attribute: str) -> Any:
+    """The wrapper of ``env`` that has ``attribute`` (a DiscretizeObservation or TileCoding)."""
+    while not hasattr(env, attribute):
+        env = env.env
+    return env
 
 
 def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str, float]:
@@ -168,7 +181,11 @@ def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str,
         return True in done_list
 
     ended = [
-        {"episode": {"r": -200.0, "l": 200, "t": 1.0}, "TimeLimit.truncated": True, "terminal_observation": 0}
+        {
+            "episode": {"r": -200.0, "l": 200, "t": 1.0},
+            "TimeLimit.truncated": True,
+            "terminal_observation": new_obs[0],
+        }
     ]
     seconds = {
         "action selection": _ns_per_call(select, reps),
@@ -270,6 +287,8 @@ def format_report(report: dict[str, Any]) -> str:
             if discretizer
             else "n/a (discrete)"
         )
+        if discretizer and "tile_coding_ns" in discretizer:
+            cost += f" (preset's tile coding: {discretizer['tile_coding_ns']:.0f} ns)"
         lines.append(
             f"| {result['env_id']} | {result['bare_steps_per_second']:,.0f} "
             f"| {result['learn_steps_per_second']:,.0f} "

@@ -17,7 +17,7 @@ from typing import Any
 
 from tabular_sb3.version import __version__
 
-__all__ = ["SUBCOMMANDS", "add_compare_parser", "build_parser", "compare_config", "main"]
+__all__ = ["SUBCOMMANDS", "add_bench_parser", "add_compare_parser", "build_parser", "compare_config", "main"]
 
 Subparsers = Any  # argparse's _SubParsersAction, which it does not export
 
@@ -140,7 +140,47 @@ def add_compare_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-SUBCOMMANDS: list[Callable[[Subparsers], argparse.ArgumentParser]] = [add_compare_parser]
+def _bench(args: argparse.Namespace) -> int:
+    from tabular_sb3.bench import format_report, run_bench
+
+    for name in ("steps", "repeats"):
+        if getattr(args, name) < 1:
+            args.parser.error(f"--{name} must be a positive int, got {getattr(args, name)}")
+    report = run_bench(
+        tuple(args.envs.split(",")), steps=args.steps, repeats=args.repeats, json_path=args.json
+    )
+    print(format_report(report))
+    if args.json:
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """Add ``bench``: TabularQ.learn against the bare env loop, measured in one run.
+
+    :param subparsers: the top-level parser's subparsers
+    :return: the subcommand's parser
+    """
+    from tabular_sb3.bench import BENCH_ENVS
+
+    parser = subparsers.add_parser(
+        "bench",
+        help="measure TabularQ.learn's steps/s against the bare env loop, the discretizer and memory",
+        description=(
+            "For each env: the bare VecEnv loop's steps/s, TabularQ.learn's steps/s on the same kind of "
+            "VecEnv and their ratio (alternating runs, medians), the discretizer's cost per observation "
+            "against the seed lab's inline rounding, peak memory, and a per-step cost breakdown."
+        ),
+    )
+    parser.add_argument("--envs", default=",".join(BENCH_ENVS), help="comma-separated env ids with presets")
+    parser.add_argument("--steps", type=int, default=50_000, help="env steps per run (default 50000)")
+    parser.add_argument("--repeats", type=int, default=5, help="bare/learn pairs per env (default 5)")
+    parser.add_argument("--json", default="bench.json", help="write the figures here (default bench.json)")
+    parser.set_defaults(handler=_bench, parser=parser)
+    return parser
+
+
+SUBCOMMANDS: list[Callable[[Subparsers], argparse.ArgumentParser]] = [add_compare_parser, add_bench_parser]
 """The subcommands' ``add_<name>_parser`` functions, in ``--help``'s order."""
 
 

@@ -1,0 +1,51 @@
+"""``tabular-sb3 bench``: its report's structure and consistency (speed itself is not asserted)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tabular_sb3.bench import bench_env, discretizer_costs, format_report
+from tabular_sb3.cli import main
+
+
+@pytest.mark.parametrize("env_id", ["MountainCar-v0", "Taxi-v4"])
+def test_bench_env_reports_consistent_figures(env_id):
+    result = bench_env(env_id, steps=1_000, repeats=2)
+    assert result["env_id"] == env_id
+    assert len(result["ratios"]) == 2
+    assert result["bare_steps_per_second"] > 0
+    assert result["learn_steps_per_second"] > 0
+    assert min(result["ratios"]) <= result["ratio"] <= max(result["ratios"])
+    assert result["peak_rss_bytes"] > 10 * 2**20
+    assert {"action selection", "TD update", "callbacks", "info handling"} <= set(result["breakdown_us"])
+    assert all(value > 0 for value in result["breakdown_us"].values())
+    if env_id == "Taxi-v4":
+        assert result["discretizer"] is None
+    else:
+        costs = result["discretizer"]
+        assert costs["ratio"] == pytest.approx(costs["ours_ns"] / costs["lab_rounding_ns"])
+        assert costs["tile_coding_ns"] > 0  # MountainCar's preset tile-codes
+
+
+def test_discretizer_costs_compare_with_the_lab_rounding():
+    costs = discretizer_costs("CartPole-v1", n_observations=200)
+    assert set(costs) == {"ours_ns", "lab_rounding_ns", "ratio"}
+
+
+def test_bench_command_prints_tables_and_writes_json(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--envs", "Taxi-v4", "--steps", "500", "--repeats", "1", "--json", str(path)]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads(path.read_text())
+    assert report["envs"][0]["env_id"] == "Taxi-v4"
+    assert {"date", "machine", "versions"} <= set(report)
+    assert "| Taxi-v4 |" in printed
+    assert printed.startswith(format_report(report).splitlines()[0].split(",")[0])
+
+
+def test_bench_command_refuses_bad_numbers(capsys):
+    with pytest.raises(SystemExit):
+        main(["bench", "--steps", "0"])
+    assert "--steps must be a positive int" in capsys.readouterr().err
