@@ -153,6 +153,7 @@ def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str,
     env = model.get_env()
     policy = model.policy
     obs = env.reset()  # type: ignore[union-attr]
+    new_obs: Any
     new_obs, _, dones, _ = env.step(np.zeros(1, dtype=np.int64))  # type: ignore[union-attr]
     rows = policy.vec_obs_to_rows(obs)
     learner = make_learner(
