@@ -241,7 +241,7 @@ _CARTPOLE = {
         "learning_rate": 0.1,
         "gamma": 0.99,
         "exploration_initial_eps": 1.0,
-        "exploration_final_eps": 0.01,
+        "exploration_final_eps": 0.0,
         "exploration_fraction": 0.5,
     },
     "success": _SURVIVES,
