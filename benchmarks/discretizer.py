@@ -20,23 +20,11 @@ import numpy as np
 from gymnasium.wrappers import DiscretizeObservation as GymDiscretizeObservation
 from gymnasium.wrappers import TransformObservation
 
+from tabular_sb3.bench import rollout_observations
 from tabular_sb3.wrappers import DiscretizeObservation
 
 CARTPOLE_LOW = [-4.8, -4.0, -0.418, -4.0]
 CARTPOLE_HIGH = [4.8, 4.0, 0.418, 4.0]
-
-
-def rollout_observations(env_id: str, n: int, seed: int = 0) -> list[np.ndarray]:
-    env = gym.make(env_id)
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    out: list[np.ndarray] = []
-    while len(out) < n:
-        out.append(obs)
-        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        if terminated or truncated:
-            obs, _ = env.reset()
-    return out
 
 
 def ns_per_obs(fn: Callable[[Any], Any], observations: list[np.ndarray], number: int, repeat: int) -> float:

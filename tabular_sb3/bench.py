@@ -41,7 +41,7 @@ from tabular_sb3.tabular_q.updates import TDStats, make_learner
 from tabular_sb3.version import __version__
 from tabular_sb3.wrappers import find_discretizer
 
-__all__ = ["BENCH_ENVS", "bench_env", "format_report", "run_bench"]
+__all__ = ["BENCH_ENVS", "bench_env", "format_report", "rollout_observations", "run_bench"]
 
 BENCH_ENVS = ("MountainCar-v0", "CartPole-v1", "Taxi-v4")
 # The seed lab's MountainCar rounding, and its 4-dimensional analogue for CartPole: the baseline
@@ -83,7 +83,8 @@ def learn_seconds(env_id: str, steps: int, seed: int = 0) -> float:
     return time.perf_counter() - started
 
 
-def _rollout_observations(env_id: str, n: int, seed: int = 0) -> list[np.ndarray]:
+def rollout_observations(env_id: str, n: int, seed: int = 0) -> list[np.ndarray]:
+    """``n`` observations of a random rollout of ``env_id``, resetting at episode ends."""
     env = gym.make(env_id)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
@@ -117,7 +118,7 @@ def discretizer_costs(env_id: str, n_observations: int = 2_000) -> dict[str, flo
     if env_id not in _LAB_SCALES:
         return None
     preset = get_preset(env_id, "lab" if env_id == "MountainCar-v0" else "default")
-    observations = _rollout_observations(env_id, n_observations)
+    observations = rollout_observations(env_id, n_observations)
     low = gym.make(env_id).observation_space.low  # type: ignore[attr-defined]
     scales = _LAB_SCALES[env_id]
 
@@ -200,7 +201,7 @@ def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str,
     }
     discretizer = find_discretizer(env)
     if discretizer is not None:
-        observations = _rollout_observations(env_id, 2_000)
+        observations = rollout_observations(env_id, 2_000)
         seconds["discretizer (inside env step)"] = _ns_per_call(discretizer.index, observations)
     return {name: ns / 1_000 for name, ns in seconds.items()}
 

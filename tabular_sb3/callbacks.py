@@ -31,7 +31,7 @@ from tabular_sb3.schedules import CountdownSchedule
 from tabular_sb3.tile_coding import TileCoding
 from tabular_sb3.wrappers import DiscretizeObservation
 
-__all__ = ["EpsilonScheduleCallback", "EvaluationRecord", "PeriodicEvalCallback"]
+__all__ = ["RECORD_SCALARS", "EpsilonScheduleCallback", "EvaluationRecord", "PeriodicEvalCallback"]
 
 
 class EpsilonScheduleCallback(BaseCallback):
@@ -136,7 +136,7 @@ evaluation excluded), ``wall_time`` (included), ``mean_reward``, ``std_reward``,
 ``std_ep_length``, ``min_ep_length``, ``max_ep_length``, ``success_rate`` (None when unknown), and
 the per-episode ``episode_rewards``, ``episode_lengths`` and ``successes``."""
 
-_CSV_FIELDS = (
+RECORD_SCALARS = (
     "timestep",
     "episode",
     "train_time",
@@ -149,6 +149,7 @@ _CSV_FIELDS = (
     "max_ep_length",
     "success_rate",
 )
+"""The scalar fields of an :data:`EvaluationRecord`, in ``evaluations.csv``'s column order."""
 SuccessFn = Callable[[float, int, bool, bool], bool]
 
 
@@ -403,7 +404,7 @@ class PeriodicEvalCallback(EvalCallback):
         path = str(self.csv_path)
         new_file = not os.path.exists(path) or len(self.history) == 1
         with open(path, "w" if new_file else "a", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+            writer = csv.DictWriter(file, fieldnames=RECORD_SCALARS, extrasaction="ignore")
             if new_file:
                 writer.writeheader()
             writer.writerow(record)

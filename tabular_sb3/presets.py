@@ -230,6 +230,14 @@ def _lab_cartpole_edges(bounds: tuple[float, ...], n_edges: int = 20) -> dict[st
 
 
 _REACHES_GOAL = SuccessCriterion("terminated")
+# Rewards of -1 per step make zero initial values optimistic: with gamma = 1, every untried action
+# looks better than a tried one, so greedy actions explore systematically and no random ones are needed.
+_OPTIMISTIC_GREEDY = {
+    "gamma": 1.0,
+    "exploration_initial_eps": 0.0,
+    "exploration_final_eps": 0.0,
+    "exploration_fraction": 0.0,
+}
 _SURVIVES = SuccessCriterion("truncated")
 _WINS = SuccessCriterion("return_at_least", 1.0)
 # Grid bounds for CartPole's infinite velocities: wide enough for a balancing policy, which rarely
@@ -258,11 +266,8 @@ PRESETS: dict[tuple[str, str], Preset] = {
             "optimistic zero values with gamma=1 explore without random actions.",
             hyperparameters={
                 "learning_rate": PerVisitStepSize(0.5, power=1.0, offset=500),
-                "gamma": 1.0,
                 "trace_lambda": 0.9,
-                "exploration_initial_eps": 0.0,
-                "exploration_final_eps": 0.0,
-                "exploration_fraction": 0.0,
+                **_OPTIMISTIC_GREEDY,
             },
             tile_code={"tiles": 8, "n_tilings": 8},
             success=_REACHES_GOAL,
@@ -272,13 +277,7 @@ PRESETS: dict[tuple[str, str], Preset] = {
             "grid",
             "A plain 10x10 grid, the tabular baseline without generalization; optimistic zero values "
             "with gamma=1 explore without random actions.",
-            hyperparameters={
-                "learning_rate": 0.1,
-                "gamma": 1.0,
-                "exploration_initial_eps": 0.0,
-                "exploration_final_eps": 0.0,
-                "exploration_fraction": 0.0,
-            },
+            hyperparameters={"learning_rate": 0.1, **_OPTIMISTIC_GREEDY},
             discretize={"bins": (10, 10)},
             success=_REACHES_GOAL,
         ),
@@ -331,13 +330,7 @@ PRESETS: dict[tuple[str, str], Preset] = {
             "Acrobot-v1",
             "default",
             "4 bins per cosine/sine and 6 per angular velocity; optimistic zero values with gamma=1.",
-            hyperparameters={
-                "learning_rate": 0.1,
-                "gamma": 1.0,
-                "exploration_initial_eps": 0.0,
-                "exploration_final_eps": 0.0,
-                "exploration_fraction": 0.0,
-            },
+            hyperparameters={"learning_rate": 0.1, **_OPTIMISTIC_GREEDY},
             discretize={"bins": (4, 4, 4, 4, 6, 6)},
             success=_REACHES_GOAL,
         ),

@@ -38,6 +38,23 @@ class TinyChain(gym.Env):
         return self._state, 0.0, False, False, {}
 
 
+class ThreeStepEpisodes(gym.Env):
+    """Every episode lasts exactly three steps (a time limit) with reward 1 each: every evaluation
+    returns 3, whatever the actions."""
+
+    observation_space = spaces.Discrete(1)
+    action_space = spaces.Discrete(2)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[int, dict]:
+        super().reset(seed=seed)
+        self.steps = 0
+        return 0, {}
+
+    def step(self, action: Any) -> tuple[int, float, bool, bool, dict]:
+        self.steps += 1
+        return 0, 1.0, False, self.steps == 3, {}
+
+
 @pytest.fixture
 def tiny_chain() -> TinyChain:
     return TinyChain()
@@ -62,4 +79,4 @@ def greedy_return(model: Any, env: Any, episodes: int, seed: int = 0, **make_kwa
     return total / episodes
 
 
-__all__ = ["TinyChain", "frozen_lake", "greedy_return", "np"]
+__all__ = ["ThreeStepEpisodes", "TinyChain", "frozen_lake", "greedy_return", "np"]

@@ -11,6 +11,7 @@ import zipfile
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import ThreeStepEpisodes
 from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -27,22 +28,6 @@ def build(algo: str, env, seed: int = 0):
         return TabularQ(env, seed=seed)
     # A small DQN: the callbacks do not depend on how well it learns.
     return DQN("MlpPolicy", env, learning_starts=50, buffer_size=2_000, train_freq=16, seed=seed)
-
-
-class ThreeStepEpisodes(gym.Env):
-    """Every episode lasts exactly three steps with reward 1 each: every evaluation returns 3."""
-
-    observation_space = gym.spaces.Discrete(1)
-    action_space = gym.spaces.Discrete(2)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.steps = 0
-        return 0, {}
-
-    def step(self, action):
-        self.steps += 1
-        return 0, 1.0, False, self.steps == 3, {}
 
 
 class EpsilonRecorder(BaseCallback):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TinyChain, frozen_lake
+from conftest import ThreeStepEpisodes, TinyChain, frozen_lake
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import (
@@ -49,22 +49,6 @@ class Recorder(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.events.append("training_end")
-
-
-class ThreeStepEpisodes(gym.Env):
-    """Every episode lasts exactly three steps, whatever the actions."""
-
-    observation_space = gym.spaces.Discrete(1)
-    action_space = gym.spaces.Discrete(2)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.steps = 0
-        return 0, {}
-
-    def step(self, action):
-        self.steps += 1
-        return 0, 1.0, self.steps == 3, False, {}
 
 
 def test_every_hook_fires_in_sb3_order():

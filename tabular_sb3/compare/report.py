@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from importlib import metadata
 from typing import Any
 
+from tabular_sb3.callbacks import RECORD_SCALARS
 from tabular_sb3.compare import stats
 from tabular_sb3.compare.config import (
     EVAL_SEED_OFFSET,
@@ -37,21 +38,7 @@ __all__ = [
     "write_results_csv",
 ]
 
-CSV_FIELDS = (
-    "algo",
-    "seed",
-    "timestep",
-    "episode",
-    "train_time",
-    "wall_time",
-    "mean_reward",
-    "std_reward",
-    "mean_ep_length",
-    "std_ep_length",
-    "min_ep_length",
-    "max_ep_length",
-    "success_rate",
-)
+CSV_FIELDS = ("algo", "seed", *RECORD_SCALARS)
 _VERSIONED = ("tabular-sb3", "stable-baselines3", "gymnasium", "torch", "numpy", "scipy", "matplotlib")
 Results = Mapping[str, dict[str, Any]]  # run_id -> result.json content
 

@@ -30,7 +30,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from tabular_sb3.callbacks import PeriodicEvalCallback
+from tabular_sb3.callbacks import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
 from tabular_sb3.tabular_q import TabularQ
 
@@ -76,21 +76,7 @@ _EFFECTIVE = {
         "policy_kwargs",
     ),
 }
-_RECORD_FIELDS = (
-    "timestep",
-    "episode",
-    "train_time",
-    "wall_time",
-    "mean_reward",
-    "std_reward",
-    "mean_ep_length",
-    "std_ep_length",
-    "min_ep_length",
-    "max_ep_length",
-    "success_rate",
-    "episode_rewards",
-    "episode_lengths",
-)
+_RECORD_FIELDS = (*RECORD_SCALARS, "episode_rewards", "episode_lengths")
 
 
 @dataclasses.dataclass
