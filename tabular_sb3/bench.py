@@ -119,13 +119,15 @@ def discretizer_costs(env_id: str, n_observations: int = 2_000) -> dict[str, flo
         return None
     preset = get_preset(env_id, "lab" if env_id == "MountainCar-v0" else "default")
     observations = rollout_observations(env_id, n_observations)
-    low = gym.make(env_id).observation_space.low  # type: ignore[attr-defined]
+    wrapper = _innermost(preset.env_spec().make_env(), "discretizer")  # type: ignore[union-attr]
+    # The grid's finite bounds: CartPole's own space is infinite in its velocities.
+    low = np.array(wrapper.discretizer.low, dtype=np.float32)
     scales = _LAB_SCALES[env_id]
 
     def lab_rounding(state: np.ndarray) -> np.ndarray:
         return np.round((state - low) * np.array(scales)).astype(int)
 
-    ours = _ns_per_call(_innermost(preset.env_spec().make_env(), "discretizer").observation, observations)  # type: ignore[union-attr]
+    ours = _ns_per_call(wrapper.observation, observations)
     lab = _ns_per_call(lab_rounding, observations)
     costs = {"ours_ns": ours, "lab_rounding_ns": lab, "ratio": ours / lab}
     default = get_preset(env_id)

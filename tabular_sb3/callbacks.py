@@ -255,7 +255,6 @@ class PeriodicEvalCallback(EvalCallback):
         self._criterion: SuccessCriterion | None = None
         self._episodes: list[tuple[float, int]] = []
         self._next_due = 0
-        self._training_episodes = 0
         self._start_time = 0.0
         self._eval_seconds = 0.0
         self._log_episode_lengths = True
@@ -271,23 +270,23 @@ class PeriodicEvalCallback(EvalCallback):
         super()._on_training_start()
         self._start_time = time.perf_counter()
         self._eval_seconds = 0.0
-        self._training_episodes = 0
-        if self.eval_freq is not None:
-            self._next_due = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
-        else:
-            self._next_due = self.eval_every_episodes
+        # Both cadences follow the model's own counters, so they carry over between learn calls.
+        step = self.eval_freq if self.eval_freq is not None else self.eval_every_episodes
+        start = self.num_timesteps if self.eval_freq is not None else int(self.model._episode_num)
+        self._next_due = (start // step + 1) * step
 
     # --------------------------------------------------------------- each step
     def _on_step(self) -> bool:
         dones = self.locals.get("dones")
         finished = int(np.sum(dones)) if dones is not None else 0
-        self._training_episodes += finished
-        progress = self.num_timesteps if self.eval_freq is not None else self._training_episodes
+        # The model counts this step's episodes after the callbacks: add them here.
+        episodes = int(self.model._episode_num) + finished
+        progress = self.num_timesteps if self.eval_freq is not None else episodes
         if progress < self._next_due:
             return True
         step = self.eval_freq if self.eval_freq is not None else self.eval_every_episodes
         self._next_due = (progress // step + 1) * step
-        return self._evaluate(episode=int(self.model._episode_num) + finished)
+        return self._evaluate(episode=episodes)
 
     def _evaluate(self, episode: int) -> bool:
         self._episodes = []

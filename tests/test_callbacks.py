@@ -327,3 +327,12 @@ def test_evaluate_once_follows_the_periodic_rule_off_the_record(algo):
     assert evaluation.evaluate_once()["episode_lengths"] == [3, 3]  # default: n_eval_episodes
     with pytest.raises(ValueError, match="n_eval_episodes must be a positive int"):
         evaluation.evaluate_once(0)
+
+
+def test_episode_cadence_carries_over_between_learn_calls():
+    evaluation = PeriodicEvalCallback(
+        ThreeStepEpisodes(), eval_every_episodes=4, n_eval_episodes=1, verbose=0
+    )
+    model = TabularQ(ThreeStepEpisodes(), seed=0).learn(15, callback=evaluation)  # 5 episodes
+    model.learn(15, reset_num_timesteps=False, callback=evaluation)  # episodes 6 to 10
+    assert [record["episode"] for record in evaluation.history] == [4, 8]

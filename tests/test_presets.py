@@ -129,10 +129,25 @@ def test_preset_errors():
     assert get_preset("FrozenLake8x8-v1") is None
 
 
+class BoxObservations(gym.Env):
+    observation_space = spaces.Box(-1.0, 1.0, (2,))
+    action_space = spaces.Discrete(2)
+
+
+gym.register("tests/BoxObservations-v0", entry_point=BoxObservations)
+
+
 def test_a_box_id_without_preset_says_how_to_wrap_it():
     with pytest.raises(
-        TypeError, match=r"Pendulum-v1 has a Box.*DiscretizeObservation\(gym.make\('Pendulum-v1'\)"
+        TypeError,
+        match=r"BoxObservations-v0 has a Box.*DiscretizeObservation\(gym.make\('tests/BoxObservations-v0'\)",
     ):
+        TabularQ("tests/BoxObservations-v0")
+
+
+def test_continuous_actions_are_named_before_the_observations():
+    # Pendulum's actions are continuous too: discretizing its observations would not be enough.
+    with pytest.raises(TypeError, match=r"needs a Discrete action space, and Pendulum-v1 has Box"):
         TabularQ("Pendulum-v1")
 
 

@@ -152,9 +152,11 @@ class OneStepBandit(gym.Env):
         return 0, self.rewards[self.count % 4], True, False, {}
 
 
+@pytest.mark.parametrize("trace_lambda", [0.0, 0.5])
 @pytest.mark.parametrize("power", [1.0, 0.5])
-def test_per_visit_step_sizes_follow_each_entrys_visit_count(power):
-    model = TabularQ(OneStepBandit(), learning_rate=PerVisitStepSize(1.0, power=power), seed=0).learn(4)
+def test_per_visit_step_sizes_follow_each_entrys_visit_count(power, trace_lambda):
+    step = PerVisitStepSize(1.0, power=power)
+    model = TabularQ(OneStepBandit(), learning_rate=step, trace_lambda=trace_lambda, seed=0).learn(4)
     value = 0.0
     for n, reward in enumerate(OneStepBandit.rewards, start=1):
         value += (1.0 / n**power) * (reward - value)

@@ -14,6 +14,7 @@ import json
 import os
 import pathlib
 import re
+from collections.abc import Mapping
 from functools import cache
 from importlib import resources
 from typing import Any
@@ -23,6 +24,7 @@ import stable_baselines3
 import torch
 
 from tabular_sb3.presets import get_preset
+from tabular_sb3.schedules import SerializableSchedule, schedule_to_json
 from tabular_sb3.version import __version__
 
 __all__ = [
@@ -142,9 +144,17 @@ def tabular_q_settings(env_id: str) -> dict[str, Any]:
         "source": f"tabular_sb3 {__version__} preset {preset.name!r}",
         "preset": preset.name,
         "description": preset.description,
-        # Through JSON, so tuples become lists as they will be in result files.
-        "hyperparameters": json.loads(json.dumps(dict(preset.hyperparameters))),
+        # Through JSON, so tuples become lists as they will be in result files; schedules (e.g. a
+        # PerVisitStepSize) are described as in model files.
+        "hyperparameters": json.loads(json.dumps(_described(preset.hyperparameters))),
         "env_spec": preset.env_spec().to_json(),
+    }
+
+
+def _described(hyperparameters: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        name: schedule_to_json(value) if isinstance(value, SerializableSchedule) else value
+        for name, value in hyperparameters.items()
     }
 
 

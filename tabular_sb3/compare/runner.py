@@ -32,6 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.callbacks import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
+from tabular_sb3.schedules import schedule_to_json
 from tabular_sb3.tabular_q import TabularQ
 
 __all__ = [
@@ -58,6 +59,7 @@ _EFFECTIVE = {
         "exploration_initial_eps",
         "exploration_final_eps",
         "q_init",
+        "trace_lambda",
     ),
     "dqn": (
         "learning_rate",
@@ -157,7 +159,10 @@ def _jsonable(value: Any) -> Any:
         return _jsonable(value.value)
     if isinstance(value, (list, tuple)):  # tuples include SB3's TrainFreq
         return [_jsonable(item) for item in value]
-    return repr(value)  # e.g. a learning-rate schedule object
+    try:
+        return schedule_to_json(value)  # a schedule, described as in model files
+    except TypeError:
+        return repr(value)  # e.g. a callable schedule that has no JSON form
 
 
 def _effective_hyperparameters(spec: RunSpec, model: BaseAlgorithm) -> dict[str, Any]:

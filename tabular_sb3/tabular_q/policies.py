@@ -22,7 +22,8 @@ DEFAULT_MAX_TABLE_BYTES = 2**30
 
 _DTYPES = {"float64": np.float64, "float32": np.float32}
 _NETWORK_POLICY_HINT = (
-    "a Box observation space must be discretized first: wrap the env in tabular_sb3.DiscretizeObservation"
+    "a Box observation space must be discretized first: wrap the env in tabular_sb3.DiscretizeObservation "
+    "or tabular_sb3.tile_coding.TileCoding"
 )
 
 
@@ -50,8 +51,8 @@ def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) ->
     if not isinstance(observation_space, TileSpace) and _space_parts(observation_space) is None:
         hint = f"; {_NETWORK_POLICY_HINT}" if isinstance(observation_space, spaces.Box) else ""
         raise TypeError(
-            f"TabularQ needs a Discrete, MultiDiscrete or Tuple-of-Discrete observation space, "
-            f"got observation_space={observation_space}{hint}"
+            "TabularQ needs a Discrete, MultiDiscrete, Tuple-of-Discrete or tile-coded (TileSpace) "
+            f"observation space, got observation_space={observation_space}{hint}"
         )
     if not isinstance(action_space, spaces.Discrete):
         raise TypeError(f"TabularQ needs a Discrete action space, got action_space={action_space}")

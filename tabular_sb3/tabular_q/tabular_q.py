@@ -286,6 +286,8 @@ class TabularQ(BaseAlgorithm):
             if preset is not None:
                 raise ValueError(f"{env} has no presets, so preset={preset!r} cannot apply")
             made = maybe_make_env(env, verbose)
+            if not isinstance(made.action_space, spaces.Discrete):
+                raise TypeError(f"TabularQ needs a Discrete action space, and {env} has {made.action_space}")
             if isinstance(made.observation_space, spaces.Box):
                 raise TypeError(
                     f"{env} has a Box observation space ({made.observation_space}) and no preset: "

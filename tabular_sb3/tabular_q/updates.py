@@ -294,7 +294,7 @@ class WatkinsQLambda(Learner):
         self._flat_visits[cells] = counts
         if self._rates is not None and self._step_size is not None:
             at = self._step_size.at
-            self._rates[cells] = [at(count) for count in counts.tolist()]
+            self._rates[cells] = [at(count + 1) for count in counts.tolist()]  # for the next update
         trace *= self._decay
         self._stats.add(delta)
 
