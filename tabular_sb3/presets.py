@@ -61,10 +61,12 @@ class SuccessCriterion:
         return episode_return >= self.threshold  # type: ignore[operator]
 
     def to_json(self) -> dict[str, Any]:
+        """The criterion as JSON data: ``{"kind": ..., "threshold": ...}``."""
         return {"kind": self.kind, "threshold": self.threshold}
 
     @classmethod
     def from_json(cls, data: Any) -> SuccessCriterion:
+        """Rebuild a criterion from :meth:`to_json`'s output, checking every field (``ValueError``)."""
         if not isinstance(data, Mapping) or set(data) != {"kind", "threshold"}:
             raise ValueError(f"a success criterion must have the keys 'kind' and 'threshold', got {data!r}")
         threshold = data["threshold"]
@@ -114,6 +116,7 @@ class EnvSpec:
         return env
 
     def to_json(self) -> dict[str, Any]:
+        """The spec as plain JSON data, as stored in model files."""
         return {
             "env_id": self.env_id,
             "discretizer": self.discretizer,

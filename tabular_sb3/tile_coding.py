@@ -53,12 +53,23 @@ class TileSpace(spaces.Space[np.ndarray]):
 
     @property
     def is_np_flattenable(self) -> bool:
+        """True: a tile-coded observation flattens to its ``n_tilings`` indices."""
         return True
 
     def sample(self, mask: Any = None, probability: Any = None) -> np.ndarray:
+        """A uniformly random tile index per tiling, from the space's own generator.
+
+        :param mask: ignored (accepted for Gymnasium's signature)
+        :param probability: ignored (accepted for Gymnasium's signature)
+        :return: an int64 array of shape ``(n_tilings,)``
+        """
         return self.np_random.integers(self.tiles_per_tiling, size=self.n_tilings, dtype=np.int64)
 
     def contains(self, x: Any) -> bool:
+        """Whether ``x`` is an integer array of shape ``(n_tilings,)`` with every index in range.
+
+        :param x: the candidate observation
+        """
         array = np.asarray(x)
         return bool(
             array.shape == self.shape
@@ -126,6 +137,7 @@ class TileCoder:
 
     @property
     def n_dims(self) -> int:
+        """The number of dimensions of the observations."""
         return len(self.low)
 
     @property
@@ -249,6 +261,11 @@ class TileCoding(gym.ObservationWrapper[np.ndarray, Any, Any], gym.utils.RecordC
         return self.tile_coder.clip_counts
 
     def observation(self, observation: Any) -> np.ndarray:
+        """The tile index of ``observation`` in each tiling, an int64 array of shape ``(n_tilings,)``.
+
+        :param observation: a Box observation; out-of-range values are clipped and counted.
+        :raises ValueError: if a value is NaN.
+        """
         return np.array(self.tile_coder.encode(observation), dtype=np.int64)
 
     def config(self) -> dict[str, Any]:

@@ -474,6 +474,7 @@ class Discretizer:
 
     @property
     def n_dims(self) -> int:
+        """Number of dimensions."""
         return len(self._bins)
 
     @property
@@ -488,10 +489,12 @@ class Discretizer:
 
     @property
     def low(self) -> tuple[float, ...]:
+        """The finite lower bound of each dimension, as used (float64)."""
         return self._low
 
     @property
     def high(self) -> tuple[float, ...]:
+        """The finite upper bound of each dimension, as used (float64)."""
         return self._high
 
     @property
@@ -808,22 +811,27 @@ class DiscretizeObservation(
     # Gymnasium's attribute names, so code written against its wrapper keeps working.
     @property
     def bins(self) -> np.ndarray:
+        """Number of bins per dimension (Gymnasium's attribute)."""
         return np.array(self.discretizer.bins, dtype=np.int64)
 
     @property
     def low(self) -> np.ndarray:
+        """The grid's lower bounds, the box's or the ``low=`` given (Gymnasium's attribute)."""
         return np.array(self.discretizer.low, dtype=np.float64)
 
     @property
     def high(self) -> np.ndarray:
+        """The grid's upper bounds, the box's or the ``high=`` given (Gymnasium's attribute)."""
         return np.array(self.discretizer.high, dtype=np.float64)
 
     @property
     def n_dims(self) -> int:
+        """Number of dimensions (Gymnasium's attribute)."""
         return self.discretizer.n_dims
 
     @property
     def bin_edges(self) -> list[np.ndarray]:
+        """Interior edges per dimension (Gymnasium's attribute)."""
         return list(self.discretizer.edges)
 
     @property

@@ -14,6 +14,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import tabular_sb3
@@ -24,19 +25,30 @@ PAGES = (
     "index",
     "guide/install",
     "guide/quickstart",
+    "guide/presets",
+    "guide/discretization",
+    "guide/callbacks",
     "guide/tensorboard",
     "guide/compare",
+    "guide/performance",
     "guide/save_format",
     "modules/tabular_q",
     "modules/api",
     "changelog",
 )
 _PYTHON_BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
+_TEXT_BLOCK = re.compile(r"^```text\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 
 
 def python_blocks(page: str) -> list[str]:
     """The ```python blocks of a docs page, in order."""
     return _PYTHON_BLOCK.findall((DOCS / f"{page}.md").read_text(encoding="utf-8"))
+
+
+def text_blocks(page: str) -> list[str]:
+    """The ```text blocks of a docs page (pasted output), in order, with whitespace collapsed."""
+    blocks = _TEXT_BLOCK.findall((DOCS / f"{page}.md").read_text(encoding="utf-8"))
+    return [" ".join(block.split()) for block in blocks]
 
 
 def run_blocks(page: str) -> dict:
@@ -83,7 +95,8 @@ def test_every_page_is_built(html):
 
 def test_tabular_q_page_documents_our_members_only(html):
     page = (html / "modules" / "tabular_q.html").read_text(encoding="utf-8")
-    for member in ("learn", "predict", "q_values", "q_table", "save", "load", "set_parameters"):
+    members = ("learn", "predict", "q_values", "q_table", "make_env", "success_criterion", "save", "load")
+    for member in (*members, "set_parameters"):
         assert f'id="tabular_sb3.TabularQ.{member}"' in page, member
     assert 'id="tabular_sb3.TabularPolicy.obs_to_index"' in page
     # Members inherited from SB3's BaseAlgorithm are not documented here.
@@ -98,9 +111,27 @@ def test_api_page_documents_the_modules(html):
         "tabular_sb3.schedules.ExponentialSchedule",
         "tabular_sb3.serialization.InvalidModelFile",
         "tabular_sb3.serialization.read_archive",
+        "tabular_sb3.wrappers.DiscretizeObservation",
+        "tabular_sb3.wrappers.Discretizer",
+        "tabular_sb3.wrappers.EarlyTerminationPenalty",
+        "tabular_sb3.tile_coding.TileCoding",
+        "tabular_sb3.tile_coding.TileSpace",
+        "tabular_sb3.presets.PRESETS",
+        "tabular_sb3.presets.EnvSpec",
+        "tabular_sb3.callbacks.EpsilonScheduleCallback",
+        "tabular_sb3.callbacks.PeriodicEvalCallback",
+        "tabular_sb3.bench.run_bench",
+        "tabular_sb3.bench.BENCH_ENVS",
     ):
         assert f'id="{name}"' in page, name
     assert 'id="tabular_sb3.serialization._read_member"' not in page  # private names stay out
+    assert 'id="tabular_sb3.bench.step_breakdown"' not in page  # not in the module's __all__
+
+
+def test_the_evaluation_protocol_is_written_once_and_linked(html):
+    assert 'id="evaluation-protocol"' in (html / "guide" / "callbacks.html").read_text(encoding="utf-8")
+    compare = (html / "guide" / "compare.html").read_text(encoding="utf-8")
+    assert 'href="callbacks.html#evaluation-protocol"' in compare
 
 
 def test_changelog_page_includes_the_changelog(html):
@@ -125,6 +156,60 @@ def test_quickstart_runs_as_written(tmp_path, monkeypatch):
     assert namespace["lake_reward"] == 1.0
     assert (tmp_path / "taxi_q.zip").is_file()
     assert namespace["model"].q_table.shape == (500, 6)
+
+
+def test_discretization_page_runs_as_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace = run_blocks("guide/discretization")
+    # The pasted error message is the one the code raises.
+    assert " ".join(namespace["cartpole_error"].split()) == text_blocks("guide/discretization")[0]
+    assert namespace["lab_env"].discretizer.bins == (19, 15)
+    assert np.array_equal(
+        namespace["lab_env"].discretizer.indices_batch(namespace["states"]), namespace["lab_indices"]
+    )
+    assert namespace["grid"].clip_counts.tolist() == [2]
+    assert namespace["model"].q_table.shape == (8, 81, 3)
+    assert namespace["model"].q_values(namespace["start"]).tolist() == [-0.5, 0.0, 0.0]
+
+
+def test_presets_page_runs_as_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    run_blocks("guide/presets")
+    printed = capsys.readouterr().out
+    assert text_blocks("guide/presets")[0] in " ".join(printed.split())
+
+
+def test_presets_page_shows_the_current_presets():
+    script = DOCS / "_scripts" / "presets_table.py"
+    spec = importlib.util.spec_from_file_location("presets_table", script)
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    page = (DOCS / "guide" / "presets.md").read_text(encoding="utf-8")
+    start, end = page.index(module.START), page.index(module.END) + len(module.END)
+    assert page[start:end] == module.presets_table(), (
+        "docs/guide/presets.md is behind PRESETS: run PYTHONPATH=. python docs/_scripts/presets_table.py "
+        "and paste its output between the presets-table markers"
+    )
+
+
+def test_callbacks_page_runs_as_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace = run_blocks("guide/callbacks")
+    # What the page says about the results.
+    assert namespace["taxi"].exploration_rate == pytest.approx(0.1)
+    assert namespace["model"].exploration_rate == pytest.approx(0.792)
+    assert round(namespace["dqn"].exploration_rate, 2) == 0.43
+    evaluation = namespace["evaluation"]
+    assert [(record["timestep"], record["mean_reward"]) for record in evaluation.history] == [
+        (500, 0.0),
+        (1000, 0.0),
+        (1500, 1.0),
+    ]
+    assert evaluation.solved_at["timestep"] == namespace["lake_model"].num_timesteps == 1500
+    assert namespace["dqn_evaluation"].history[-1]["success_rate"] == 0.0
+    assert (tmp_path / "eval_logs" / "evaluations.csv").is_file()
 
 
 @pytest.mark.parametrize("page", ["index", "modules/tabular_q"])
