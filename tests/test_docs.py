@@ -25,6 +25,7 @@ PAGES = (
     "guide/install",
     "guide/quickstart",
     "guide/tensorboard",
+    "guide/labs",
     "guide/save_format",
     "modules/tabular_q",
     "modules/api",
@@ -102,6 +103,19 @@ def test_api_page_documents_the_modules(html):
     assert 'id="tabular_sb3.serialization._read_member"' not in page  # private names stay out
 
 
+def test_labs_page_links_the_examples_and_shows_the_measured_figures(html):
+    page = (html / "guide" / "labs.html").read_text(encoding="utf-8")
+    for name in ("mountain_car_lab.py", "cartpole_lab.py", "labs.ipynb", "lab_common.py"):
+        assert list((html / "_downloads").glob(f"*/{name}")), name
+        assert name in page
+    for image in ("mountain_car_rewards.png", "mountain_car_policy.png", "cartpole_tests.png"):
+        assert (html / "_images" / image).is_file(), image
+    text = re.sub(r"<[^>]+>", "", page)
+    assert "class TerminatedAsTruncated(gym.Wrapper):" in text  # the example's code, included
+    api = (html / "modules" / "api.html").read_text(encoding="utf-8")
+    assert 'id="tabular_sb3.plotting.TabularFigureCallback"' in api
+
+
 def test_changelog_page_includes_the_changelog(html):
     page = (html / "changelog.html").read_text(encoding="utf-8")
     assert "Unreleased" in page
@@ -126,7 +140,7 @@ def test_quickstart_runs_as_written(tmp_path, monkeypatch):
     assert namespace["model"].q_table.shape == (500, 6)
 
 
-@pytest.mark.parametrize("page", ["index", "modules/tabular_q"])
+@pytest.mark.parametrize("page", ["index", "modules/tabular_q", "guide/labs"])
 def test_other_pages_code_runs(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     run_blocks(page)
