@@ -29,6 +29,7 @@ PAGES = (
     "guide/discretization",
     "guide/callbacks",
     "guide/tensorboard",
+    "guide/labs",
     "guide/compare",
     "guide/performance",
     "guide/save_format",
@@ -134,6 +135,19 @@ def test_the_evaluation_protocol_is_written_once_and_linked(html):
     assert 'href="callbacks.html#evaluation-protocol"' in compare
 
 
+def test_labs_page_links_the_examples_and_shows_the_measured_figures(html):
+    page = (html / "guide" / "labs.html").read_text(encoding="utf-8")
+    for name in ("mountain_car_lab.py", "cartpole_lab.py", "labs.ipynb", "lab_common.py"):
+        assert list((html / "_downloads").glob(f"*/{name}")), name
+        assert name in page
+    for image in ("mountain_car_rewards.png", "mountain_car_policy.png", "cartpole_tests.png"):
+        assert (html / "_images" / image).is_file(), image
+    text = re.sub(r"<[^>]+>", "", page)
+    assert "class TerminatedAsTruncated(gym.Wrapper):" in text  # the example's code, included
+    api = (html / "modules" / "api.html").read_text(encoding="utf-8")
+    assert 'id="tabular_sb3.plotting.TabularFigureCallback"' in api
+
+
 def test_changelog_page_includes_the_changelog(html):
     page = (html / "changelog.html").read_text(encoding="utf-8")
     assert "Unreleased" in page
@@ -212,7 +226,7 @@ def test_callbacks_page_runs_as_written(tmp_path, monkeypatch):
     assert (tmp_path / "eval_logs" / "evaluations.csv").is_file()
 
 
-@pytest.mark.parametrize("page", ["index", "modules/tabular_q"])
+@pytest.mark.parametrize("page", ["index", "modules/tabular_q", "guide/labs"])
 def test_other_pages_code_runs(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     run_blocks(page)
