@@ -269,3 +269,17 @@ def test_docstring_example(test, tmp_path, monkeypatch):
     report: list[str] = []
     runner.run(test, out=report.append)
     assert runner.failures == 0, "".join(report)
+
+
+def test_compare_page_command_runs_with_quick(tmp_path):
+    """The compare page's command, as a reader types it, with ``--quick`` (its full run takes minutes)."""
+    page = (DOCS / "guide" / "compare.md").read_text(encoding="utf-8")
+    command = next(line for line in page.splitlines() if line.startswith("tabular-sb3 compare "))
+    arguments = [*command.split()[1:], "--quick", "--out", str(tmp_path), "--jobs", "2"]
+    result = subprocess.run(
+        [sys.executable, "-m", "tabular_sb3", *arguments], capture_output=True, text=True, check=False
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = (tmp_path / "summary.md").read_text(encoding="utf-8")
+    assert "TabularQ" in summary
+    assert "DQN" in summary

@@ -32,7 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.callbacks import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
-from tabular_sb3.schedules import schedule_to_json
+from tabular_sb3.schedules import schedule_from_json, schedule_to_json
 from tabular_sb3.tabular_q import TabularQ
 
 __all__ = [
@@ -140,6 +140,11 @@ def build_model(spec: RunSpec) -> BaseAlgorithm:
     }
     hyperparameters = dict(spec.settings["hyperparameters"])
     if spec.algo == "tabular_q":
+        # Schedules travel in the spec as the model file describes them; rebuild the objects.
+        hyperparameters = {
+            name: schedule_from_json(value, name) if isinstance(value, dict) else value
+            for name, value in hyperparameters.items()
+        }
         if spec.settings.get("preset") is not None:
             common["preset"] = spec.settings["preset"]
         return TabularQ(spec.env_id, **hyperparameters, **common)
