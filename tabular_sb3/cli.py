@@ -17,7 +17,16 @@ from typing import Any
 
 from tabular_sb3.version import __version__
 
-__all__ = ["SUBCOMMANDS", "add_bench_parser", "add_compare_parser", "build_parser", "compare_config", "main"]
+__all__ = [
+    "SUBCOMMANDS",
+    "add_bench_parser",
+    "add_compare_parser",
+    "add_tune_parser",
+    "build_parser",
+    "compare_config",
+    "main",
+    "tune_config",
+]
 
 Subparsers = Any  # argparse's _SubParsersAction, which it does not export
 
@@ -180,7 +189,136 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-SUBCOMMANDS: list[Callable[[Subparsers], argparse.ArgumentParser]] = [add_compare_parser, add_bench_parser]
+def tune_config(args: argparse.Namespace) -> Any:
+    """The :class:`~tabular_sb3.tune.TuneConfig` of parsed ``tune`` arguments.
+
+    :param args: the parsed arguments
+    :raises ValueError: naming the argument at fault
+    """
+    from tabular_sb3.compare.config import check_env_id
+    from tabular_sb3.tune import TuneConfig
+
+    check_env_id(args.env_id)
+    return TuneConfig.create(
+        args.env_id,
+        trials=args.trials,
+        storage=args.storage,
+        study_name=args.study_name,
+        out=args.out,
+        timesteps=args.timesteps,
+        eval_freq=args.eval_freq,
+        n_eval_episodes=args.n_eval_episodes,
+        seed=args.seed,
+        sampler=args.sampler,
+        pruner=args.pruner,
+        startup_trials=args.startup_trials,
+    )
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from tabular_sb3.extras import MissingExtraError
+    from tabular_sb3.tune import redact_storage, run_tune
+
+    try:
+        config = tune_config(args)
+    except ValueError as error:
+        args.parser.error(str(error))
+    storage = redact_storage(config.storage)
+    print(f"study {config.study_name!r} in {storage}: {config.trials} trials of {config.env_id}")
+    try:
+        result = run_tune(config)
+    except (MissingExtraError, ValueError) as error:  # no extra; an env it cannot search; another protocol
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "interrupted: finished trials are in the storage; run the command again to go on", file=sys.stderr
+        )
+        return 130
+    if result.report is None:
+        print("no trial has finished (all were pruned or failed): nothing to report", file=sys.stderr)
+        return 1
+    print(_format_best(result.report))
+    print(f"wrote {result.path}")
+    return 0
+
+
+def _format_best(report: dict[str, Any]) -> str:
+    best, trials = report["best"], report["trials"]
+    lines = [
+        f"{trials['total']} trials in the study ({trials['complete']} complete, {trials['pruned']} pruned, "
+        f"{trials['fail']} failed, {trials['running']} running)",
+        f"best trial: #{best['number']}, mean greedy return {best['value']:.4g} at the last evaluation",
+        f"  representation: {best['representation']} {best['wrapper'] or ''}".rstrip(),
+    ]
+    lines += [f"  {name}: {value:.4g}" for name, value in best["tabular_q"].items()]
+    return "\n".join(lines)
+
+
+def add_tune_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """Add ``tune ENV_ID``: an Optuna search over TabularQ's representation and hyperparameters.
+
+    :param subparsers: the top-level parser's subparsers
+    :return: the subcommand's parser
+    """
+    parser = subparsers.add_parser(
+        "tune",
+        help="search TabularQ's representation and hyperparameters with Optuna; workers may share a study",
+        description=(
+            "Add --trials Optuna trials to a study of TabularQ on ENV_ID: each trains one TabularQ, reports "
+            "the mean greedy return of every evaluation to the pruner, and scores the last one. The search "
+            "covers the grid or tile coding of Box observations, the learning rate, gamma, lambda and the "
+            "epsilon schedule. Workers started at once, here or on other machines, share the study in "
+            "--storage. The best trial is printed and written as JSON to OUT/STUDY_NAME.best.json."
+        ),
+    )
+    parser.add_argument("env_id", metavar="ENV_ID", help="a Gymnasium env id, e.g. MountainCar-v0")
+    parser.add_argument(
+        "--trials", type=int, default=20, help="trials this worker adds to the study (default 20)"
+    )
+    parser.add_argument(
+        "--storage",
+        default=None,
+        help="an Optuna RDB URL (sqlite:///study.db for one machine, postgresql://... for many), or a "
+        "journal file path (default: OUT/journal.log)",
+    )
+    parser.add_argument("--study-name", default=None, help="the study's name (default: tabular_q-ENV_ID)")
+    parser.add_argument(
+        "--timesteps", type=int, default=50_000, help="training steps per trial (default 50000)"
+    )
+    parser.add_argument(
+        "--eval-freq", type=int, default=None, help="evaluate every N steps (default: a tenth of --timesteps)"
+    )
+    parser.add_argument(
+        "--n-eval-episodes", type=int, default=10, help="greedy episodes per evaluation (default 10)"
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seeds the sampler, and trial N's model with SEED + N (default: an unseeded sampler). Give "
+        "each worker of a study its own seed: workers with one seed sample the same points",
+    )
+    parser.add_argument("--sampler", default="tpe", help="tpe (default) or random")
+    parser.add_argument("--pruner", default="median", help="median (default: Optuna's MedianPruner) or none")
+    parser.add_argument(
+        "--startup-trials",
+        type=int,
+        default=5,
+        help="trials sampled at random, and never pruned, before TPE and the pruner start (default 5)",
+    )
+    parser.add_argument(
+        "--out", default=None, help="folder of the best-trial JSON (default: runs/tune/ENV_ID)"
+    )
+    parser.set_defaults(handler=_tune, parser=parser)
+    return parser
+
+
+SUBCOMMANDS: list[Callable[[Subparsers], argparse.ArgumentParser]] = [
+    add_compare_parser,
+    add_bench_parser,
+    add_tune_parser,
+]
 """The subcommands' ``add_<name>_parser`` functions, in ``--help``'s order."""
 
 

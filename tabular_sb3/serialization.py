@@ -170,7 +170,9 @@ def _open_for_reading(path: str | pathlib.Path | io.BufferedIOBase) -> Iterator[
         yield path  # type: ignore[misc]
         return
     candidate = pathlib.Path(path)
-    if not candidate.exists() and pathlib.Path(f"{candidate}.zip").exists():
+    # Not only when the path is missing: rl-zoo3's run folder holds an ENV_ID/ folder beside the
+    # ENV_ID.zip that save("…/ENV_ID") wrote.
+    if not candidate.is_file() and pathlib.Path(f"{candidate}.zip").is_file():
         candidate = pathlib.Path(f"{candidate}.zip")
     if not candidate.exists():
         raise FileNotFoundError(f"no model file at {path} (nor {path}.zip)")

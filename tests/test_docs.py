@@ -26,6 +26,7 @@ PAGES = (
     "guide/quickstart",
     "guide/tensorboard",
     "guide/compare",
+    "guide/zoo",
     "guide/save_format",
     "modules/tabular_q",
     "modules/api",
@@ -98,6 +99,10 @@ def test_api_page_documents_the_modules(html):
         "tabular_sb3.schedules.ExponentialSchedule",
         "tabular_sb3.serialization.InvalidModelFile",
         "tabular_sb3.serialization.read_archive",
+        "tabular_sb3.zoo.ZooTabularQ",
+        "tabular_sb3.zoo.learning_rate_from_yml",
+        "tabular_sb3.tune.TuneConfig",
+        "tabular_sb3.tune.run_tune",
     ):
         assert f'id="{name}"' in page, name
     assert 'id="tabular_sb3.serialization._read_member"' not in page  # private names stay out
@@ -131,6 +136,14 @@ def test_quickstart_runs_as_written(tmp_path, monkeypatch):
 def test_other_pages_code_runs(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     run_blocks(page)
+
+
+def test_zoo_page_tunes_as_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace = run_blocks("guide/zoo")
+    assert len(namespace["result"].study.trials) == 3
+    assert (tmp_path / "lake.db").is_file()
+    assert (tmp_path / "runs" / "tune" / "lake" / "tabular_q-FrozenLake-v1.best.json").is_file()
 
 
 def test_tensorboard_page_names_the_runs_it_creates(tmp_path, monkeypatch):

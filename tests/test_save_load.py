@@ -56,6 +56,16 @@ def test_round_trip_through_a_path_is_exact(env_id, tmp_path):
     _same_model(model, TabularQ.load(tmp_path / "model.zip"))
 
 
+def test_a_folder_beside_the_zip_does_not_hide_it(tmp_path):
+    # rl-zoo3's run folder: save(".../FrozenLake-v1") next to its FrozenLake-v1/ config folder.
+    (tmp_path / "FrozenLake-v1").mkdir()
+    model = _trained()
+    model.save(tmp_path / "FrozenLake-v1")
+    _same_model(model, TabularQ.load(tmp_path / "FrozenLake-v1"))
+    with pytest.raises(IsADirectoryError):
+        TabularQ.load(tmp_path)  # a folder without a .zip beside it is still refused
+
+
 def test_round_trip_through_a_file_object_is_exact():
     model = _trained(learning_rate=ExponentialSchedule(0.5, 0.05))
     buffer = io.BytesIO()

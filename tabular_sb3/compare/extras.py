@@ -5,13 +5,15 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
+from tabular_sb3 import extras
+
 __all__ = ["EXTRA_MODULES", "INSTALL_HINT", "MissingExtraError", "check_extra", "require"]
 
 INSTALL_HINT = 'pip install "tabular-sb3[compare]"'
 EXTRA_MODULES = ("scipy", "matplotlib")
 
 
-class MissingExtraError(ImportError):
+class MissingExtraError(extras.MissingExtraError):
     """A module of the ``compare`` extra is not installed."""
 
 

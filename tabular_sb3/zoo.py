@@ -1,0 +1,312 @@
+"""rl-zoo3 launcher: ``python -m tabular_sb3.zoo {train,enjoy,record_video} --algo tabular_q ...``.
+
+rl-zoo3's scripts take their ``--algo`` choices from its algorithm table, ``rl_zoo3.utils.ALGOS``,
+when they parse their arguments, so ``--algo tabular_q`` is refused unless TabularQ is in that table
+first. This launcher puts it there (:func:`register`) and then runs rl-zoo3's own ``train``,
+``enjoy`` or ``record_video`` in the same process, with the remaining arguments. Everything else
+is rl-zoo3's: its options, its run folders (``logs/tabular_q/ENV_ID_1/``), its evaluation, its
+plots. It needs the ``zoo`` extra (rl-zoo3): ``pip install "tabular-sb3[zoo]"``.
+
+For ``--algo tabular_q`` the launcher also:
+
+- reads the hyperparameters from the package's ``tabular_sb3/hyperparams/tabular_q.yml`` unless
+  ``-conf``/``--conf-file`` names another file (rl-zoo3 would look for ``tabular_q.yml`` among its
+  own files);
+- turns the yml's ``learning_rate`` into a schedule TabularQ can save (see
+  :func:`learning_rate_from_yml`), before rl-zoo3 would turn it into one it cannot;
+- passes the yml's ``env_kwargs`` to the evaluation env as well as to the training env, as rl-zoo3
+  means to (rl-zoo3 2.9.2 fixes the evaluation env's kwargs before it reads the yml, so a time
+  limit given there, as CliffWalking's, would be missing during evaluation and a greedy
+  evaluation could loop forever);
+- refuses ``-optimize``: rl-zoo3 has no search space for TabularQ; ``tabular-sb3 tune`` has one.
+
+Other ``--algo`` values run rl-zoo3 unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib.resources
+import io
+import pathlib
+import runpy
+import sys
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
+
+from tabular_sb3.extras import MissingExtraError, require
+from tabular_sb3.schedules import ExponentialSchedule, PerVisitStepSize, schedule_from_json, schedule_to_json
+from tabular_sb3.tabular_q import TabularQ
+
+__all__ = [
+    "ALGO",
+    "ENTRY_POINTS",
+    "YML_SCHEDULES",
+    "ZooTabularQ",
+    "hyperparams_path",
+    "learning_rate_from_yml",
+    "main",
+    "register",
+]
+
+ALGO = "tabular_q"
+"""The name TabularQ has in rl-zoo3's algorithm table, its ``--algo`` value and run folders."""
+ENTRY_POINTS = ("train", "enjoy", "record_video")
+"""The rl-zoo3 scripts the launcher runs."""
+YML_SCHEDULES: dict[str, Callable[..., Schedule]] = {
+    "PerVisitStepSize": PerVisitStepSize,
+    "ExponentialSchedule": ExponentialSchedule,
+    "LinearSchedule": LinearSchedule,
+    "ConstantSchedule": ConstantSchedule,
+}
+"""The schedule classes a yml ``learning_rate`` may name: a closed list, nothing is imported by name."""
+_LINEAR_PREFIX = "lin_"
+# What rl-zoo3's enjoy and record_video put in custom_objects, for SB3 files whose pickled
+# schedules no longer unpickle.
+_ZOO_CUSTOM_OBJECTS = ("learning_rate", "lr_schedule", "clip_range")
+
+
+def learning_rate_from_yml(value: Any) -> float | Schedule:
+    """The TabularQ ``learning_rate`` a yml value (or a ``-params learning_rate:...``) stands for.
+
+    rl-zoo3 turns ``"lin_0.5"`` into a closure-like object that TabularQ refuses, since a model file
+    could not store it, and it refuses a mapping outright; so the launcher converts the value
+    before rl-zoo3 sees it:
+
+    - a number: that constant step size;
+    - ``"lin_X"``: rl-zoo3's linear decay from X to 0 over training, as SB3's
+      ``LinearSchedule(X, 0.0, 1.0)``, which takes the same values and saves as JSON;
+    - a mapping of one class name from :data:`YML_SCHEDULES` to its keyword arguments, e.g.
+      ``{PerVisitStepSize: {initial: 0.5, power: 1.0, offset: 500}}``: that schedule.
+
+    :param value: the yml value
+    :return: a number or a schedule that TabularQ saves
+    :raises ValueError: for anything else, naming the forms above
+
+    >>> learning_rate_from_yml("lin_0.5")(0.5)
+    0.25
+    >>> learning_rate_from_yml({"PerVisitStepSize": {"initial": 0.5, "offset": 500}})
+    PerVisitStepSize(initial=0.5, power=1.0, floor=0.0, offset=500.0)
+    """
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, str):
+        return _linear_from_string(value)
+    if isinstance(value, Mapping) and len(value) == 1:
+        ((name, kwargs),) = value.items()
+        if name in YML_SCHEDULES and (kwargs is None or isinstance(kwargs, Mapping)):
+            try:
+                schedule = YML_SCHEDULES[name](**(kwargs or {}))
+                # What the model file could not load back (e.g. end_fraction=0) is refused now.
+                schedule_from_json(schedule_to_json(schedule))
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"learning_rate: {name}({dict(kwargs or {})}) is invalid: {error}") from None
+            return schedule
+    raise ValueError(
+        f"learning_rate must be a number, 'lin_X' or a mapping of one of {sorted(YML_SCHEDULES)} to its "
+        f"keyword arguments (e.g. {{PerVisitStepSize: {{initial: 0.5, offset: 500}}}}), got {value!r}"
+    )
+
+
+def _linear_from_string(text: str) -> Schedule:
+    number = text[len(_LINEAR_PREFIX) :] if text.startswith(_LINEAR_PREFIX) else None
+    try:
+        start = float(number) if number is not None else None
+    except ValueError:
+        start = None
+    if start is None or not start > 0.0 or start == float("inf"):
+        raise ValueError(
+            f"learning_rate: {text!r} is not 'lin_X' with X > 0 (rl-zoo3's linear decay from X to 0); "
+            "give a number or a schedule mapping instead"
+        )
+    return LinearSchedule(start, 0.0, 1.0)
+
+
+class ZooTabularQ(TabularQ):
+    """TabularQ as rl-zoo3's scripts build and load it; its files are TabularQ files.
+
+    The launcher puts this class in rl-zoo3's table: it is :class:`~tabular_sb3.TabularQ` with a
+    :meth:`load` that takes what rl-zoo3 passes. A model it saves is an ordinary TabularQ file,
+    which ``TabularQ.load`` reads.
+    """
+
+    @classmethod
+    def load(
+        cls,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        max_table_bytes: int | None = None,
+        **kwargs: Any,
+    ) -> ZooTabularQ:
+        """``TabularQ.load``, less two things rl-zoo3 passes that do not apply to a table.
+
+        - ``enjoy`` and ``record_video`` pass ``custom_objects={"learning_rate": 0.0,
+          "lr_schedule": ..., "clip_range": ...}``, which SB3 needs for files whose pickled
+          schedules no longer unpickle. A TabularQ file stores its schedules as JSON, and TabularQ
+          refuses a zero step size, so these entries are dropped: the file's own values are kept.
+        - ``train -i`` (continue training) passes every hyperparameter of the yml as an override;
+          ``q_init`` only says how a new table starts, so it is dropped: the loaded table is kept.
+
+        :param path: the model file
+        :param env: as in ``TabularQ.load``
+        :param device: as in ``TabularQ.load``
+        :param custom_objects: as in ``TabularQ.load``, less the entries above
+        :param print_system_info: as in ``TabularQ.load``
+        :param force_reset: as in ``TabularQ.load``
+        :param max_table_bytes: as in ``TabularQ.load``
+        :param kwargs: as in ``TabularQ.load``, less ``q_init``
+        :return: the model
+        """
+        kept = {key: value for key, value in (custom_objects or {}).items() if key not in _ZOO_CUSTOM_OBJECTS}
+        kwargs.pop("q_init", None)
+        return super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=kept,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            max_table_bytes=max_table_bytes,
+            **kwargs,
+        )
+
+
+def _zoo(module: str) -> Any:
+    return require(module, "zoo", "python -m tabular_sb3.zoo")
+
+
+def register() -> None:
+    """Add TabularQ to rl-zoo3's algorithm table as ``tabular_q`` (:class:`ZooTabularQ`).
+
+    ``rl_zoo3.ALGOS`` and ``rl_zoo3.utils.ALGOS`` are one dict, which every rl-zoo3 script reads
+    when it parses its arguments, so this must run first.
+
+    :raises MissingExtraError: without rl-zoo3 (the ``zoo`` extra)
+    """
+    _zoo("rl_zoo3.utils").ALGOS[ALGO] = ZooTabularQ
+
+
+@contextlib.contextmanager
+def hyperparams_path() -> Iterator[pathlib.Path]:
+    """The package's ``tabular_q.yml`` as a file path, for rl-zoo3's ``--conf-file``."""
+    resource = importlib.resources.files("tabular_sb3") / "hyperparams" / f"{ALGO}.yml"
+    with importlib.resources.as_file(resource) as path:
+        yield path
+
+
+def _experiment_manager_class() -> type:
+    """rl-zoo3's ``ExperimentManager``, converting TabularQ's yml values (see the module docstring).
+
+    Built on demand, since rl-zoo3 is optional; used for ``--algo tabular_q`` only.
+    """
+    manager: Any = _zoo("rl_zoo3.exp_manager").ExperimentManager
+
+    class TabularExperimentManager(manager):
+        def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+            # Taken out first: rl-zoo3 refuses a mapping and turns "lin_X" into an unsavable closure.
+            learning_rate = hyperparams.pop("learning_rate", None)
+            processed, *rest = super()._preprocess_hyperparams(hyperparams)
+            if learning_rate is not None:
+                processed["learning_rate"] = learning_rate_from_yml(learning_rate)
+            if self._eval_env_kwargs_args is None:
+                self.eval_env_kwargs = self.env_kwargs
+            return (processed, *rest)
+
+    return TabularExperimentManager
+
+
+def _train_options(arguments: list[str]) -> argparse.Namespace:
+    """The few train options the launcher looks at; rl-zoo3 parses them all again."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--algo", default="ppo")
+    pre.add_argument("-conf", "--conf-file", default=None)
+    pre.add_argument("-optimize", "--optimize-hyperparameters", action="store_true")
+    return pre.parse_known_args(arguments)[0]
+
+
+def _run_train(arguments: list[str]) -> int:
+    train_module = _zoo("rl_zoo3.train")
+    options = _train_options(arguments)
+    if options.algo != ALGO:
+        _with_argv("train", arguments, train_module.train)
+        return 0
+    if options.optimize_hyperparameters:
+        print(
+            "error: rl-zoo3's -optimize has no search space for tabular_q; use tabular-sb3 tune ENV_ID "
+            "(see the guide's rl-zoo3 page)",
+            file=sys.stderr,
+        )
+        return 2
+    with contextlib.ExitStack() as stack:
+        if options.conf_file is None:
+            arguments = [*arguments, "--conf-file", str(stack.enter_context(hyperparams_path()))]
+        # rl-zoo3's train() builds `ExperimentManager` by its name in rl_zoo3.train.
+        original = train_module.ExperimentManager
+        train_module.ExperimentManager = _experiment_manager_class()
+        stack.callback(setattr, train_module, "ExperimentManager", original)
+        _with_argv("train", arguments, train_module.train)
+    return 0
+
+
+def _with_argv(script: str, arguments: list[str], run: Callable[[], Any]) -> None:
+    """Run an rl-zoo3 script, which parses ``sys.argv``, with ``arguments``."""
+    saved = sys.argv
+    sys.argv = [f"tabular_sb3.zoo {script}", *arguments]
+    try:
+        run()
+    finally:
+        sys.argv = saved
+
+
+def _usage() -> str:
+    return (
+        "usage: python -m tabular_sb3.zoo {train,enjoy,record_video} --algo tabular_q --env ENV_ID [...]\n"
+        "Runs rl-zoo3's script of that name with TabularQ registered as --algo tabular_q; the other "
+        "options are rl-zoo3's (python -m tabular_sb3.zoo train --help lists them)."
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run an rl-zoo3 script with TabularQ registered.
+
+    :param argv: the script's name (``train``, ``enjoy`` or ``record_video``), then its arguments
+        (default: ``sys.argv[1:]``)
+    :return: the exit code (rl-zoo3's scripts exit through ``SystemExit`` on bad arguments)
+    """
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    if not arguments or arguments[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if arguments else 2
+    script, rest = arguments[0], arguments[1:]
+    if script not in ENTRY_POINTS:
+        print(
+            f"error: unknown script {script!r}; choose from {', '.join(ENTRY_POINTS)}\n{_usage()}",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        register()
+        if script == "train":
+            return _run_train(rest)
+        if script == "enjoy":
+            _with_argv(script, rest, _zoo("rl_zoo3.enjoy").enjoy)
+        else:
+            # record_video keeps its code under `if __name__ == "__main__":`: run it as a script.
+            _with_argv(script, rest, lambda: runpy.run_module("rl_zoo3.record_video", run_name="__main__"))
+    except MissingExtraError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # the docs' doctest walk imports every module: do not run there
+    raise SystemExit(main())
