@@ -32,6 +32,7 @@ PAGES = (
     "guide/labs",
     "guide/compare",
     "guide/performance",
+    "guide/zoo",
     "guide/save_format",
     "modules/tabular_q",
     "modules/api",
@@ -123,6 +124,10 @@ def test_api_page_documents_the_modules(html):
         "tabular_sb3.callbacks.PeriodicEvalCallback",
         "tabular_sb3.bench.run_bench",
         "tabular_sb3.bench.BENCH_ENVS",
+        "tabular_sb3.zoo.ZooTabularQ",
+        "tabular_sb3.zoo.learning_rate_from_yml",
+        "tabular_sb3.tune.TuneConfig",
+        "tabular_sb3.tune.run_tune",
     ):
         assert f'id="{name}"' in page, name
     assert 'id="tabular_sb3.serialization._read_member"' not in page  # private names stay out
@@ -230,6 +235,14 @@ def test_callbacks_page_runs_as_written(tmp_path, monkeypatch):
 def test_other_pages_code_runs(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     run_blocks(page)
+
+
+def test_zoo_page_tunes_as_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace = run_blocks("guide/zoo")
+    assert len(namespace["result"].study.trials) == 3
+    assert (tmp_path / "lake.db").is_file()
+    assert (tmp_path / "runs" / "tune" / "lake" / "tabular_q-FrozenLake-v1.best.json").is_file()
 
 
 def test_tensorboard_page_names_the_runs_it_creates(tmp_path, monkeypatch):
