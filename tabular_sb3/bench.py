@@ -8,7 +8,10 @@ Every figure is measured in one run, on one machine, and compared as a ratio wit
   the info buffer, the truncation bootstrap, logging);
 - the discretizer's cost per observation against the seed lab's inline ``np.round`` rounding;
 - peak resident memory, each env measured in its own process;
-- a per-step cost breakdown of the learn loop's parts, each timed on its own.
+- a per-step cost breakdown of the learn loop's parts, each timed on its own;
+- the vector path (:func:`bench_vector`): Gymnasium's native vector env (``N = 256`` envs) stepped
+  bare, against ``TabularQ.learn`` on it, with the default callback and with a callback list, and
+  the cost of each part of a vector step.
 
 Bare and learn runs alternate, ``repeats`` times, and the medians are reported, so that a slow
 moment of the machine hits both sides alike.
@@ -23,6 +26,7 @@ import os
 import platform
 import resource
 import statistics
+import tempfile
 import time
 import timeit
 from collections.abc import Callable
@@ -31,19 +35,43 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import stable_baselines3 as sb3
+from gymnasium.vector import AutoresetMode, VectorEnv
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, StopTrainingOnMaxEpisodes
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3.presets import get_preset
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import TDStats, make_learner
+from tabular_sb3.vector import VectorEnvAdapter, make_vector_env
+from tabular_sb3.vector import learn as vector_learn
+from tabular_sb3.vector.make import VECTOR_IDS
 from tabular_sb3.version import __version__
 from tabular_sb3.wrappers import find_discretizer
 
-__all__ = ["BENCH_ENVS", "bench_env", "format_report", "run_bench"]
+__all__ = [
+    "BENCH_ENVS",
+    "VECTOR_BENCH_ENVS",
+    "VECTOR_HYPERPARAMETERS",
+    "bench_env",
+    "bench_vector",
+    "format_report",
+    "run_bench",
+    "vector_breakdown",
+]
 
 BENCH_ENVS = ("MountainCar-v0", "CartPole-v1", "Taxi-v4")
+VECTOR_BENCH_ENVS = ("CartPole-v1", "MountainCar-v0")
+#: The vector bench's hyperparameters (the learning speed does not depend on them much: the work per
+#: step is the same whatever the values).
+VECTOR_HYPERPARAMETERS: dict[str, Any] = {
+    "learning_rate": 0.1,
+    "gamma": 0.99,
+    "exploration_fraction": 0.3,
+    "exploration_final_eps": 0.01,
+}
 # The seed lab's MountainCar rounding, and its 4-dimensional analogue for CartPole: the baseline
 # the discretizer must not exceed.
 _LAB_SCALES = {"MountainCar-v0": [10, 100], "CartPole-v1": [2, 2, 20, 2]}
@@ -215,15 +243,252 @@ def bench_env(env_id: str, steps: int, repeats: int, seed: int = 0) -> dict[str,
     }
 
 
+def make_bare_vector_env(env_id: str, n_envs: int) -> VectorEnv:
+    """The native Gymnasium vector env of ``env_id`` (MountainCar's is tabular_sb3's), undiscretized.
+
+    :param env_id: ``"CartPole-v1"`` or ``"MountainCar-v0"`` (or another id with a vector entry point)
+    :param n_envs: the number of envs
+    """
+    return gym.make_vec(
+        VECTOR_IDS.get(env_id, env_id), num_envs=n_envs, vectorization_mode="vector_entry_point"
+    )
+
+
+def _bare_vector_rate(env: VectorEnv, steps: int, seed: int) -> tuple[float, float]:
+    """Env steps per wall-clock and per CPU second of ``env`` stepped with pre-drawn random actions."""
+    env.reset(seed=seed)
+    n_actions = int(env.single_action_space.n)  # type: ignore[attr-defined]
+    actions = np.random.default_rng(seed).integers(
+        n_actions, size=(max(steps // env.num_envs, 1), env.num_envs)
+    )
+    started, cpu_started = time.perf_counter(), time.process_time()
+    for action in actions:
+        env.step(action)
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
+    env.close()
+    return actions.size / wall, actions.size / cpu
+
+
+def _vector_model(env_id: str, n_envs: int, seed: int, log_dir: str) -> TabularQ:
+    model = TabularQ(make_vector_env(env_id, n_envs), seed=seed, **VECTOR_HYPERPARAMETERS)
+    # Logging on, as in a real run: CSV and TensorBoard files, dumped on the vector path's cadence.
+    model.set_logger(configure(log_dir, ["csv", "tensorboard"]))
+    return model
+
+
+def _learn_vector_rate(
+    env_id: str, n_envs: int, steps: int, seed: int, callback_list: bool
+) -> tuple[float, float]:
+    """Training steps (real transitions) per wall-clock and per CPU second of ``TabularQ.learn``."""
+    with tempfile.TemporaryDirectory() as log_dir:
+        model = _vector_model(env_id, n_envs, seed, log_dir)
+        callback = None
+        if callback_list:
+            # Two of SB3's callbacks that read the step's locals, so every step builds SB3's infos.
+            callback = CallbackList(
+                [
+                    CheckpointCallback(save_freq=10**12, save_path=log_dir),
+                    StopTrainingOnMaxEpisodes(max_episodes=10**12),
+                ]
+            )
+        started, cpu_started = time.perf_counter(), time.process_time()
+        model.learn(steps, callback=callback)
+        wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
+        model.env.close()  # type: ignore[union-attr]
+    return model.num_timesteps / wall, model.num_timesteps / cpu
+
+
+class _ReplayVectorEnv(VectorEnv):
+    """A vector env that returns one recorded step forever: the adapter's cost without an env's."""
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, template: VectorEnv, step: tuple[Any, ...]) -> None:
+        self.num_envs = template.num_envs
+        self.single_observation_space = template.single_observation_space
+        self.single_action_space = template.single_action_space
+        self.observation_space = template.observation_space
+        self.action_space = template.action_space
+        self._step = step
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        return self._step[0], {}
+
+    def step(self, actions: Any) -> tuple[Any, ...]:
+        return self._step
+
+
+def vector_breakdown(
+    env_id: str, n_envs: int = 256, seed: int = 0, warmup_steps: int = 500_000, recorded_steps: int = 200
+) -> dict[str, float]:
+    """CPU microseconds per vector step of each part of the vector loop, each timed on its own.
+
+    A model is trained for ``warmup_steps`` (so the table and the episodes are typical), then
+    ``recorded_steps`` further steps of its loop are recorded: the raw and the discretized
+    observations, the actions, the masks. Each part that ``tabular_sb3.vector.learn.learn_vector``
+    runs is then timed over those recorded steps (the env step over fresh steps of the same env),
+    so episode ends and reset steps come as often as in training; the sum of the parts should come
+    close to the learn loop's time per vector step.
+
+    :param env_id: ``"CartPole-v1"`` or ``"MountainCar-v0"``
+    :param n_envs: the number of envs
+    :param seed: the seed
+    :param warmup_steps: training before the parts are timed
+    :param recorded_steps: steps recorded and timed
+    """
+    with tempfile.TemporaryDirectory() as log_dir:
+        model = _vector_model(env_id, n_envs, seed, log_dir)
+        model.learn(warmup_steps)
+    adapter = model.env
+    if not isinstance(adapter, VectorEnvAdapter):
+        raise TypeError(f"the vector bench's model must have a VectorEnvAdapter env, got {adapter!r}")
+    wrapper: Any = adapter.venv
+    bare = wrapper.env
+    policy = model.policy
+    n_actions = policy.n_actions
+    explorer = vector_learn.BatchedEpsilonGreedy(policy.q_rows, np.random.default_rng(seed), n_envs)
+    learner = vector_learn.BatchedQLearning(policy, model.gamma, model._td_stats, n_envs=n_envs)
+    epsilon = model.exploration_rate
+
+    # Record the loop's inputs, stepping the bare env and discretizing by hand, as the wrapper does.
+    raw_steps, steps, rows_seen, chosen_seen = [], [], [], []
+    replayed: list[tuple[Any, ...]] = []
+    rows = np.asarray(model._last_obs)
+    for _ in range(recorded_steps):
+        chosen = explorer.select(rows, epsilon)
+        raw = bare.step(chosen)
+        replayed.append((wrapper.discretizer.index_batch(raw[0]), *raw[1:4], {}))
+        raw_steps.append(raw)
+        rows_seen.append(rows)
+        chosen_seen.append(chosen)
+        rows = replayed[-1][0]
+    replay = _ReplayVectorEnv(wrapper, replayed[0])
+    replay_adapter = VectorEnvAdapter(replay)
+    replay_adapter.reset()
+    for recorded in replayed:
+        replay._step = recorded
+        steps.append(replay_adapter.step_batch(chosen_seen[0]))
+    cells_seen = [r * n_actions + c for r, c in zip(rows_seen, chosen_seen, strict=True)]
+    callback = model._init_callback(None)
+    step_locals: dict[str, Any] = {"self": model}
+    actions = np.random.default_rng(seed).integers(n_actions, size=(recorded_steps, n_envs))
+
+    def per_step(function: Callable[[int], Any]) -> float:
+        def run() -> None:
+            for k in range(recorded_steps):
+                function(k)
+
+        # CPU time, as the learn loop's own figure per CPU second: what other jobs do not take away.
+        return (
+            min(timeit.Timer(run, timer=time.process_time).repeat(number=5, repeat=5))
+            / (5 * recorded_steps)
+            * 1e6
+        )
+
+    def adapter_step(k: int) -> Any:
+        replay._step = replayed[k]
+        return replay_adapter.step_batch(chosen_seen[k])
+
+    def update(k: int) -> Any:
+        step = steps[k]
+        return learner.update(
+            cells_seen[k], step.rewards, step.obs, step.terminated, 0.1, step.real, step.n_real
+        )
+
+    def callbacks(k: int) -> Any:
+        step_locals["dones"] = steps[k].dones
+        callback.update_locals(step_locals)
+        return callback.on_step()
+
+    return {
+        "env step (native vector env)": per_step(lambda k: bare.step(actions[k])),
+        "discretizer (index_batch)": per_step(lambda k: wrapper.discretizer.index_batch(raw_steps[k][0])),
+        "adapter (autoreset, episode stats)": per_step(adapter_step),
+        "action selection": per_step(lambda k: explorer.select(rows_seen[k], epsilon)),
+        "TD update": per_step(update),
+        "loop bookkeeping": per_step(lambda k: rows_seen[k] * n_actions + chosen_seen[k]),
+        "callbacks (default)": per_step(callbacks),
+        "SB3 info dicts (only for callbacks that read them)": per_step(lambda k: steps[k].infos(n_envs)),
+        "schedules": per_step(lambda k: model.exploration_schedule(0.5)),
+    }
+
+
+def bench_vector(
+    env_id: str, n_envs: int = 256, steps: int = 1_000_000, repeats: int = 5, seed: int = 0
+) -> dict[str, Any]:
+    """Bench the vector path: the bare native vector loop against ``TabularQ.learn`` on it.
+
+    Each repeat runs, in this order, the bare loop (the native vector env, undiscretized, stepped
+    with pre-drawn random actions), the same loop with the discretizer, ``TabularQ.learn`` with the
+    default callback, and ``TabularQ.learn`` with a callback list (SB3's ``CheckpointCallback`` and
+    ``StopTrainingOnMaxEpisodes``); logging is on (CSV and TensorBoard). The bare loops count every
+    env step; learn counts training steps (``num_timesteps``), which leave out ``NEXT_STEP`` reset
+    steps, so its figure is if anything low. The ratios are per repeat, and medians are reported,
+    per wall-clock second and (under ``"cpu"``) per CPU second of the process, which the machine's
+    other jobs do not take away.
+
+    :param env_id: ``"CartPole-v1"`` or ``"MountainCar-v0"``
+    :param n_envs: the number of envs
+    :param steps: env steps per run
+    :param repeats: rounds of the four runs
+    :param seed: the seed of every run
+    :return: the figures, JSON-ready, with the load average before and after
+    """
+    load_before = os.getloadavg()
+    runs: dict[str, list[tuple[float, float]]] = {"bare": [], "discretized": [], "learn": [], "callbacks": []}
+    for _ in range(repeats):
+        runs["bare"].append(_bare_vector_rate(make_bare_vector_env(env_id, n_envs), steps, seed))
+        runs["discretized"].append(_bare_vector_rate(make_vector_env(env_id, n_envs), steps, seed))
+        runs["learn"].append(_learn_vector_rate(env_id, n_envs, steps, seed, callback_list=False))
+        runs["callbacks"].append(_learn_vector_rate(env_id, n_envs, steps, seed, callback_list=True))
+    load_after = os.getloadavg()
+
+    def figures(clock: int) -> dict[str, Any]:
+        rates = {name: [run[clock] for run in values] for name, values in runs.items()}
+        ratios = [ours / bare for ours, bare in zip(rates["learn"], rates["bare"], strict=True)]
+        callback_ratios = [ours / bare for ours, bare in zip(rates["callbacks"], rates["bare"], strict=True)]
+        return {
+            "bare_steps_per_second": statistics.median(rates["bare"]),
+            "discretized_steps_per_second": statistics.median(rates["discretized"]),
+            "learn_steps_per_second": statistics.median(rates["learn"]),
+            "learn_callbacks_steps_per_second": statistics.median(rates["callbacks"]),
+            "ratio": statistics.median(ratios),
+            "ratio_callbacks": statistics.median(callback_ratios),
+            "ratios": ratios,
+            "ratios_callbacks": callback_ratios,
+        }
+
+    return {
+        "env_id": env_id,
+        "n_envs": n_envs,
+        "steps": steps,
+        "repeats": repeats,
+        **figures(0),
+        # Per CPU second of this process: what the machine's other jobs do not take away.
+        "cpu": figures(1),
+        "breakdown_us": vector_breakdown(env_id, n_envs, seed),
+        "load_average": {"before": list(load_before), "after": list(load_after)},
+    }
+
+
 def run_bench(
-    envs: tuple[str, ...] = BENCH_ENVS, steps: int = 50_000, repeats: int = 5, json_path: str | None = None
+    envs: tuple[str, ...] = BENCH_ENVS,
+    steps: int = 50_000,
+    repeats: int = 5,
+    json_path: str | None = None,
+    vector_envs: tuple[str, ...] = VECTOR_BENCH_ENVS,
+    vector_steps: int = 1_000_000,
+    n_envs: int = 256,
 ) -> dict[str, Any]:
     """Bench each env in a fresh process (so its peak memory is its own) and gather the figures.
 
     :param envs: env ids with presets
     :param steps: env steps per run
-    :param repeats: bare/learn pairs per env
+    :param repeats: bare/learn pairs per env (and rounds of the vector runs)
     :param json_path: where to write the JSON report (None: nowhere)
+    :param vector_envs: env ids for the vector path (:func:`bench_vector`; empty: none)
+    :param vector_steps: env steps per vector run
+    :param n_envs: envs of the vector path
     :return: the report
     """
     context = multiprocessing.get_context("spawn")
@@ -231,6 +496,10 @@ def run_bench(
     for env_id in envs:
         with context.Pool(1) as pool:
             results.append(pool.apply(bench_env, (env_id, steps, repeats)))
+    vector_results = []
+    for env_id in vector_envs:
+        with context.Pool(1) as pool:
+            vector_results.append(pool.apply(bench_vector, (env_id, n_envs, vector_steps, repeats)))
     report = {
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "machine": {
@@ -245,6 +514,7 @@ def run_bench(
             "gymnasium": gym.__version__,
         },
         "envs": results,
+        "vector": vector_results,
     }
     if json_path is not None:
         with open(json_path, "w") as file:
@@ -289,4 +559,49 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     per_step = [1e6 / result["bare_steps_per_second"] for result in report["envs"]]
     lines.append("| (bare env step, for scale) | " + " | ".join(f"{us:.2f}" for us in per_step) + " |")
+    if report.get("vector"):
+        lines += ["", *_format_vector(report["vector"])]
     return "\n".join(lines)
+
+
+def _format_vector(results: list[dict[str, Any]]) -> list[str]:
+    sizes = sorted({result["n_envs"] for result in results})
+    lines = [
+        f"vector path, N={', '.join(str(n) for n in sizes)} (steps/s; ratio = TabularQ.learn / bare loop):",
+        "",
+        "| env | clock | bare vector loop | + discretizer | TabularQ.learn | ratio | with a callback list "
+        "| ratio | load average (1 min) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for result in results:
+        load = result["load_average"]
+        for clock, figures in (("wall", result), ("CPU", result["cpu"])):
+            rates = " | ".join(
+                f"{figures[key]:,.0f}"
+                for key in ("bare_steps_per_second", "discretized_steps_per_second", "learn_steps_per_second")
+            )
+            lines.append(
+                f"| {result['env_id']} | {clock} | {rates} | {figures['ratio']:.2f} "
+                f"| {figures['learn_callbacks_steps_per_second']:,.0f} | {figures['ratio_callbacks']:.2f} "
+                f"| {load['before'][0]:.1f} -> {load['after'][0]:.1f} |"
+            )
+    lines += [
+        "",
+        "Cost of each part of a vector step (microseconds per step of all envs, each timed on its own):",
+        "",
+    ]
+    names = list(results[0]["breakdown_us"])
+    lines.append("| part | " + " | ".join(result["env_id"] for result in results) + " |")
+    lines.append("|---|" + "---:|" * len(results))
+    for name in names:
+        cells = [f"{result['breakdown_us'].get(name, float('nan')):.1f}" for result in results]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    # The default callback reads no locals, so the default loop builds no SB3 info dicts.
+    sums = [
+        sum(us for name, us in result["breakdown_us"].items() if "info dicts" not in name)
+        for result in results
+    ]
+    measured = [1e6 * result["n_envs"] / result["cpu"]["learn_steps_per_second"] for result in results]
+    lines.append("| (sum, default callback) | " + " | ".join(f"{us:.1f}" for us in sums) + " |")
+    lines.append("| (TabularQ.learn, per CPU second) | " + " | ".join(f"{us:.1f}" for us in measured) + " |")
+    return lines

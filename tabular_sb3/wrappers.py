@@ -59,6 +59,7 @@ _SPACING_DTYPES = ("float32", "float64")
 # A typo such as spacing=1e-9 would otherwise try to allocate billions of edges before failing.
 _MAX_BINS_PER_DIM = 2**20
 _MAX_STATES = 2**63 - 1  # flat indices are int64 in index_batch
+_INTP_IS_INT64 = np.dtype(np.intp) == np.dtype(np.int64)  # searchsorted returns intp
 
 
 def _is_real(value: object) -> bool:
@@ -144,6 +145,16 @@ def _scale_from_spacing(spacing: float) -> float:
 
 
 _FLOAT_BITS = {"float32": (np.int32, np.uint32, 31), "float64": (np.int64, np.uint64, 63)}
+
+
+def _float32_ceiling(values: np.ndarray) -> np.ndarray:
+    """The smallest float32 at or above each float64 value (read-only)."""
+    with np.errstate(over="ignore"):
+        rounded = values.astype(np.float32)
+    below = rounded.astype(np.float64) < values
+    rounded[below] = np.nextafter(rounded[below], np.float32(np.inf))
+    rounded.flags.writeable = False
+    return rounded
 
 
 def _to_keys(values: np.ndarray, dtype: str) -> np.ndarray:
@@ -394,6 +405,14 @@ class Discretizer:
         self._high_array = np.array(highs, dtype=np.float64)
         # One tuple per dimension keeps the per-observation loop down to local-variable lookups.
         self._dims = tuple(zip(range(len(counts)), edges, lows, highs, counts, strict=True))
+        # The batch methods search only dimensions with more than one bin (a single bin is index
+        # 0 for every value), and flatten with row-major strides. float32 batches are searched in
+        # float32 edges rounded up (the smallest float32 >= each edge): a float32 value is >= an
+        # edge exactly when it is >= that rounding, so the bins agree without converting the batch.
+        searched = [d for d in range(len(counts)) if counts[d] > 1]
+        self._searched_dims = tuple((d, self._edge_arrays[d]) for d in searched)
+        self._searched_dims32 = tuple((d, _float32_ceiling(self._edge_arrays[d])) for d in searched)
+        self._strides = tuple(math.prod(counts[d + 1 :]) for d in range(len(counts)))
         self.clip_counts = np.zeros(len(counts), dtype=np.int64)
 
     # ------------------------------------------------------------------------------ construction
@@ -560,23 +579,50 @@ class Discretizer:
             out.append(bisect_right(edges, x))
         return tuple(out)
 
+    def _batch_columns(self, obs_batch: Any) -> np.ndarray:
+        """The batch as ``(n_dims, N)`` contiguous columns, after the NaN check and the clip count.
+
+        float32 and float64 batches are used as they are: they compare and search exactly as their
+        float64 conversion does. The checks reduce each dimension to its minimum and maximum, so
+        the common case (nothing outside the grid) costs two reductions, and clips are counted only
+        in the dimensions whose minimum or maximum crosses a bound. Every NaN is reported before
+        any clip is counted, as :meth:`index` does.
+        """
+        batch = obs_batch
+        if type(batch) is not np.ndarray or batch.dtype.char not in "fd":  # float32, float64
+            batch = np.asarray(obs_batch, dtype=np.float64)
+        if batch.ndim != 2 or batch.shape[1] != len(self._bins):
+            raise ValueError(f"obs_batch must have shape (N, {len(self._bins)}), got {batch.shape}")
+        # Vector envs often return Fortran-ordered batches, whose transpose is contiguous for free.
+        columns = batch.T if batch.flags.f_contiguous else np.ascontiguousarray(batch.T)
+        if len(batch) == 0:
+            return columns
+        lows, highs = columns.min(axis=1).tolist(), columns.max(axis=1).tolist()
+        for d, (lowest, highest) in enumerate(zip(lows, highs, strict=True)):
+            if lowest >= self._low[d] and highest <= self._high[d]:
+                continue  # the common case; NaN fails both comparisons and lands below
+            if lowest != lowest or highest != highest:  # a NaN makes the minimum and maximum NaN
+                rows, dims = np.nonzero(np.isnan(batch))
+                raise ValueError(f"observation[{dims[0]}] is NaN (row {rows[0]} of obs_batch)")
+        for d, (lowest, highest) in enumerate(zip(lows, highs, strict=True)):
+            # numpy float64 bounds, not Python floats: numpy would round a Python float to a float32
+            # batch's precision before comparing.
+            if lowest < self._low[d]:
+                self.clip_counts[d] += np.count_nonzero(columns[d] < self._low_array[d])
+            if highest > self._high[d]:
+                self.clip_counts[d] += np.count_nonzero(columns[d] > self._high_array[d])
+        return columns
+
     def indices_batch(self, obs_batch: Any) -> np.ndarray:
         """Per-dimension indices of a batch, shape ``(N, n_dims)``, int64; equals :meth:`indices` per row.
 
         :param obs_batch: array-like of shape ``(N, n_dims)``.
         :raises ValueError: if a value is NaN or the shape is wrong.
         """
-        batch = np.asarray(obs_batch, dtype=np.float64)
-        if batch.ndim != 2 or batch.shape[1] != len(self._bins):
-            raise ValueError(f"obs_batch must have shape (N, {len(self._bins)}), got {batch.shape}")
-        rows, dims = np.nonzero(np.isnan(batch))
-        if rows.size:
-            raise ValueError(f"observation[{dims[0]}] is NaN (row {rows[0]} of obs_batch)")
-        outside = (batch < self._low_array) | (batch > self._high_array)
-        self.clip_counts += outside.sum(axis=0, dtype=np.int64)
-        out = np.empty(batch.shape, dtype=np.int64)
-        for d, edges in enumerate(self._edge_arrays):
-            out[:, d] = np.searchsorted(edges, batch[:, d], side="right")
+        columns = self._batch_columns(obs_batch)
+        out = np.zeros(columns.shape[::-1], dtype=np.int64)
+        for d, edges in self._searched_dims32 if columns.dtype.char == "f" else self._searched_dims:
+            out[:, d] = edges.searchsorted(columns[d], side="right")
         return out
 
     def index_batch(self, obs_batch: Any) -> np.ndarray:
@@ -585,8 +631,17 @@ class Discretizer:
         :param obs_batch: array-like of shape ``(N, n_dims)``.
         :raises ValueError: if a value is NaN or the shape is wrong.
         """
-        per_dim = self.indices_batch(obs_batch)
-        return np.ravel_multi_index(tuple(per_dim.T), self._bins).astype(np.int64, copy=False)
+        columns = self._batch_columns(obs_batch)
+        flat: np.ndarray | None = None
+        for d, edges in self._searched_dims32 if columns.dtype.char == "f" else self._searched_dims:
+            index = edges.searchsorted(columns[d], side="right")
+            if not _INTP_IS_INT64:
+                index = index.astype(np.int64)
+            stride = self._strides[d]
+            if stride != 1:
+                index *= stride
+            flat = index if flat is None else np.add(flat, index, out=flat)
+        return np.zeros(columns.shape[1], dtype=np.int64) if flat is None else flat
 
     def unravel(self, index: Any) -> tuple[int, ...]:
         """Per-dimension indices of a flat index (the inverse of the flattening in :meth:`index`).

@@ -24,6 +24,7 @@ PAGES = (
     "index",
     "guide/install",
     "guide/quickstart",
+    "guide/vector",
     "guide/tensorboard",
     "guide/save_format",
     "modules/tabular_q",
@@ -124,6 +125,14 @@ def test_quickstart_runs_as_written(tmp_path, monkeypatch):
     assert namespace["lake_reward"] == 1.0
     assert (tmp_path / "taxi_q.zip").is_file()
     assert namespace["model"].q_table.shape == (500, 6)
+
+
+def test_vector_page_runs_as_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace = run_blocks("guide/vector")
+    # What the page says about the results.
+    assert namespace["mean_reward"] >= 475.0
+    assert namespace["car_reward"] > -200.0
 
 
 @pytest.mark.parametrize("page", ["index", "modules/tabular_q"])

@@ -15,8 +15,9 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from gymnasium.vector import VectorEnv
 from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import (
@@ -35,6 +36,8 @@ from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import TDStats, make_learner
 from tabular_sb3.tile_coding import find_tile_coder
+from tabular_sb3.vector import learn as vector
+from tabular_sb3.vector.adapter import VectorEnvAdapter
 from tabular_sb3.wrappers import describe_grid_difference, find_discretizer
 
 __all__ = ["TabularQ"]
@@ -108,6 +111,13 @@ class TabularQ(BaseAlgorithm):
     learning, ties among the greedy actions are broken at random (from the model's generator):
     otherwise a zero-initialised table keeps choosing action 0 wherever it has learned nothing.
 
+    **Gymnasium vector envs.** A ``gymnasium.vector.VectorEnv`` (e.g. ``gym.make_vec("CartPole-v1",
+    num_envs=256, vectorization_mode="vector_entry_point")`` in a
+    :class:`~tabular_sb3.vector.DiscretizeVectorObservation`) is wrapped in a
+    :class:`~tabular_sb3.vector.VectorEnvAdapter` and learned batch by batch in numpy; see
+    :mod:`tabular_sb3.vector` for its autoreset rule, its rule for envs that share a (state, action)
+    in one batch, and its logging cadence. Eligibility traces and tile coding are refused there.
+
     **Callbacks** follow SB3: ``on_training_start`` (with ``total_timesteps`` in its locals), then
     ``update_locals`` and ``on_step`` after every ``env.step`` and before the transition is learned
     (``on_step`` returning False stops training), then ``on_training_end``. A rollout runs from one
@@ -116,7 +126,8 @@ class TabularQ(BaseAlgorithm):
     with one env there is one rollout per episode.
 
     :param policy: the policy class or alias, ``"TabularPolicy"`` (or the env; see above)
-    :param env: the environment to learn from: a ``gym.Env``, a ``VecEnv`` or a registered env id.
+    :param env: the environment to learn from: a ``gym.Env``, a ``VecEnv``, a Gymnasium
+        ``VectorEnv`` with discrete observations, or a registered env id.
         An id with a preset (``tabular_sb3.presets``) is built by it: ``TabularQ("MountainCar-v0")``
         discretizes MountainCar and takes the preset's hyperparameters as defaults
     :param learning_rate: the step size, a float or a schedule of the remaining progress (1 to 0):
@@ -157,8 +168,8 @@ class TabularQ(BaseAlgorithm):
 
     def __init__(
         self,
-        policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
-        env: GymEnv | str | None = None,
+        policy: str | type[TabularPolicy] | GymEnv | VectorEnv = "TabularPolicy",
+        env: GymEnv | VectorEnv | str | None = None,
         learning_rate: float | Schedule | None = None,
         gamma: float | None = None,
         exploration_fraction: float | None = None,
@@ -241,6 +252,8 @@ class TabularQ(BaseAlgorithm):
 
         if _init_setup_model:
             self._setup_model()
+        if isinstance(self.env, VectorEnvAdapter):
+            vector.check_supported(self)
 
     # --------------------------------------------------------------- construction
     @classmethod
@@ -266,7 +279,7 @@ class TabularQ(BaseAlgorithm):
 
     @staticmethod
     def _resolve_env(
-        env: GymEnv | str | None, preset: str | None, verbose: int
+        env: GymEnv | VectorEnv | str | None, preset: str | None, verbose: int
     ) -> tuple[GymEnv | None, EnvSpec | None, dict[str, Any]]:
         """Build the env, and find its spec and preset hyperparameters.
 
@@ -278,9 +291,11 @@ class TabularQ(BaseAlgorithm):
                 raise TypeError(
                     f"preset={preset!r} needs an env id, e.g. TabularQ('MountainCar-v0', preset=...)"
                 )
-            if env is not None:
-                check_spaces(env.observation_space, env.action_space)
-            return env, None, {}
+            if env is None:
+                return None, None, {}
+            adapted: GymEnv = vector.vector_env_for_table(env)
+            check_spaces(adapted.observation_space, adapted.action_space)
+            return adapted, None, {}
         found = get_preset(env, preset or "default")
         if found is None:
             if preset is not None:
@@ -301,6 +316,11 @@ class TabularQ(BaseAlgorithm):
         except TypeError:
             made = spec.make_env()
         return made, spec, dict(found.hyperparameters)
+
+    @staticmethod
+    def _wrap_env(env: GymEnv | VectorEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        # SB3 would put a Gymnasium vector env in a Monitor and a DummyVecEnv, as if it were one env.
+        return BaseAlgorithm._wrap_env(vector.vector_env_for_table(env), verbose, monitor_wrapper)
 
     def make_env(self, **make_kwargs: Any) -> gym.Env:
         """Build a new env like the one this model was trained on (preset, discretizer and all).
@@ -434,7 +454,9 @@ class TabularQ(BaseAlgorithm):
             are added to ``num_timesteps``. At least this many are taken (the last VecEnv step may
             go past it by up to ``n_envs - 1``)
         :param callback: callback(s) called at every step, as in SB3
-        :param log_interval: dump the logs every ``log_interval`` episodes (None: never)
+        :param log_interval: dump the logs every ``log_interval`` episodes (None: never); on a
+            Gymnasium vector env, every ``log_interval * 1000`` vector steps' worth of timesteps
+            and when ``learn`` returns (:data:`tabular_sb3.vector.LOG_EVERY_VECTOR_STEPS`)
         :param tb_log_name: the TensorBoard run name (``TabularQ_1``, ...)
         :param reset_num_timesteps: restart the counters and the TensorBoard run (the table is kept)
         :param progress_bar: display a progress bar (tqdm and rich)
@@ -448,6 +470,9 @@ class TabularQ(BaseAlgorithm):
                 "learn() needs an environment: pass one to TabularQ(env) or TabularQ.load(path, env=env), "
                 "or call model.set_env(env)"
             )
+        on_vector_env = isinstance(self.env, VectorEnvAdapter)
+        if on_vector_env:
+            vector.check_supported(self)
         if reset_num_timesteps or self._last_obs is None:
             self._traces = None  # the env is about to be reset: no episode continues
         total_timesteps, callback = self._setup_learn(
@@ -456,9 +481,23 @@ class TabularQ(BaseAlgorithm):
         self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
         self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
         callback.on_training_start(locals(), globals())
-        self._learn_online(callback, total_timesteps, log_interval)
+        if on_vector_env:
+            vector.learn_vector(self, callback, total_timesteps, log_interval)
+        else:
+            self._learn_online(callback, total_timesteps, log_interval)
         callback.on_training_end()
         return self
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        if progress_bar and isinstance(self.env, VectorEnvAdapter):
+            # SB3's bar advances n_envs per step; a NEXT_STEP reset step is no timestep here.
+            if isinstance(callback, list):
+                callback = CallbackList(callback)
+            elif not isinstance(callback, BaseCallback):
+                callback = ConvertCallback(callback)
+            callback = CallbackList([callback, vector.TimestepProgressBar()])
+            progress_bar = False
+        return super()._init_callback(callback, progress_bar)
 
     def _learn_online(self, callback: BaseCallback, total_timesteps: int, log_interval: int | None) -> None:
         """The hot loop: act epsilon-greedily, step, run the callbacks, update the table.
@@ -599,7 +638,7 @@ class TabularQ(BaseAlgorithm):
         self.logger.dump(step=self.num_timesteps)
 
     # ------------------------------------------------------------------ env changes
-    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+    def set_env(self, env: GymEnv | VectorEnv, force_reset: bool = True) -> None:
         """Use another env with the same spaces and number of envs (a ``ValueError`` otherwise).
 
         :param env: the new env
@@ -685,7 +724,7 @@ class TabularQ(BaseAlgorithm):
     def load(
         cls: type[SelfTabularQ],
         path: str | pathlib.Path | io.BufferedIOBase,
-        env: GymEnv | None = None,
+        env: GymEnv | VectorEnv | None = None,
         device: th.device | str = "auto",
         custom_objects: dict[str, Any] | None = None,
         print_system_info: bool = False,

@@ -1,0 +1,510 @@
+"""``TabularQ.learn`` on a :class:`~tabular_sb3.vector.VectorEnvAdapter`: whole batches in numpy.
+
+Per vector step, with no Python loop over the envs (only over the episodes that just ended):
+
+1. epsilon-greedy actions for every env at once (:class:`BatchedEpsilonGreedy`);
+2. one ``step_batch`` of the adapter, which applies the autoreset rule and marks no-transition
+   steps;
+3. the callbacks, with SB3's locals (and ``real``, the mask of envs that made a transition);
+4. one batched Q-learning update (:class:`BatchedQLearning`) of the real transitions.
+
+**The duplicate rule.** Several envs can take the same action in the same state in one batch.
+Applying ``lr * TD error`` once per env would move that entry by up to ``n_envs`` times the step
+size, and diverges. Instead every TD error of a batch is computed from the table as it was before
+the batch, and each distinct (state, action) entry moves once, by the step size times the **mean**
+of its TD errors: ``Q(s, a) += lr * mean_i(delta_i)``. Its visit count grows by the number of envs
+that took it. With a :class:`~tabular_sb3.schedules.PerVisitStepSize` the step size is that of the
+entry's next visit, ``initial / (n + 1) ** power``, ``n`` counting its visits before the batch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import VectorEnv
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    ConvertCallback,
+    ProgressBarCallback,
+)
+from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule
+
+from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.tabular_q.updates import TDStats
+from tabular_sb3.vector.adapter import VectorEnvAdapter
+from tabular_sb3.vector.discretize import DiscretizeVectorObservation
+
+if TYPE_CHECKING:
+    from tabular_sb3.tabular_q.policies import TabularPolicy
+    from tabular_sb3.tabular_q.tabular_q import TabularQ
+
+__all__ = [
+    "LOG_EVERY_VECTOR_STEPS",
+    "BatchedEpsilonGreedy",
+    "BatchedQLearning",
+    "TimestepProgressBar",
+    "check_supported",
+    "learn_vector",
+    "vector_env_for_table",
+]
+
+#: On the vector path the logs are dumped every ``log_interval * LOG_EVERY_VECTOR_STEPS * n_envs``
+#: timesteps (and when ``learn`` returns): counting episodes, as the one-env loop does, would dump at
+#: nearly every step with hundreds of envs.
+LOG_EVERY_VECTOR_STEPS = 1_000
+# Up to this many table entries, a batch is learned with a few operations on the whole table (see
+# BatchedQLearning); above it, by sorting the batch's entries, whose cost does not grow with the table.
+_DENSE_CELLS = 4_096
+# TD errors are buffered for this many vector steps before their Huber losses are added up.
+_LOSS_BLOCK_STEPS = 64
+
+
+def vector_env_for_table(env: Any) -> Any:
+    """Wrap a Gymnasium vector env in a :class:`VectorEnvAdapter`; return other envs unchanged.
+
+    :param env: any env ``TabularQ`` accepts
+    :raises TypeError: if the vector env's observations are a Box (not discretized yet)
+    """
+    if isinstance(env, VectorEnv):
+        env = VectorEnvAdapter(env)
+    if isinstance(env, VectorEnvAdapter) and isinstance(env.observation_space, spaces.Box):
+        raise TypeError(
+            f"the vector env has a Box observation space ({env.observation_space}): discretize it "
+            "first, e.g. TabularQ(tabular_sb3.vector.DiscretizeVectorObservation(envs, bins=10))"
+        )
+    return env
+
+
+def check_supported(model: TabularQ) -> None:
+    """Refuse what the vector path does not do: eligibility traces and tile coding.
+
+    :param model: the model, with a :class:`VectorEnvAdapter` env
+    :raises ValueError: naming the unsupported setting
+    """
+    if model.trace_lambda > 0.0:
+        raise ValueError(
+            f"trace_lambda={model.trace_lambda} (Watkins's Q(lambda)) is not supported on the vector "
+            "path (a gymnasium VectorEnv): use trace_lambda=0, or an SB3 VecEnv such as DummyVecEnv"
+        )
+    policy = getattr(model, "policy", None)
+    if (policy is not None and policy.tiled) or model.tile_coder is not None:
+        raise ValueError(
+            "tile coding (a TileSpace observation space) is not supported on the vector path (a "
+            "gymnasium VectorEnv): discretize with DiscretizeVectorObservation, or use an SB3 VecEnv"
+        )
+
+
+class TimestepProgressBar(ProgressBarCallback):
+    """SB3's progress bar, advanced by the timesteps counted, not by ``n_envs`` per step.
+
+    On the vector path a ``NEXT_STEP`` reset step is no timestep, so SB3's bar would run ahead.
+    """
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        self._shown = self.model.num_timesteps
+
+    def _on_step(self) -> bool:
+        self.pbar.update(self.model.num_timesteps - self._shown)
+        self._shown = self.model.num_timesteps
+        return True
+
+
+class BatchedEpsilonGreedy:
+    """Epsilon-greedy actions for a batch of states, ties broken at random, from ``rng``.
+
+    Each env draws one uniform number ``u``: it explores when ``u < epsilon``, and then takes action
+    ``floor(u / epsilon * n_actions)``, which given ``u < epsilon`` is uniform. Greedy ties (common
+    in a zero-initialised table, rare later) take more draws: one per tied state with two actions,
+    one per (state, action) of the batch with more.
+
+    :param q_rows: the ``(n_states, n_actions)`` table
+    :param rng: the model's generator
+    :param n_envs: the batch size
+    """
+
+    def __init__(self, q_rows: np.ndarray, rng: np.random.Generator, n_envs: int) -> None:
+        self._q_rows = q_rows
+        self._rng = rng
+        self._n_envs = n_envs
+        self._n_actions = q_rows.shape[1]
+        self._offsets = np.arange(n_envs, dtype=np.intp) * self._n_actions
+
+    def select(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
+        """The action indices (from 0), one per row.
+
+        :param rows: the rows of the table, one per env
+        :param epsilon: the probability of a random action
+        """
+        n_actions, rng, n_envs = self._n_actions, self._rng, self._n_envs
+        values = self._q_rows.take(rows, axis=0)
+        if n_actions == 2:
+            # Two columns: one comparison each for the greedy action and the ties.
+            first, second = values[:, 0], values[:, 1]
+            greedy = np.greater(second, first, out=np.empty(n_envs, dtype=np.intp))
+            ties = np.equal(second, first)
+            n_tied = np.count_nonzero(ties)
+            if n_tied:
+                greedy[ties] = rng.random(n_tied) < 0.5  # either action, with probability 1/2
+        else:
+            greedy = values.argmax(axis=1)  # the lowest index among ties
+            best = values.reshape(-1).take(greedy + self._offsets)
+            ties = values == best[:, None]
+            if np.count_nonzero(ties) > n_envs:  # some row has more than one best action
+                # A random key per best action, and -1 for the others: the largest key is a
+                # uniform choice among a row's best actions (the only one where there is no tie).
+                greedy = np.where(ties, rng.random(values.shape), -1.0).argmax(axis=1)
+        if epsilon > 0.0:
+            # One uniform u per env, scaled to v = u * n_actions / epsilon: the env explores when
+            # v < n_actions (u < epsilon, up to a rounding of v), and then takes action floor(v),
+            # which is uniform given that.
+            draws = rng.random(n_envs)
+            draws *= n_actions / epsilon
+            explore = np.less(draws, n_actions)
+            np.copyto(greedy, draws, where=explore, casting="unsafe")  # unsafe: floors
+        return greedy
+
+
+class BatchedQLearning:
+    """One-step Q-learning on a batch of transitions, with the duplicate rule (module docstring).
+
+    Values are computed in float64 and stored in the table's dtype. A non-finite update raises
+    ``ValueError`` before anything is written. The Huber losses of the TD errors are added to
+    ``stats`` in blocks: call :meth:`flush_losses` before reading it.
+
+    :param policy: the policy whose ``q_table`` and ``visits`` are updated in place
+    :param gamma: the discount factor
+    :param stats: where the Huber loss of the TD errors is added up (DQN's ``train/loss``)
+    :param step_size: per-visit step sizes, or None to use the ``lr`` given to :meth:`update`
+    :param n_envs: the largest batch (sizes the loss buffer)
+    """
+
+    def __init__(
+        self,
+        policy: TabularPolicy,
+        gamma: float,
+        stats: TDStats,
+        step_size: PerVisitStepSize | None = None,
+        n_envs: int = 1,
+    ) -> None:
+        self._q_rows = policy.q_rows
+        self._flat_q = self._q_rows.reshape(-1)
+        self._flat_visits = policy.visits.reshape(-1)
+        self._n_cells = self._flat_q.size
+        self._widen = self._flat_q.dtype != np.float64
+        self._gamma = gamma
+        self._stats = stats
+        self._step_size = step_size
+        # A small table is updated whole (a few operations on all its entries cost less than
+        # gathering and scattering the batch's); a large one, or per-visit step sizes, per entry.
+        self._dense = step_size is None and self._n_cells <= _DENSE_CELLS
+        self._scratch = np.empty(self._n_cells if self._dense else 0, dtype=np.float64)
+        self._losses = np.empty(max(_LOSS_BLOCK_STEPS * n_envs, 1), dtype=np.float64)
+        self._n_losses = 0
+        self._loss_count = 0
+
+    def update(
+        self,
+        cells: np.ndarray,
+        rewards: np.ndarray,
+        next_rows: np.ndarray,
+        terminated: np.ndarray,
+        lr: float,
+        real: np.ndarray | None = None,
+        n_real: int | None = None,
+    ) -> None:
+        """Learn from a batch of transitions.
+
+        :param cells: the flat table entries taken, ``row * n_actions + action``
+        :param rewards: their rewards
+        :param next_rows: the rows reached (bootstrapped from unless terminated)
+        :param terminated: which transitions ended in a terminal state (no bootstrap)
+        :param lr: the step size (ignored with per-visit step sizes)
+        :param real: which of them are transitions (the others are left out), or None for all
+        :param n_real: how many are (default: counted from ``real``)
+        :raises ValueError: if an updated value would be NaN or infinite
+        """
+        if len(cells) == 0:
+            return
+        q_before = self._flat_q.take(cells)
+        next_best = _row_max(self._q_rows.take(next_rows, axis=0))
+        if self._widen:
+            next_best = next_best.astype(np.float64)
+        if np.count_nonzero(terminated):
+            np.copyto(next_best, 0.0, where=terminated)
+        delta = next_best
+        delta *= self._gamma
+        delta += rewards
+        delta -= q_before  # float64 even for a float32 table: delta is float64
+        if real is None:
+            n_real = len(cells)
+        elif n_real is None:
+            n_real = int(np.count_nonzero(real))
+        if self._dense:
+            self._update_table(cells, delta, lr, real, rewards)
+            self._add_losses(delta, real, n_real)
+        else:
+            if real is not None:
+                cells, delta, q_before, rewards = cells[real], delta[real], q_before[real], rewards[real]
+            self._update_entries(cells, delta, q_before, lr, rewards)
+            self._add_losses(delta, None, n_real)
+
+    def _update_table(
+        self, cells: np.ndarray, delta: np.ndarray, lr: float, real: np.ndarray | None, rewards: np.ndarray
+    ) -> None:
+        """The dense rule: per-entry sums and counts over the whole table, then one add."""
+        n_cells = self._n_cells
+        # Non-transitions are counted in an extra bin past the table's end, which is dropped.
+        binned = cells if real is None else np.where(real, cells, n_cells)
+        sums: np.ndarray = np.bincount(binned, weights=delta, minlength=n_cells + 1)[:n_cells]
+        counts = np.bincount(binned, minlength=n_cells + 1)[:n_cells]
+        sums /= np.maximum(counts, 1)  # entries nobody took have a sum of 0
+        sums *= lr
+        candidate = np.add(self._flat_q, sums, out=self._scratch)
+        if not math.isfinite(float(candidate.sum())):
+            self._refuse(cells, candidate.take(cells), delta, rewards)
+        self._flat_q[...] = candidate
+        self._flat_visits += counts
+
+    def _update_entries(
+        self, cells: np.ndarray, delta: np.ndarray, q_before: np.ndarray, lr: float, rewards: np.ndarray
+    ) -> None:
+        """The sparse rule: group the batch's entries by sorting them, then write each one."""
+        if len(cells) == 0:
+            return
+        order = np.argsort(cells, kind="stable")
+        ordered = cells[order]
+        starts = np.empty(len(cells), dtype=np.bool_)
+        starts[0] = True
+        np.not_equal(ordered[1:], ordered[:-1], out=starts[1:])
+        group = np.empty(len(cells), dtype=np.intp)
+        group[order] = np.cumsum(starts) - 1
+        # Like the dense rule, this sums each entry's TD errors in batch order: the same means.
+        sums = np.bincount(group, weights=delta)
+        counts = np.bincount(group)
+        mean = sums.take(group) / counts.take(group)
+        rate: Any = lr
+        if self._step_size is not None:
+            rate = self._step_size.at_array(self._flat_visits.take(cells) + 1)
+        mean *= rate
+        new_values = np.add(mean, q_before, dtype=np.float64)
+        if not math.isfinite(float(new_values.sum())):
+            self._refuse(cells, new_values, delta, rewards)
+        self._flat_q[cells] = new_values  # duplicates write the same value
+        self._flat_visits[ordered[starts]] += counts
+
+    @staticmethod
+    def _refuse(cells: np.ndarray, new_values: np.ndarray, delta: np.ndarray, rewards: np.ndarray) -> None:
+        bad = np.flatnonzero(~np.isfinite(new_values))
+        if not len(bad):
+            return  # a finite table whose sum overflowed
+        first = int(bad[0])
+        raise ValueError(
+            f"non-finite TD update of table entry {int(cells[first])}: reward={float(rewards[first])}, "
+            f"TD error={float(delta[first])}; the table was left as it was before this batch"
+        )
+
+    def _add_losses(self, delta: np.ndarray, real: np.ndarray | None, n_real: int) -> None:
+        """Buffer the TD errors of ``n_real`` transitions (a left-out one is stored as 0: no loss)."""
+        n = len(delta)
+        if self._n_losses + n > len(self._losses):
+            self.flush_losses()
+            if n > len(self._losses):
+                self._losses = np.empty(n, dtype=np.float64)
+        block = self._losses[self._n_losses : self._n_losses + n]
+        if real is None:
+            block[...] = delta
+        else:
+            np.multiply(delta, real, out=block)
+        self._n_losses += n
+        self._loss_count += n_real
+
+    def flush_losses(self) -> None:
+        """Add the Huber losses of the buffered TD errors to ``stats`` (left-out ones are zeros)."""
+        if self._loss_count:
+            _add_huber_losses(self._stats, self._losses[: self._n_losses], self._loss_count)
+        self._n_losses = 0
+        self._loss_count = 0
+
+
+def _row_max(values: np.ndarray) -> np.ndarray:
+    """The maximum of each row of a ``(batch, n_actions)`` array, as a new array.
+
+    numpy's ``max(axis=1)`` costs several times more than a few column-wise ``maximum`` calls when
+    the rows are this short.
+    """
+    n_actions = values.shape[1]
+    if n_actions == 1 or n_actions > 8:
+        return values.max(axis=1)
+    best = np.maximum(values[:, 0], values[:, 1])
+    for action in range(2, n_actions):
+        np.maximum(best, values[:, action], out=best)
+    return best
+
+
+def _reads_locals(callback: BaseCallback) -> bool:
+    """Whether a callback may read the step's locals: all but SB3's empty default and progress bars."""
+    if isinstance(callback, CallbackList):
+        return any(_reads_locals(child) for child in callback.callbacks)
+    if type(callback) is ConvertCallback:
+        return callback.callback is not None
+    return not isinstance(callback, ProgressBarCallback)
+
+
+def _add_huber_losses(stats: TDStats, delta: np.ndarray, count: int) -> None:
+    # Huber(d) = m * (|d| - m / 2) with m = min(|d|, 1), without a where(). Not np.dot: BLAS may
+    # start threads for a long vector, which costs milliseconds on a busy machine.
+    magnitude = np.abs(delta)
+    clipped = np.minimum(magnitude, 1.0)
+    magnitude -= 0.5 * clipped
+    magnitude *= clipped
+    stats.loss_sum += float(magnitude.sum())
+    stats.count += count
+
+
+def _step_size_parts(schedule: Any) -> tuple[PerVisitStepSize | None, float | None]:
+    """``(per-visit step size, constant lr)`` of a learning-rate schedule; either may be None."""
+    inner = schedule.value_schedule if isinstance(schedule, FloatSchedule) else schedule
+    if isinstance(inner, PerVisitStepSize):
+        return inner, None
+    return None, float(inner.val) if type(inner) is ConstantSchedule else None
+
+
+def _row_function(policy: TabularPolicy, env: VectorEnvAdapter) -> Any:
+    """``rows_of(observations) -> int array``: table rows of a batch, checked against the space."""
+    space = policy.observation_space
+    if not isinstance(space, spaces.Discrete):
+        return lambda observations: policy.obs_to_index(observations)[0]
+    start, n_states = int(space.start), int(space.n)
+    outer = env.venv
+    if (
+        isinstance(outer, DiscretizeVectorObservation)
+        and outer.single_observation_space == space
+        and not start
+    ):
+        # The discretizer's flat indices are rows of this very grid: nothing to convert or check.
+        return lambda observations: observations
+
+    def rows_of(observations: Any) -> np.ndarray:
+        if type(observations) is np.ndarray and observations.ndim == 1 and observations.dtype.kind in "iu":
+            rows = observations - start if start else observations
+            if len(rows) and (rows.min() < 0 or rows.max() >= n_states):
+                policy.obs_to_index(observations)  # raises, naming the value
+            return rows
+        return policy.obs_to_index(observations)[0]
+
+    return rows_of
+
+
+def learn_vector(
+    model: TabularQ, callback: BaseCallback, total_timesteps: int, log_interval: int | None
+) -> None:
+    """The vector loop of ``TabularQ.learn`` (see the module docstring).
+
+    ``num_timesteps`` counts real transitions only: a ``NEXT_STEP`` reset step adds nothing. The
+    callbacks run after every vector step, before its transitions are learned, so ``q_table`` is
+    exact in them; their locals are SB3's (``actions``, ``new_obs``, ``rewards``, ``dones``,
+    ``infos``) plus ``real``, the mask of the envs that made a transition (None when all did).
+
+    :param model: the model, whose env is a :class:`VectorEnvAdapter`
+    :param callback: the callback, already initialised
+    :param total_timesteps: stop once ``num_timesteps`` reaches this
+    :param log_interval: dump the logs every ``log_interval * LOG_EVERY_VECTOR_STEPS * n_envs``
+        timesteps, and at the end (None: never)
+    """
+    env = model.env
+    if not isinstance(env, VectorEnvAdapter):
+        raise TypeError(f"learn_vector needs a VectorEnvAdapter env, got {type(env).__name__}")
+    policy = model.policy
+    n_envs = env.num_envs
+    n_actions = policy.n_actions
+    action_start = policy.action_start
+    rows_of = _row_function(policy, env)
+    # The default callback (and the progress bar) read no locals: SB3's per-env info dicts are then
+    # built only for the episodes that ended, which the info buffer needs.
+    build_infos = _reads_locals(callback)
+    step_size, constant_lr = _step_size_parts(model.lr_schedule)
+    learner = BatchedQLearning(policy, model.gamma, model._td_stats, step_size, n_envs)
+    explorer = BatchedEpsilonGreedy(policy.q_rows, model._rng, n_envs)
+    rows = rows_of(model._last_obs)
+    step_locals: dict[str, Any] = {
+        "self": model,
+        "env": env,
+        "callback": callback,
+        "total_timesteps": total_timesteps,
+        "log_interval": log_interval,
+    }
+    dump_every = None if log_interval is None else log_interval * LOG_EVERY_VECTOR_STEPS * n_envs
+    next_dump = 0 if dump_every is None else (model.num_timesteps // dump_every + 1) * dump_every
+    dumped_at = -1
+    in_rollout = False
+    try:
+        while model.num_timesteps < total_timesteps:
+            if not in_rollout:
+                callback.on_rollout_start()
+                in_rollout = True
+            chosen = explorer.select(rows, model.exploration_rate)
+            # Taken before the step: the env may write its next observations into the array rows views.
+            cells = rows * n_actions + chosen
+            actions = chosen + action_start if action_start else chosen
+            step = env.step_batch(actions)
+            model.num_timesteps += step.n_real
+
+            infos = step.infos(n_envs) if build_infos else None
+            step_locals["actions"] = actions
+            step_locals["new_obs"] = step.obs
+            step_locals["rewards"] = step.rewards
+            step_locals["dones"] = step.dones
+            step_locals["real"] = step.real
+            if infos is not None:
+                step_locals["infos"] = infos
+            callback.update_locals(step_locals)
+            if not callback.on_step():
+                model._last_obs = step.obs
+                break
+
+            done_index = step.done_index
+            n_done = len(done_index)
+            if n_done:
+                if infos is None and not step.env_infos:
+                    # What _update_info_buffer takes from Monitor-style infos, without building them.
+                    model.ep_info_buffer.extend(step.episodes)  # type: ignore[union-attr]
+                else:
+                    done_infos = [infos[i] for i in done_index.tolist()] if infos else step.done_infos()
+                    model._update_info_buffer(done_infos, np.ones(n_done, dtype=np.bool_))
+            progress = 1.0 - model.num_timesteps / total_timesteps
+            model._current_progress_remaining = progress
+            lr = constant_lr if constant_lr is not None else float(model.lr_schedule(progress))
+            new_rows = rows_of(step.obs)
+            next_rows = new_rows
+            if step.terminal_obs is not None:  # SAME_STEP or DISABLED: bootstrap from the last observation
+                next_rows = new_rows.copy()
+                next_rows[done_index] = rows_of(step.terminal_obs)
+            try:
+                learner.update(cells, step.rewards, next_rows, step.terminated, lr, step.real, step.n_real)
+            except ValueError as error:
+                raise ValueError(f"at timestep {model.num_timesteps}: {error}") from None
+            model._n_updates += step.n_real
+            model._last_obs = step.obs
+            rows = new_rows
+            model.exploration_rate = model.exploration_schedule(progress)
+
+            if n_done:
+                model._episode_num += n_done
+                callback.on_rollout_end()
+                in_rollout = False
+            if dump_every is not None and model.num_timesteps >= next_dump:
+                learner.flush_losses()
+                model.dump_logs()
+                dumped_at = model.num_timesteps
+                next_dump = (model.num_timesteps // dump_every + 1) * dump_every
+    finally:
+        learner.flush_losses()
+    if in_rollout:
+        callback.on_rollout_end()
+    if log_interval is not None and dumped_at != model.num_timesteps:
+        model.dump_logs()

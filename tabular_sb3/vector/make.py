@@ -1,0 +1,57 @@
+"""``make_vector_env``: a preset's discretization around a Gymnasium vector env."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+from gymnasium.vector import VectorEnv
+
+from tabular_sb3.presets import get_preset
+from tabular_sb3.vector.discretize import DiscretizeVectorObservation
+
+__all__ = ["MOUNTAIN_CAR_ID", "VECTOR_IDS", "make_vector_env"]
+
+#: The id under which :class:`~tabular_sb3.vector.MountainCarVectorEnv` is registered: a copy of
+#: ``MountainCar-v0`` (same single env, same time limit) with a ``vector_entry_point``.
+MOUNTAIN_CAR_ID = "tabular_sb3/MountainCar-v0"
+#: Gymnasium ids whose vector version lives under another id.
+VECTOR_IDS = {"MountainCar-v0": MOUNTAIN_CAR_ID}
+
+
+def make_vector_env(env_id: str, num_envs: int, preset: str = "default", **make_kwargs: Any) -> VectorEnv:
+    """A vector env of ``env_id`` with its preset's discretization, ready for ``TabularQ``.
+
+    The env is ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` when the id has a
+    vector entry point (CartPole; MountainCar through :data:`MOUNTAIN_CAR_ID`), else a
+    ``SyncVectorEnv``; the preset's grid goes around it as a :class:`DiscretizeVectorObservation`.
+    The preset's hyperparameters are not applied: pass your own to ``TabularQ``.
+
+    :param env_id: a Gymnasium id
+    :param num_envs: the number of envs
+    :param preset: the preset whose grid and time limit to use
+    :param make_kwargs: extra arguments of the env's constructor
+    :return: the vector env
+    :raises ValueError: if the preset shapes rewards or tile-codes, which this path does not do
+
+    >>> envs = make_vector_env("MountainCar-v0", num_envs=8)
+    >>> envs.num_envs, envs.single_observation_space, envs.unwrapped.__class__.__name__
+    (8, Discrete(100), 'MountainCarVectorEnv')
+    """
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+    found = get_preset(env_id, preset)
+    vector_id = VECTOR_IDS.get(env_id, env_id)
+    if found is not None:
+        if found.tile_code is not None or found.early_termination_penalty is not None:
+            raise ValueError(
+                f"the {preset!r} preset of {env_id} uses tile coding or reward shaping, which "
+                "make_vector_env does not build"
+            )
+        if found.max_episode_steps is not None:
+            make_kwargs.setdefault("max_episode_steps", found.max_episode_steps)
+    mode = "vector_entry_point" if gym.spec(vector_id).vector_entry_point is not None else "sync"
+    envs = gym.make_vec(vector_id, num_envs=num_envs, vectorization_mode=mode, **make_kwargs)
+    if found is None or found.discretize is None:
+        return envs
+    return DiscretizeVectorObservation(envs, **dict(found.discretize))
