@@ -587,7 +587,7 @@ def _format_vector(results: list[dict[str, Any]]) -> list[str]:
             )
     lines += [
         "",
-        "Cost of each part of a vector step (microseconds per step of all envs, each timed on its own):",
+        "Cost of each part of a vector step (CPU microseconds per step of all envs, each timed on its own):",
         "",
     ]
     names = list(results[0]["breakdown_us"])

@@ -658,3 +658,24 @@ def test_adapter_answers_sb3_queries():
     assert obs.shape == (3,)
     assert rewards.dtype == np.float32
     assert len(infos) == 3
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+@pytest.mark.parametrize("multidiscrete", [False, True])
+def test_discretized_sync_envs_learn_in_every_mode(mode, multidiscrete):
+    def sync_cars() -> DiscretizeVectorObservation:
+        envs = SyncVectorEnv(
+            [lambda: gym.make("MountainCar-v0", max_episode_steps=50)] * 4, autoreset_mode=mode
+        )
+        return DiscretizeVectorObservation(envs, (6, 6), multidiscrete=multidiscrete)
+
+    model = TabularQ(sync_cars(), seed=0).learn(1_000)
+    assert model.num_timesteps >= 1_000
+    # 50-step episodes: every env ended 5 episodes within 1,000 transitions (not 4, as it would if
+    # NEXT_STEP reset steps were counted as transitions).
+    assert model._episode_num == 4 * (model.num_timesteps // 4 // 50)
+    assert model.policy.visits.sum() == model.num_timesteps
+    assert model.q_table.shape == ((6, 6, 3) if multidiscrete else (36, 3))
+    model.set_env(sync_cars())  # a Gymnasium vector env is accepted here too
+    model.learn(200, reset_num_timesteps=False)
+    assert model.num_timesteps >= 1_200
