@@ -28,6 +28,7 @@ PAGES = (
     "guide/presets",
     "guide/discretization",
     "guide/callbacks",
+    "guide/vector",
     "guide/tensorboard",
     "guide/labs",
     "guide/compare",
@@ -229,6 +230,14 @@ def test_callbacks_page_runs_as_written(tmp_path, monkeypatch):
     assert evaluation.solved_at["timestep"] == namespace["lake_model"].num_timesteps == 1500
     assert namespace["dqn_evaluation"].history[-1]["success_rate"] == 0.0
     assert (tmp_path / "eval_logs" / "evaluations.csv").is_file()
+
+
+def test_vector_page_runs_as_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace = run_blocks("guide/vector")
+    # What the page says about the results.
+    assert namespace["mean_reward"] >= 475.0
+    assert namespace["car_reward"] > -200.0
 
 
 @pytest.mark.parametrize("page", ["index", "modules/tabular_q", "guide/labs"])
