@@ -49,6 +49,7 @@ def compare_config(args: argparse.Namespace) -> Any:
         jobs=args.jobs,
         backend=args.backend,
         quick=args.quick,
+        address=args.address,
     )
 
 
@@ -128,7 +129,14 @@ def add_compare_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--backend",
         default="local",
-        help="where runs execute (default local: a process pool on this machine)",
+        help="where runs execute: local (the default: a process pool on this machine) or ray (a task "
+        "per run on a Ray cluster, from the 'ray' extra); --jobs caps the runs at once on either",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="--backend ray: the cluster to run on, as ray.init takes it (e.g. auto, or HEAD_IP:6379); "
+        "without it, a local Ray instance of --jobs CPUs is started and stopped at the end",
     )
     parser.add_argument(
         "--quick",

@@ -1,7 +1,9 @@
-"""Envs for tests/test_compare.py, importable by the worker processes as ``compare_envs:<id>``."""
+"""Envs for tests/test_compare.py and tests/test_compare_ray.py, importable by the worker processes
+as ``compare_envs:<id>``."""
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -30,4 +32,15 @@ class FlakyChain(gym.Env):
         return min(self.steps, 3), float(action), False, self.steps == 5, {}
 
 
+class FragileChain(FlakyChain):
+    """A :class:`FlakyChain` whose ``reset(seed=2)`` kills its process: seed 2's runs crash their
+    worker rather than raise."""
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[int, dict]:
+        if seed == 2:
+            os._exit(3)
+        return super().reset(seed=seed, options=options)
+
+
 gym.register("FlakyChain-v0", entry_point=FlakyChain)
+gym.register("FragileChain-v0", entry_point=FragileChain)

@@ -1,13 +1,21 @@
-"""Shared test helpers: a tiny hand-computable environment."""
+"""Shared test helpers: a tiny hand-computable environment, and the tiny comparison."""
 
 from __future__ import annotations
 
+import os
+import pathlib
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+
+# Ray reads these when it is imported (tests/test_compare_ray.py), and its processes inherit them: no
+# usage statistics, and the loopback interface only (Ray binds to the machine's outward address
+# unless told that it runs no multi-node cluster).
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
 
 class TinyChain(gym.Env):
@@ -41,6 +49,17 @@ class TinyChain(gym.Env):
 @pytest.fixture
 def tiny_chain() -> TinyChain:
     return TinyChain()
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    """tests/test_compare.py's tiny comparison (both algorithms over 2 seeds) on the local backend,
+    run once for the modules that read it (test_compare.py, test_compare_ray.py): copy it to change it."""
+    from test_compare import TINY, compare  # tests/ is on sys.path, as for compare_envs
+
+    out = tmp_path_factory.mktemp("compare") / "out"
+    assert compare(out, *TINY) == 0
+    return out
 
 
 def frozen_lake() -> gym.Env:

@@ -70,7 +70,8 @@ def test_a_subcommand_is_one_add_function():
         (["--timesteps", "1000", "--eval-freq", "5000"], "--eval-freq 5000 exceeds"),
         (["--jobs", "-1"], "--jobs must be a positive integer"),
         (["--threshold", "nan"], "--threshold must be finite"),
-        (["--backend", "ray"], "--backend: unknown 'ray'"),
+        (["--backend", "dask"], "--backend: unknown 'dask'; choose from local, ray"),
+        (["--address", "auto"], "--address names a Ray cluster: it needs --backend ray, not local"),
     ],
 )
 def test_bad_arguments_are_argparse_errors_naming_the_argument(args, message, capsys):
@@ -104,6 +105,13 @@ def test_defaults_are_the_zoo_budget_and_the_full_protocol():
     assert config.out == pathlib.Path("runs/compare/MountainCar-v0")
     assert config.jobs >= 1
     assert not config.quick
+    assert (config.backend, config.address) == ("local", None)
+
+
+def test_the_ray_backend_takes_the_cluster_address():
+    config = config_of("CartPole-v1", "--backend", "ray", "--address", "head-node:6379", "--jobs", "8")
+    assert (config.backend, config.address, config.jobs) == ("ray", "head-node:6379", 8)
+    assert config_of("CartPole-v1", "--backend", "ray").address is None  # a local instance
 
 
 def test_quick_sets_its_documented_budgets_and_given_options_win(capsys):
@@ -243,12 +251,14 @@ def test_mean_band_brackets_the_mean():
 # -------------------------------------------------------------------------------- the extra
 
 
-def test_the_core_package_imports_neither_scipy_nor_matplotlib():
+def test_the_core_package_imports_neither_scipy_nor_matplotlib_nor_ray():
     script = (
         "import sys\n"
-        "sys.modules['scipy'] = None; sys.modules['matplotlib'] = None\n"  # any import of them fails
+        # Any import of them fails.
+        "sys.modules['scipy'] = None; sys.modules['matplotlib'] = None; sys.modules['ray'] = None\n"
         "import tabular_sb3, tabular_sb3.cli, tabular_sb3.callbacks, tabular_sb3.compare\n"
-        "from tabular_sb3.compare import extras\n"
+        "from tabular_sb3.compare import BACKENDS, extras\n"
+        "assert sorted(BACKENDS) == ['local', 'ray']\n"
         "try:\n"
         "    extras.check_extra()\n"
         "except extras.MissingExtraError as error:\n"
@@ -260,7 +270,7 @@ def test_the_core_package_imports_neither_scipy_nor_matplotlib():
 
 
 def test_a_missing_extra_stops_the_command_before_training(monkeypatch, tmp_path, capsys):
-    def missing(name):
+    def missing(name, extra="compare"):
         raise extras.MissingExtraError(f"tabular-sb3 compare needs {name}: {extras.INSTALL_HINT}")
 
     monkeypatch.setattr(extras, "require", missing)
@@ -268,3 +278,13 @@ def test_a_missing_extra_stops_the_command_before_training(monkeypatch, tmp_path
     assert code == 2
     assert extras.INSTALL_HINT in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_ray_backend_without_ray_says_which_extra_to_install(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # any import of ray fails
+    code = cli.main(["compare", "CartPole-v1", "--backend", "ray", "--out", str(tmp_path / "out")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "needs ray, from the 'ray' extra" in err
+    assert 'pip install "tabular-sb3[ray]"' in err
+    assert not (tmp_path / "out").exists()  # stopped before any training

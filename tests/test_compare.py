@@ -71,14 +71,7 @@ def result_files(out: pathlib.Path) -> dict[str, int]:
     return {path.parent.name: path.stat().st_mtime_ns for path in (out / "runs").glob("*/result.json")}
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
-    """One tiny comparison of both algorithms over 2 seeds, shared by the content tests."""
-    out = tmp_path_factory.mktemp("compare") / "out"
-    assert compare(out, *TINY) == 0
-    return out
-
-
+# The comparison these tests read, ``tiny``, is conftest.py's: test_compare_ray.py reads it too.
 @pytest.fixture(scope="module")
 def summary(tiny: pathlib.Path) -> dict:
     return json.loads((tiny / "summary.json").read_text())

@@ -1,6 +1,7 @@
 """``tabular-sb3 compare``: TabularQ against SB3's DQN over seeds, under one evaluation protocol.
 
-Needs the ``compare`` extra (matplotlib, scipy) for the report: ``pip install "tabular-sb3[compare]"``.
+Needs the ``compare`` extra (matplotlib, scipy) for the report: ``pip install "tabular-sb3[compare]"``;
+``--backend ray`` needs the ``ray`` extra too: ``pip install "tabular-sb3[ray]"``.
 """
 
 from tabular_sb3.compare.command import CompareRun, run_compare
@@ -14,6 +15,7 @@ from tabular_sb3.compare.config import (
     parse_timesteps,
 )
 from tabular_sb3.compare.extras import INSTALL_HINT, MissingExtraError
+from tabular_sb3.compare.ray_backend import RayBackend  # registers "ray" in BACKENDS; imports no ray
 from tabular_sb3.compare.runner import BACKENDS, Backend, LocalBackend, RunOutcome, execute_run
 
 __all__ = [
@@ -27,6 +29,7 @@ __all__ = [
     "CompareRun",
     "LocalBackend",
     "MissingExtraError",
+    "RayBackend",
     "RunOutcome",
     "RunSpec",
     "execute_run",

@@ -88,6 +88,8 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
     :return: what was done; ``exit_code`` says whether some runs failed
     """
     check_extra()
+    # Built first, so that a backend's missing extra stops the command before any training.
+    backend = BACKENDS[config.backend](config)
     console = console or Console(stderr=True)
     specs = config.run_specs()
     stored = {spec.run_id: load_result(spec) for spec in specs}
@@ -102,7 +104,7 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
         console.print(
             f"Running {len(todo)} runs of {config.env_id}, {min(config.jobs, len(todo))} at a time."
         )
-        outcomes = _execute(BACKENDS[config.backend](config.jobs), todo, console)
+        outcomes = _execute(backend, todo, console)
     results.update({o.spec.run_id: o.result for o in outcomes if o.status == "finished" and o.result})
     failures = [outcome for outcome in outcomes if outcome.status != "finished"]
     summary = write_report(config, specs, results, failures, command)

@@ -326,6 +326,8 @@ class CompareConfig:
     :param jobs: parallel runs
     :param backend: the name of the backend that executes the runs
     :param quick: whether ``--quick`` chose the budgets
+    :param address: the Ray cluster of ``--backend ray`` (``ray.init``'s address); None starts a
+        local Ray instance
     """
 
     env_id: str
@@ -341,6 +343,7 @@ class CompareConfig:
     jobs: int
     backend: str = "local"
     quick: bool = False
+    address: str | None = None
 
     @classmethod
     def create(
@@ -358,6 +361,7 @@ class CompareConfig:
         jobs: int | None = None,
         backend: str = "local",
         quick: bool = False,
+        address: str | None = None,
     ) -> CompareConfig:
         """Fill in the defaults: ``--quick``'s budgets, or the full ones; given values win over both.
 
@@ -403,6 +407,7 @@ class CompareConfig:
             jobs=_default_jobs() if jobs is None else jobs,
             backend=backend,
             quick=quick,
+            address=address,
         )
         config.check()
         return config
@@ -413,6 +418,8 @@ class CompareConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
+        if self.address is not None and self.backend != "ray":
+            raise ValueError(f"--address names a Ray cluster: it needs --backend ray, not {self.backend}")
         for algo, budget in self.timesteps.items():
             if budget < self.eval_freq:
                 raise ValueError(

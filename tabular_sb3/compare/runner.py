@@ -3,7 +3,8 @@
 :func:`execute_run` is self-contained: a :class:`~tabular_sb3.compare.config.RunSpec` in, a
 :class:`RunOutcome` out, with the result written atomically to the run's folder. A backend is
 anything that maps it over a list of specs (:class:`Backend`); :class:`LocalBackend` uses a local
-process pool. Another backend (a cluster, say) registers itself in :data:`BACKENDS`.
+process pool. Another backend (a cluster, say) registers itself in :data:`BACKENDS`, as
+:mod:`tabular_sb3.compare.ray_backend` does.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.callbacks import PeriodicEvalCallback
-from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
+from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, CompareConfig, RunSpec
 from tabular_sb3.tabular_q import TabularQ
 
 __all__ = [
@@ -41,7 +42,9 @@ __all__ = [
     "LocalBackend",
     "RunOutcome",
     "execute_run",
+    "failure_outcome",
     "load_result",
+    "relocate_result",
     "write_result",
 ]
 
@@ -261,6 +264,18 @@ def write_failure(spec: RunSpec, text: str) -> str:
     return str(path)
 
 
+def failure_outcome(spec: RunSpec, error: BaseException, text: str | None = None) -> RunOutcome:
+    """A failed run's outcome, with its traceback written into the run's folder.
+
+    :param spec: the run
+    :param error: what it raised, or what its backend raised for it (a worker that died)
+    :param text: the traceback to write (default: ``error``'s)
+    :return: the outcome, ``"failed"``
+    """
+    path = write_failure(spec, "".join(traceback.format_exception(error)) if text is None else text)
+    return RunOutcome(spec, "failed", error=f"{type(error).__name__}: {error}", traceback_path=path)
+
+
 def execute_run(spec: RunSpec) -> RunOutcome:
     """Train and evaluate one run, and store its result; a failure is returned, not raised.
 
@@ -281,8 +296,7 @@ def execute_run(spec: RunSpec) -> RunOutcome:
             result = _train_and_evaluate(spec)
         write_result(spec.run_dir, result)
     except Exception as error:
-        path = write_failure(spec, traceback.format_exc())
-        return RunOutcome(spec, "failed", error=f"{type(error).__name__}: {error}", traceback_path=path)
+        return failure_outcome(spec, error)
     return RunOutcome(spec, "finished", result=result)
 
 
@@ -303,6 +317,22 @@ def write_result(run_dir: pathlib.Path, result: dict[str, Any]) -> pathlib.Path:
         os.fsync(file.fileno())
     os.replace(temporary, path)
     return path
+
+
+def relocate_result(result: dict[str, Any], spec: RunSpec) -> dict[str, Any]:
+    """A result computed under another output folder (a remote worker's scratch folder), with its
+    paths moved under ``spec.out``: the result a run in ``spec.out`` itself would have stored.
+
+    :param result: the result, whose ``spec`` differs from ``spec`` by ``out`` only
+    :param spec: the run, with the caller's output folder
+    :return: a new result
+    """
+    runs = [pathlib.Path(path).name for path in result["tensorboard"]]
+    return {
+        **result,
+        "spec": spec.to_json(),
+        "tensorboard": [str(spec.tensorboard_dir / run) for run in runs],
+    }
 
 
 def load_result(spec: RunSpec) -> dict[str, Any] | None:
@@ -329,7 +359,8 @@ class Backend(Protocol):
 
     ``run`` returns one outcome per spec, in the specs' order, and calls ``on_outcome`` as each
     run ends (for the progress display). A failed run is an outcome, never an exception. A backend
-    whose workers cannot write to ``spec.out`` returns the results and the caller stores them.
+    whose workers cannot write to ``spec.out`` brings their files back and stores them
+    (:mod:`tabular_sb3.compare.gather`), or returns the results and the caller stores them.
     """
 
     def run(self, specs: Sequence[RunSpec], on_outcome: OnOutcome) -> list[RunOutcome]: ...
@@ -374,6 +405,11 @@ class LocalBackend:
     def __init__(self, jobs: int) -> None:
         self.jobs = jobs
 
+    @classmethod
+    def from_config(cls, config: CompareConfig) -> LocalBackend:
+        """:param config: the comparison; its ``jobs`` is the pool's size"""
+        return cls(config.jobs)
+
     def run(self, specs: Sequence[RunSpec], on_outcome: OnOutcome) -> list[RunOutcome]:
         """:param specs: the runs
         :param on_outcome: called with each outcome as its run ends
@@ -391,11 +427,7 @@ class LocalBackend:
                 try:
                     outcome = future.result()
                 except Exception as error:  # the worker process itself died (BrokenProcessPool)
-                    text = "".join(traceback.format_exception(error))
-                    path = write_failure(specs[index], text)
-                    outcome = RunOutcome(
-                        specs[index], "failed", error=f"{type(error).__name__}: {error}", traceback_path=path
-                    )
+                    outcome = failure_outcome(specs[index], error)
                 outcomes[index] = outcome
                 on_outcome(outcome)
         except BaseException:
@@ -406,5 +438,6 @@ class LocalBackend:
         return [outcomes[index] for index in range(len(specs))]
 
 
-BACKENDS: dict[str, Callable[[int], Backend]] = {"local": LocalBackend}
-"""Backend factories by ``--backend`` name; each takes ``jobs``."""
+BACKENDS: dict[str, Callable[[CompareConfig], Backend]] = {"local": LocalBackend.from_config}
+"""Backend factories by ``--backend`` name; each takes the comparison's
+:class:`~tabular_sb3.compare.config.CompareConfig` (``jobs``, ``address``)."""

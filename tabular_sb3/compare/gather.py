@@ -1,0 +1,111 @@
+"""Running a spec away from its output folder, and bringing its files back to the caller.
+
+The workers of a cluster backend (:mod:`tabular_sb3.compare.ray_backend`) may be on other machines,
+where the caller's ``--out`` does not exist. Such a worker executes the run with
+:func:`execute_in_scratch`: :func:`~tabular_sb3.compare.runner.execute_run` in a temporary folder
+of its own, then returns the outcome together with the run's files as bytes (its ``runs/RUN_ID``
+folder and its TensorBoard folder ``tb/ALGO_SEED``: kilobytes to a few megabytes per run). The
+caller writes them into ``--out`` with :func:`store_gathered`. The files are the ones a local run
+writes, with the result's paths moved to the caller's folder, so no shared filesystem is needed,
+and a report cannot tell the backends apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import shutil
+import socket
+import tempfile
+
+from tabular_sb3.compare.config import RunSpec, package_versions
+from tabular_sb3.compare.runner import (
+    RESULT_FILE,
+    TRACEBACK_FILE,
+    RunOutcome,
+    execute_run,
+    relocate_result,
+    write_result,
+)
+
+__all__ = ["Files", "check_versions", "execute_in_scratch", "store_gathered"]
+
+Files = dict[str, bytes]
+"""A run's files: POSIX paths relative to the output folder, to their contents."""
+
+
+def check_versions(spec: RunSpec) -> None:
+    """Refuse to run on a worker whose packages differ from the caller's: a run's key hashes the
+    caller's versions, so its result would be stored under a configuration it did not run.
+
+    :param spec: the run, with the caller's :func:`~tabular_sb3.compare.config.package_versions`
+    :raises RuntimeError: naming the packages that differ
+    """
+    here = package_versions()
+    if here != spec.versions:
+        differences = ", ".join(
+            f"{name} {here.get(name)} (the caller has {spec.versions.get(name)})"
+            for name in sorted(set(here) | set(spec.versions))
+            if here.get(name) != spec.versions.get(name)
+        )
+        raise RuntimeError(
+            f"the worker on {socket.gethostname()} has {differences}: install the same environment, "
+            "tabular-sb3 included, on every node"
+        )
+
+
+def _collect(spec: RunSpec) -> Files:
+    root = pathlib.Path(spec.out)
+    files: Files = {}
+    for folder in (spec.run_dir, spec.tensorboard_dir):
+        for path in sorted(folder.rglob("*")):
+            # result.json is left out: it names the scratch folder; the caller writes its own.
+            if path.is_file() and path != spec.run_dir / RESULT_FILE:
+                files[path.relative_to(root).as_posix()] = path.read_bytes()
+    return files
+
+
+def execute_in_scratch(spec: RunSpec) -> tuple[RunOutcome, Files]:
+    """Execute a run in a temporary folder on this machine; return its outcome and files.
+
+    :param spec: the run, with the caller's output folder
+    :return: the outcome (its paths in the scratch folder, which is gone) and the run's files
+    :raises RuntimeError: if this machine's packages differ from the caller's (:func:`check_versions`)
+    """
+    check_versions(spec)
+    with tempfile.TemporaryDirectory(prefix="tabular-sb3-run-") as scratch:
+        # The key does not depend on the folder, so the run id and its subfolders are the same.
+        local = dataclasses.replace(spec, out=scratch)
+        outcome = execute_run(local)
+        files = _collect(local)
+    return outcome, files
+
+
+def store_gathered(spec: RunSpec, outcome: RunOutcome, files: Files) -> RunOutcome:
+    """Write a run's gathered files into ``spec.out``, then its result, as a local run leaves them.
+
+    :param spec: the run, with the caller's output folder
+    :param outcome: the outcome :func:`execute_in_scratch` returned
+    :param files: the files it returned
+    :return: the outcome, with its result and traceback paths in ``spec.out``
+    :raises ValueError: if a file would land outside the run's two folders
+    """
+    root = pathlib.Path(spec.out)
+    # As execute_run does: this attempt's logs and traceback replace an earlier attempt's.
+    shutil.rmtree(spec.tensorboard_dir, ignore_errors=True)
+    (spec.run_dir / TRACEBACK_FILE).unlink(missing_ok=True)
+    for name, data in files.items():
+        relative = pathlib.PurePosixPath(name)
+        path = root / relative
+        inside = any(path.is_relative_to(folder) for folder in (spec.run_dir, spec.tensorboard_dir))
+        if relative.is_absolute() or ".." in relative.parts or not inside:
+            raise ValueError(f"a gathered file of {spec.run_id} lies outside its folders: {name}")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+    spec.run_dir.mkdir(parents=True, exist_ok=True)
+    result = None if outcome.result is None else relocate_result(outcome.result, spec)
+    if result is not None:
+        # Last, and atomically: a stored result means that the run's files are all in place.
+        write_result(spec.run_dir, result)
+    traceback_path = None if outcome.traceback_path is None else str(spec.run_dir / TRACEBACK_FILE)
+    return RunOutcome(spec, outcome.status, result=result, error=outcome.error, traceback_path=traceback_path)
