@@ -364,4 +364,4 @@ def test_pyproject_declares_the_extras_and_ships_the_yml():
     assert '"optuna' in tune_extra.group(1)
     assert '"hyperparams/*.yml"' in text
     readme = (ROOT / "README.md").read_text()
-    assert ".[test,docs,compare,zoo,tune]" in readme  # the test command (.ci/run) installs them
+    assert ".[test,docs,compare,zoo,tune,ray]" in readme  # the test command (.ci/run) installs them
