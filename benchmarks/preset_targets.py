@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -22,6 +23,7 @@ from stable_baselines3.common.monitor import Monitor
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.compare.config import SOLVED_THRESHOLDS
+from tabular_sb3.schedules import schedule_from_json
 
 
 class TargetTracker(BaseCallback):
@@ -57,8 +59,8 @@ class TargetTracker(BaseCallback):
         return True
 
 
-def check_seed(env_id: str, seed: int, total: int, late_every: int, episodes: int) -> dict:
-    model = TabularQ(env_id, seed=seed)
+def check_seed(env_id: str, seed: int, total: int, late_every: int, episodes: int, **overrides: Any) -> dict:
+    model = TabularQ(env_id, seed=seed, **overrides)
     tracker = TargetTracker(SOLVED_THRESHOLDS[env_id], 2_000, late_every, episodes)
     started = time.perf_counter()
     model.learn(total, callback=tracker)
@@ -85,10 +87,19 @@ def main() -> None:
     parser.add_argument("--late-every", type=int, default=50_000)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--json", default=None)
+    parser.add_argument(
+        "--override",
+        default="{}",
+        help="hyperparameters replacing the preset's, as JSON (schedules as in model files)",
+    )
     args = parser.parse_args()
+    overrides = {
+        name: schedule_from_json(value, name) if isinstance(value, dict) else value
+        for name, value in json.loads(args.override).items()
+    }
     results = []
     for seed in range(args.seeds):
-        result = check_seed(args.env_id, seed, args.total, args.late_every, args.episodes)
+        result = check_seed(args.env_id, seed, args.total, args.late_every, args.episodes, **overrides)
         results.append(result)
         print(json.dumps(result), flush=True)
     if args.json:

@@ -265,11 +265,11 @@ PRESETS: dict[tuple[str, str], Preset] = {
         Preset(
             "MountainCar-v0",
             "default",
-            "Tile coding (8 tilings of 9x9 tiles) with Watkins's Q(lambda=0.9) and per-visit step sizes; "
-            "optimistic zero values with gamma=1 explore without random actions.",
+            "Tile coding (8 tilings of 9x9 tiles) with Watkins's Q(lambda=0.95) and per-visit step sizes "
+            "from 0.5 down to 0.05; optimistic zero values with gamma=1 explore without random actions.",
             hyperparameters={
-                "learning_rate": PerVisitStepSize(0.5, power=1.0, offset=500),
-                "trace_lambda": 0.9,
+                "learning_rate": PerVisitStepSize(0.5, power=1.0, floor=0.05, offset=500),
+                "trace_lambda": 0.95,
                 **_OPTIMISTIC_GREEDY,
             },
             tile_code={"tiles": 8, "n_tilings": 8},

@@ -172,8 +172,9 @@ def test_mountain_car_trains_its_tile_coder_records_a_video_and_continues(tmp_pa
     model = TabularQ.load(first)
     preset = get_preset("MountainCar-v0")
     assert model.tile_coder.config() == preset.env_spec().tile_coding
-    assert model.learning_rate == PerVisitStepSize(0.5, power=1.0, offset=500)  # from the yml's mapping
-    assert model.trace_lambda == 0.9
+    # From the yml's mapping:
+    assert model.learning_rate == PerVisitStepSize(0.5, power=1.0, floor=0.05, offset=500)
+    assert model.trace_lambda == 0.95
 
     launch("record_video", *common, "-n", "20", "-o", "videos", cwd=tmp_path)
     assert list((tmp_path / "videos").glob("*.mp4"))

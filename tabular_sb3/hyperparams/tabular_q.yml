@@ -22,9 +22,9 @@ MountainCar-v0:
   env_wrapper:
     - tabular_sb3.tile_coding.TileCoding: {tiles: 8, n_tilings: 8}
   learning_rate:
-    PerVisitStepSize: {initial: 0.5, power: 1.0, offset: 500}
+    PerVisitStepSize: {initial: 0.5, power: 1.0, floor: 0.05, offset: 500}
   gamma: 1.0
-  trace_lambda: 0.9
+  trace_lambda: 0.95
   # Optimistic zero values with gamma=1 explore without random actions.
   exploration_initial_eps: 0.0
   exploration_final_eps: 0.0
