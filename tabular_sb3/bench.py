@@ -41,7 +41,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 
-from tabular_sb3.presets import get_preset
+from tabular_sb3.presets import Preset, get_preset
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import TDStats, make_learner
@@ -63,7 +63,9 @@ __all__ = [
     "vector_breakdown",
 ]
 
-BENCH_ENVS = ("MountainCar-v0", "CartPole-v1", "Taxi-v4")
+#: ``ENV_ID`` or ``ENV_ID:PRESET``. MountainCar's ``grid`` row is the SB3-path target's loop (a
+#: ``DiscretizeObservation`` grid); its default preset tile-codes and keeps eligibility traces.
+BENCH_ENVS = ("MountainCar-v0:grid", "MountainCar-v0", "CartPole-v1", "Taxi-v4")
 VECTOR_BENCH_ENVS = ("CartPole-v1", "MountainCar-v0")
 #: The vector bench's hyperparameters (the learning speed does not depend on them much: the work per
 #: step is the same whatever the values).
@@ -78,22 +80,38 @@ VECTOR_HYPERPARAMETERS: dict[str, Any] = {
 _LAB_SCALES = {"MountainCar-v0": [10, 100], "CartPole-v1": [2, 2, 20, 2]}
 
 
-def make_bench_env(env_id: str, seed: int = 0) -> VecEnv:
-    """The VecEnv both loops step: ``make_vec_env`` of the env id's preset env, ``n_envs=1``.
+def bench_preset(name: str) -> Preset:
+    """The preset a bench row runs: ``"ENV_ID"`` (its default preset) or ``"ENV_ID:PRESET"``.
 
-    :param env_id: a Gymnasium id with a preset
+    :param name: the row's name
+    :return: the preset
+    :raises ValueError: if the env id has no presets, or none of that name
+    """
+    env_id, _, preset_name = name.partition(":")
+    preset = get_preset(env_id, preset_name or "default")
+    if preset is None:
+        raise ValueError(f"bench needs an env id with a preset, got {env_id}")
+    return preset
+
+
+def make_bench_env(name: str, seed: int = 0) -> VecEnv:
+    """The VecEnv both loops step: ``make_vec_env`` of the preset's env, ``n_envs=1``.
+
+    :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"`` (see :func:`bench_preset`)
     :param seed: the env seed
     :return: the VecEnv
     """
-    preset = get_preset(env_id)
-    if preset is None:
-        raise ValueError(f"bench needs an env id with a preset, got {env_id}")
-    return make_vec_env(preset.env_spec().make_env, n_envs=1, seed=seed)
+    return make_vec_env(bench_preset(name).env_spec().make_env, n_envs=1, seed=seed)
 
 
-def bare_loop_seconds(env_id: str, steps: int, seed: int = 0) -> float:
+def _bench_model(name: str, seed: int) -> TabularQ:
+    preset = bench_preset(name)
+    return TabularQ(make_bench_env(name, seed), seed=seed, **dict(preset.hyperparameters))
+
+
+def bare_loop_seconds(name: str, steps: int, seed: int = 0) -> float:
     """Seconds to step the VecEnv ``steps`` times with pre-drawn random actions, nothing else."""
-    env = make_bench_env(env_id, seed)
+    env = make_bench_env(name, seed)
     env.reset()
     n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
     actions = np.random.default_rng(seed).integers(n_actions, size=(steps, 1))
@@ -103,10 +121,9 @@ def bare_loop_seconds(env_id: str, steps: int, seed: int = 0) -> float:
     return time.perf_counter() - started
 
 
-def learn_seconds(env_id: str, steps: int, seed: int = 0) -> float:
+def learn_seconds(name: str, steps: int, seed: int = 0) -> float:
     """Seconds for ``TabularQ.learn(steps)`` on the same kind of VecEnv, preset hyperparameters."""
-    preset = get_preset(env_id)
-    model = TabularQ(make_bench_env(env_id, seed), seed=seed, **dict(preset.hyperparameters))  # type: ignore[union-attr]
+    model = _bench_model(name, seed)
     started = time.perf_counter()
     model.learn(steps)
     return time.perf_counter() - started
@@ -173,14 +190,14 @@ def _innermost(env: Any, attribute: str) -> Any:
     return env
 
 
-def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str, float]:
+def step_breakdown(name: str, steps: int = 20_000, seed: int = 0) -> dict[str, float]:
     """Microseconds per step of each part of the learn loop, each timed on its own.
 
     The parts are the ones ``TabularQ._learn_online`` calls; their sum, plus the bare env step,
     should come close to the measured learn time per step.
     """
-    preset = get_preset(env_id)
-    model = TabularQ(make_bench_env(env_id, seed), seed=seed, **dict(preset.hyperparameters))  # type: ignore[union-attr]
+    env_id = bench_preset(name).env_id
+    model = _bench_model(name, seed)
     model.learn(steps)
     env = model.get_env()
     policy = model.policy
@@ -237,22 +254,26 @@ def step_breakdown(env_id: str, steps: int = 20_000, seed: int = 0) -> dict[str,
     return {name: ns / 1_000 for name, ns in seconds.items()}
 
 
-def bench_env(env_id: str, steps: int, repeats: int, seed: int = 0) -> dict[str, Any]:
+def bench_env(name: str, steps: int, repeats: int, seed: int = 0) -> dict[str, Any]:
     """Bench one env: alternating bare and learn runs, discretizer costs, breakdown, peak memory.
 
-    :param env_id: a Gymnasium id with a preset
+    :param name: ``"ENV_ID"`` (its default preset) or ``"ENV_ID:PRESET"``
     :param steps: env steps per run
     :param repeats: bare/learn pairs
     :param seed: the seed of every run
     :return: the figures, JSON-ready
     """
+    preset = bench_preset(name)
+    env_id = preset.env_id
     bare, learn = [], []
     for _ in range(repeats):
-        bare.append(steps / bare_loop_seconds(env_id, steps, seed))
-        learn.append(steps / learn_seconds(env_id, steps, seed))
+        bare.append(steps / bare_loop_seconds(name, steps, seed))
+        learn.append(steps / learn_seconds(name, steps, seed))
     ratios = [ours / theirs for ours, theirs in zip(learn, bare, strict=True)]
     return {
         "env_id": env_id,
+        "preset": preset.name,
+        "name": name,
         "steps": steps,
         "repeats": repeats,
         "bare_steps_per_second": statistics.median(bare),
@@ -260,7 +281,7 @@ def bench_env(env_id: str, steps: int, repeats: int, seed: int = 0) -> dict[str,
         "ratio": statistics.median(ratios),
         "ratios": ratios,
         "discretizer": discretizer_costs(env_id),
-        "breakdown_us": step_breakdown(env_id, seed=seed),
+        "breakdown_us": step_breakdown(name, seed=seed),
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
 
@@ -504,7 +525,7 @@ def run_bench(
 ) -> dict[str, Any]:
     """Bench each env in a fresh process (so its peak memory is its own) and gather the figures.
 
-    :param envs: env ids with presets
+    :param envs: ``ENV_ID`` or ``ENV_ID:PRESET`` names (see :func:`bench_preset`)
     :param steps: env steps per run
     :param repeats: bare/learn pairs per env (and rounds of the vector runs)
     :param json_path: where to write the JSON report (None: nowhere)
@@ -565,7 +586,7 @@ def format_report(report: dict[str, Any]) -> str:
         if discretizer and "tile_coding_ns" in discretizer:
             cost += f" (preset's tile coding: {discretizer['tile_coding_ns']:.0f} ns)"
         lines.append(
-            f"| {result['env_id']} | {result['bare_steps_per_second']:,.0f} "
+            f"| {_row_label(result)} | {result['bare_steps_per_second']:,.0f} "
             f"| {result['learn_steps_per_second']:,.0f} "
             f"| {result['ratio']:.2f} | {cost} | {result['peak_rss_bytes'] / 2**20:.0f} MiB |"
         )
@@ -573,7 +594,7 @@ def format_report(report: dict[str, Any]) -> str:
     names = list(report["envs"][0]["breakdown_us"])
     for result in report["envs"][1:]:
         names += [name for name in result["breakdown_us"] if name not in names]
-    lines.append("| part | " + " | ".join(result["env_id"] for result in report["envs"]) + " |")
+    lines.append("| part | " + " | ".join(_row_label(result) for result in report["envs"]) + " |")
     lines.append("|---|" + "---:|" * len(report["envs"]))
     for name in names:
         cells = [
@@ -586,6 +607,12 @@ def format_report(report: dict[str, Any]) -> str:
     if report.get("vector"):
         lines += ["", *_format_vector(report["vector"])]
     return "\n".join(lines)
+
+
+def _row_label(result: dict[str, Any]) -> str:
+    """``MountainCar-v0 (grid)``, or the bare env id for a default preset."""
+    preset = result.get("preset", "default")
+    return result["env_id"] if preset == "default" else f"{result['env_id']} ({preset})"
 
 
 def _format_vector(results: list[dict[str, Any]]) -> list[str]:

@@ -158,11 +158,16 @@ def add_compare_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from tabular_sb3.bench import format_report, run_bench
+    from tabular_sb3.bench import bench_preset, format_report, run_bench
 
     for name in ("steps", "repeats"):
         if getattr(args, name) < 1:
             args.parser.error(f"--{name} must be a positive int, got {getattr(args, name)}")
+    for name in args.envs.split(","):
+        try:
+            bench_preset(name)
+        except ValueError as error:
+            args.parser.error(f"--envs: {error}")
     report = run_bench(
         tuple(args.envs.split(",")), steps=args.steps, repeats=args.repeats, json_path=args.json
     )
@@ -189,7 +194,11 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
             "against the seed lab's inline rounding, peak memory, and a per-step cost breakdown."
         ),
     )
-    parser.add_argument("--envs", default=",".join(BENCH_ENVS), help="comma-separated env ids with presets")
+    parser.add_argument(
+        "--envs",
+        default=",".join(BENCH_ENVS),
+        help="comma-separated ENV_ID or ENV_ID:PRESET names (default: %(default)s)",
+    )
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per run (default 50000)")
     parser.add_argument("--repeats", type=int, default=5, help="bare/learn pairs per env (default 5)")
     parser.add_argument("--json", default="bench.json", help="write the figures here (default bench.json)")

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from tabular_sb3.bench import bench_env, discretizer_costs, format_report
+from tabular_sb3.bench import bench_env, discretizer_costs, format_report, make_bench_env
 from tabular_sb3.cli import main
 
 
@@ -29,6 +29,19 @@ def test_bench_env_reports_consistent_figures(env_id):
         assert costs["tile_coding_ns"] > 0  # MountainCar's preset tile-codes
 
 
+@pytest.mark.parametrize(
+    ("name", "wrapper"), [("MountainCar-v0:grid", "DiscretizeObservation"), ("MountainCar-v0", "TileCoding")]
+)
+def test_bench_rows_step_their_presets_env(name, wrapper):
+    env = make_bench_env(name)
+    assert wrapper in str(env.envs[0])
+    result = bench_env(name, steps=500, repeats=1)
+    assert (result["env_id"], result["name"]) == ("MountainCar-v0", name)
+    label = "MountainCar-v0 (grid)" if name.endswith(":grid") else "MountainCar-v0"
+    report = {"date": "d", "machine": {"platform": "p", "cpus": 2}, "envs": [result]}
+    assert f"| {label} |" in format_report(report)
+
+
 def test_discretizer_costs_compare_with_the_lab_rounding():
     costs = discretizer_costs("CartPole-v1", n_observations=200)
     assert set(costs) == {"ours_ns", "lab_rounding_ns", "ratio"}
@@ -49,3 +62,13 @@ def test_bench_command_refuses_bad_numbers(capsys):
     with pytest.raises(SystemExit):
         main(["bench", "--steps", "0"])
     assert "--steps must be a positive int" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("envs", "message"),
+    [("MountainCar-v0:nope", "no preset 'nope'"), ("Pong-v5", "needs an env id with a preset")],
+)
+def test_bench_command_refuses_unknown_rows(envs, message, capsys):
+    with pytest.raises(SystemExit):
+        main(["bench", "--envs", envs])
+    assert message in capsys.readouterr().err

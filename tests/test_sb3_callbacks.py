@@ -138,3 +138,45 @@ def test_progress_bar_runs(capsys):
     env = make_vec_env("FrozenLake-v1", n_envs=2, seed=0, env_kwargs={"is_slippery": False})
     model = TabularQ(env, seed=0).learn(400, progress_bar=True)
     assert model.num_timesteps == 400
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"),
+    [("MountainCar-v0", {}), ("MountainCar-v0", {"preset": "grid"}), ("CartPole-v1", {})],
+)
+def test_eval_callback_on_the_raw_env_encodes_its_observations(env_id, kwargs, tmp_path):
+    """SB3's ``EvalCallback(gym.make(env_id))``, as a DQN script has it, evaluates a preset model."""
+    model = TabularQ(env_id, seed=0, **kwargs)
+    evaluation = EvalCallback(
+        Monitor(gym.make(env_id)), eval_freq=500, n_eval_episodes=2, log_path=str(tmp_path), verbose=0
+    )
+    model.learn(1_000, callback=evaluation)
+    assert len(np.load(tmp_path / "evaluations.npz")["results"]) == 2
+    assert np.isfinite(evaluation.last_mean_reward)
+    encoded_env = model.make_env()
+    encoded, _ = encoded_env.reset(seed=3)
+    raw = encoded_env.unwrapped.state.astype(np.float32)
+    assert model.q_values(raw) == pytest.approx(model.q_values(encoded))
+    batch = np.stack([raw, raw])
+    np.testing.assert_array_equal(
+        model.predict(batch, deterministic=True)[0], [model.predict(encoded)[0]] * 2
+    )
+    saved = tmp_path / "model.zip"
+    model.save(saved)
+    assert (
+        TabularQ.load(saved).predict(raw, deterministic=True)[0]
+        == model.predict(encoded, deterministic=True)[0]
+    )
+
+
+def test_predicting_raw_observations_leaves_the_training_envs_clip_counts_alone():
+    model = TabularQ("MountainCar-v0", preset="grid", seed=0)
+    before = model.discretizer.clip_counts.copy()
+    model.predict(np.array([-5.0, 1.0], dtype=np.float32))  # far outside the grid: clipped
+    np.testing.assert_array_equal(model.discretizer.clip_counts, before)
+
+
+def test_float_observations_for_a_model_without_an_encoder_are_refused():
+    model = TabularQ("FrozenLake-v1", seed=0)
+    with pytest.raises(TypeError, match="must hold integers"):
+        model.predict(np.array(3.0))

@@ -35,10 +35,10 @@ from tabular_sb3.schedules import PerVisitStepSize, check_schedule
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import TDStats, make_learner
-from tabular_sb3.tile_coding import find_tile_coder
+from tabular_sb3.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.vector import learn as vector
 from tabular_sb3.vector.adapter import VectorEnvAdapter
-from tabular_sb3.wrappers import describe_grid_difference, find_discretizer
+from tabular_sb3.wrappers import Discretizer, describe_grid_difference, find_discretizer
 
 __all__ = ["TabularQ"]
 
@@ -246,6 +246,7 @@ class TabularQ(BaseAlgorithm):
         self.exploration_rate = self.exploration_initial_eps
         self.discretizer = find_discretizer(self.env) if self.env is not None else None
         self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
+        self._raw_encoder: tuple[Any, Discretizer | TileCoder] | None = None
         self._td_stats = TDStats()
         self._rng = np.random.default_rng(seed)
         self._pending_draws: list[float] = []
@@ -406,13 +407,15 @@ class TabularQ(BaseAlgorithm):
         Each observation of a batch gets its own draw from the model's generator (DQN draws once
         for the whole batch). Greedy ties go to the lowest action index.
 
-        :param observation: one observation or a batch (VecEnv observations are batches)
+        :param observation: one observation or a batch (VecEnv observations are batches), as the
+            training env gives them; floating-point observations of the env *before* the model's
+            discretizer or tile coder are encoded first, so ``EvalCallback(gym.make(env_id))`` works
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: greedy actions if True
         :return: the actions (a numpy integer, of shape ``()``, for one observation) and ``state``
         """
-        rows, vectorized = self.policy.obs_to_index(observation)
+        rows, vectorized = self.policy.obs_to_index(self._encode_raw(observation))
         actions = self.policy.greedy_actions(rows)
         if not deterministic:
             explore = self._rng.random(len(rows)) < self.exploration_rate
@@ -425,12 +428,42 @@ class TabularQ(BaseAlgorithm):
     def q_values(self, observation: Any) -> np.ndarray:
         """The action values of each observation.
 
-        :param observation: one observation or a batch
+        :param observation: one observation or a batch, encoded or raw (as in :meth:`predict`)
         :return: shape ``(n_actions,)`` for one observation, ``(batch, n_actions)`` for a batch
         """
-        rows, vectorized = self.policy.obs_to_index(observation)
+        rows, vectorized = self.policy.obs_to_index(self._encode_raw(observation))
         values = self.policy.values(rows)
         return values if vectorized else values[0]
+
+    def _encode_raw(self, observation: Any) -> Any:
+        """Raw observations (floats) through a copy of the model's tile coder or discretizer.
+
+        A copy, so that predicting never touches the training env's clip counts. Integer
+        observations are already encoded and pass as given; so does anything ``obs_to_index``
+        should reject with its own message.
+        """
+        source: Discretizer | TileCoder | None = (
+            self.tile_coder if self.tile_coder is not None else self.discretizer
+        )
+        if source is None or isinstance(observation, tuple):
+            return observation
+        try:
+            array = np.asarray(observation)
+        except ValueError:
+            return observation
+        if array.dtype.kind != "f" or array.ndim not in (1, 2):
+            return observation
+        if self._raw_encoder is None or self._raw_encoder[0] is not source:
+            self._raw_encoder = (source, type(source).from_config(source.config()))
+        encoder = self._raw_encoder[1]
+        batch = array.reshape(1, -1) if array.ndim == 1 else array
+        if isinstance(encoder, TileCoder):
+            encoded = encoder.encode_batch(batch)
+        elif isinstance(self.observation_space, spaces.MultiDiscrete):
+            encoded = encoder.indices_batch(batch)
+        else:
+            encoded = encoder.index_batch(batch)
+        return encoded[0] if array.ndim == 1 else encoded
 
     # ---------------------------------------------------------------------- learn
     def learn(
