@@ -913,17 +913,31 @@ class DiscretizeObservation(
         :param config: the mapping :meth:`config` returned
         :return: the wrapper
         """
-        grid = cls.check_config(config)
-        arguments: dict[str, Any] = {"low": list(grid.low), "high": list(grid.high)}
+        grid, arguments = cls.rebuild_arguments(config)
+        wrapper = cls(env, **arguments)
+        if wrapper.discretizer != grid:
+            raise ValueError(f"the config's grid does not fit {env.observation_space}: {config}")
+        return wrapper
+
+    @staticmethod
+    def rebuild_arguments(config: Mapping[str, Any]) -> tuple[Discretizer, dict[str, Any]]:
+        """The grid of a :meth:`config`, checked, and the constructor keywords that rebuild it.
+
+        :param config: the mapping :meth:`config` returned
+        :return: the grid and the keywords (``bins``, ``multidiscrete``, bounds, edges or spacing)
+        """
+        grid = DiscretizeObservation.check_config(config)
+        arguments: dict[str, Any] = {
+            "bins": list(grid.bins) if grid.mode == "uniform" else None,
+            "multidiscrete": config["output"] == "multidiscrete",
+            "low": list(grid.low),
+            "high": list(grid.high),
+        }
         if grid.mode == "edges":
             arguments["edges"] = [edge.tolist() for edge in grid.edges]
         elif grid.mode == "spacing":
             arguments["spacing"] = config["spacing"]
-        bins = list(grid.bins) if grid.mode == "uniform" else None
-        wrapper = cls(env, bins, multidiscrete=config["output"] == "multidiscrete", **arguments)
-        if wrapper.discretizer != grid:
-            raise ValueError(f"the config's grid does not fit {env.observation_space}: {config}")
-        return wrapper
+        return grid, arguments
 
     def observation(self, observation: ObsType) -> Any:
         """The bin of ``observation``: an int, or an int64 array with ``multidiscrete=True``.

@@ -8,6 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import greedy_return
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from hypothesis import HealthCheck, given, settings
@@ -45,19 +46,6 @@ CARTPOLE_SETTINGS = {
 def cartpole_envs(n_envs: int) -> DiscretizeVectorObservation:
     envs = gym.make_vec("CartPole-v1", num_envs=n_envs, vectorization_mode="vector_entry_point")
     return DiscretizeVectorObservation(envs, **CARTPOLE_GRID)  # type: ignore[arg-type]
-
-
-def greedy_mean_return(model: TabularQ, env: gym.Env, episodes: int) -> float:
-    total = 0.0
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=episode)
-        done = False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, _ = env.step(int(action))
-            total += float(reward)
-            done = terminated or truncated
-    return total / episodes
 
 
 class Chain(gym.Env):
@@ -617,13 +605,13 @@ def test_cartpole_on_the_vector_path_balances_for_500_steps(tmp_path):
     # A vector step adds up to 256 timesteps: each evaluation runs at the first step past its due time.
     assert [record["timestep"] // 1_000_000 for record in evaluation.history] == [1, 2, 3]
     assert len(sb3_evaluation.evaluations_timesteps) == model.num_timesteps // (2_000 * 256)
-    assert greedy_mean_return(model, plain, episodes=20) >= 475
+    assert greedy_return(model, lambda: plain, episodes=20) >= 475
 
     model.save(tmp_path / "cartpole")
     loaded = TabularQ.load(tmp_path / "cartpole")
     np.testing.assert_array_equal(loaded.q_table, model.q_table)
     assert loaded.discretizer == model.discretizer
-    assert greedy_mean_return(loaded, plain, episodes=3) == greedy_mean_return(model, plain, episodes=3)
+    assert greedy_return(loaded, lambda: plain, episodes=3) == greedy_return(model, lambda: plain, episodes=3)
     # Training continues on a new vector env with the same grid.
     resumed = TabularQ.load(tmp_path / "cartpole", env=cartpole_envs(16), seed=1)
     resumed.learn(5_000)

@@ -108,14 +108,8 @@ class DiscretizeVectorObservation(VectorObservationWrapper):
         :param config: the mapping ``config()`` returned
         :return: the wrapper
         """
-        grid = DiscretizeObservation.check_config(config)
-        arguments: dict[str, Any] = {"low": list(grid.low), "high": list(grid.high)}
-        if grid.mode == "edges":
-            arguments["edges"] = [edge.tolist() for edge in grid.edges]
-        elif grid.mode == "spacing":
-            arguments["spacing"] = config["spacing"]
-        bins = list(grid.bins) if grid.mode == "uniform" else None
-        wrapper = cls(env, bins, multidiscrete=config["output"] == "multidiscrete", **arguments)
+        grid, arguments = DiscretizeObservation.rebuild_arguments(config)
+        wrapper = cls(env, **arguments)
         if wrapper.discretizer != grid:
             raise ValueError(f"the config's grid does not fit {env.single_observation_space}: {config}")
         return wrapper
