@@ -249,7 +249,9 @@ _CARTPOLE_BOUNDS = {"low": [-2.4, -3.0, -0.21, -3.5], "high": [2.4, 3.0, 0.21, 3
 _CARTPOLE = {
     "discretize": {"bins": (1, 1, 6, 12), **_CARTPOLE_BOUNDS},
     "hyperparameters": {
-        "learning_rate": 0.1,
+        # Per-visit step sizes settle the often-visited cells, so the greedy policy stops swinging
+        # once epsilon is down (a constant 0.1 fell back below 475 after first reaching it).
+        "learning_rate": PerVisitStepSize(0.5, power=1.0, floor=0.02, offset=20),
         "gamma": 0.99,
         "exploration_initial_eps": 1.0,
         "exploration_final_eps": 0.0,
@@ -303,7 +305,8 @@ PRESETS: dict[tuple[str, str], Preset] = {
         Preset(
             "CartPole-v1",
             "default",
-            "Pole angle x angular velocity (6x12 bins); the cart's position and velocity are ignored.",
+            "Pole angle x angular velocity (6x12 bins), the cart's position and velocity ignored; per-visit "
+            "step sizes from 0.5 down to 0.02, epsilon 1 -> 0 over the first half.",
             **_CARTPOLE,  # type: ignore[arg-type]
         ),
         Preset(

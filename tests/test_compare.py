@@ -20,6 +20,7 @@ from tabular_sb3.cli import main
 from tabular_sb3.compare.config import QUICK, dqn_settings, tabular_q_settings
 from tabular_sb3.compare.report import CSV_FIELDS
 from tabular_sb3.presets import get_preset
+from tabular_sb3.schedules import schedule_to_json
 
 ALGOS = ("tabular_q", "dqn")
 TIMESTEPS = {"tabular_q": 3_000, "dqn": 2_000}
@@ -208,7 +209,10 @@ def test_summary_records_protocol_settings_machine_and_versions(summary):
     tabular = summary["algorithms"]["tabular_q"]
     assert tabular["settings"] == tabular_q_settings("CartPole-v1")
     assert tabular["settings"]["preset"] == "default"
-    assert tabular["settings"]["hyperparameters"] == dict(get_preset("CartPole-v1").hyperparameters)
+    preset_values = dict(get_preset("CartPole-v1").hyperparameters)
+    preset_values["learning_rate"] = schedule_to_json(preset_values["learning_rate"])  # as in model files
+    assert tabular["settings"]["hyperparameters"] == preset_values
+    assert tabular["effective_hyperparameters"]["learning_rate"]["type"] == "PerVisitStepSize"
     assert tabular["effective_hyperparameters"]["exploration_fraction"] == 0.5
 
 

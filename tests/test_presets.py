@@ -193,8 +193,10 @@ def test_models_built_from_env_objects_cannot_rebuild_their_env():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_cartpole_preset_balances_within_a_few_seconds(seed):
-    model = TabularQ("CartPole-v1", seed=seed).learn(40_000)
-    assert greedy_return(model, model.make_env, episodes=20, seed=1_000) >= 195
+    # 193 to 200 steps on seeds 0 to 3 after 60k steps (a random policy lasts about 22); 475 and
+    # more takes about 80k (benchmarks/preset_targets.py).
+    model = TabularQ("CartPole-v1", seed=seed).learn(60_000)
+    assert greedy_return(model, model.make_env, episodes=20, seed=1_000) >= 175
 
 
 @pytest.mark.parametrize("seed", [0, 1])

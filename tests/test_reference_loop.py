@@ -9,6 +9,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.presets import get_preset
+from tabular_sb3.schedules import PerVisitStepSize
 
 
 def reference_q_learning(env_id: str, preset: str, steps: int, seed: int, **hyperparameters) -> np.ndarray:
@@ -30,6 +31,7 @@ def reference_q_learning(env_id: str, preset: str, steps: int, seed: int, **hype
         model.exploration_initial_eps, model.exploration_final_eps, model.exploration_fraction
     )
     lr, gamma = model.learning_rate, model.gamma
+    visits = np.zeros(table.shape, dtype=np.int64)
     env.seed(seed)
     obs = env.reset()
     epsilon = schedule(1.0) if model.exploration_fraction > 0 else model.exploration_final_eps
@@ -48,7 +50,12 @@ def reference_q_learning(env_id: str, preset: str, steps: int, seed: int, **hype
             target = rewards[0] + gamma * table[terminal].max()
         else:
             target = rewards[0]
-        table[state, action] = table[state, action] + lr * (float(target) - table[state, action])
+        visits[state, action] += 1
+        rate = lr
+        if isinstance(lr, PerVisitStepSize):  # an entry's n-th update, as the docs define it
+            n = int(visits[state, action])
+            rate = max(lr.initial * (lr.offset / (lr.offset + n - 1)) ** lr.power, lr.floor)
+        table[state, action] = table[state, action] + rate * (float(target) - table[state, action])
         if model.exploration_fraction > 0:
             epsilon = schedule(1.0 - t / steps)
     return table.reshape(model.q_table.shape)
@@ -61,7 +68,8 @@ def reference_q_learning(env_id: str, preset: str, steps: int, seed: int, **hype
         ("Taxi-v4", "default", {"q_init": (-1.0, 1.0)}),
         ("MountainCar-v0", "grid", {}),
         ("MountainCar-v0", "grid", {"exploration_initial_eps": 0.5, "exploration_fraction": 0.5}),
-        ("CartPole-v1", "default", {"q_init": (0.0, 0.5)}),
+        ("CartPole-v1", "default", {"q_init": (0.0, 0.5)}),  # per-visit step sizes
+        ("CartPole-v1", "default", {"learning_rate": 0.1}),
     ],
 )
 def test_learn_equals_the_reference_loop(env_id, preset, hyperparameters):

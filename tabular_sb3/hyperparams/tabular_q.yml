@@ -40,7 +40,8 @@ CartPole-v1:
         bins: [1, 1, 6, 12]
         low: [-2.4, -3.0, -0.21, -3.5]
         high: [2.4, 3.0, 0.21, 3.5]
-  learning_rate: 0.1
+  learning_rate:
+    PerVisitStepSize: {initial: 0.5, power: 1.0, floor: 0.02, offset: 20}
   gamma: 0.99
   exploration_initial_eps: 1.0
   exploration_final_eps: 0.0
