@@ -1,7 +1,7 @@
 """Check the presets' learning targets, as the issue states them, per seed.
 
 For each seed: ``TabularQ(env_id, seed=seed).learn(total)`` with a greedy evaluation of 100
-episodes every 2,000 steps (SB3's ``evaluate_policy``, on the model's own env) until the solved
+episodes every 2,000 steps (SB3's ``evaluate_policy``, on an env built like the model's) until the solved
 threshold is first reached, then every ``--late-every`` steps, and a final 100-episode evaluation.
 It prints, per seed, the first step at which the threshold was reached, every later evaluation,
 the final return and the training steps per second (evaluation excluded), and writes JSON.
