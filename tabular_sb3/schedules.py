@@ -181,12 +181,30 @@ class PerVisitStepSize(SerializableSchedule):
         """The step size of an entry's ``count``-th update (``count >= 1``)."""
         return max(self.initial * (self.offset / (self.offset + count - 1)) ** self.power, self.floor)
 
-    def at_array(self, counts: Any) -> Any:
-        """:meth:`at` for an array of counts."""
-        counts = np.asarray(counts, dtype=np.float64)
-        return np.maximum(
-            self.initial * (self.offset / (self.offset + counts - 1.0)) ** self.power, self.floor
-        )
+    def at_array(self, counts: Any) -> np.ndarray:
+        """:meth:`at` for an array of counts, bit for bit.
+
+        Each distinct count goes through :meth:`at`: numpy's vectorised power can differ from
+        Python's in the last bit, and the online and vector loops must learn the same floats.
+        """
+        counts = np.asarray(counts, dtype=np.int64)
+        distinct, inverse = np.unique(counts, return_inverse=True)
+        rates = np.array([self.at(count) for count in distinct.tolist()], dtype=np.float64)
+        return rates[inverse].reshape(counts.shape)
+
+
+def step_size_parts(schedule: Any) -> tuple[PerVisitStepSize | None, float | None]:
+    """What a learn loop needs of a learning-rate schedule, found once before it starts.
+
+    :param schedule: the model's ``lr_schedule`` (SB3 wraps it in a ``FloatSchedule``)
+    :return: ``(per-visit step size or None, constant lr or None)``. The constant is the value of a
+        schedule that cannot change (a number, SB3's ``ConstantSchedule``), or a per-visit step
+        size's ``initial``, which is all its ``__call__`` returns; None means "call the schedule".
+    """
+    inner = schedule.value_schedule if isinstance(schedule, FloatSchedule) else schedule
+    if isinstance(inner, PerVisitStepSize):
+        return inner, inner.initial
+    return None, float(inner.val) if type(inner) is ConstantSchedule else None
 
 
 def _count(name: str, value: Any, low: int = 0) -> int:

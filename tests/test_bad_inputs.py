@@ -153,10 +153,18 @@ class TableRecorder(BaseCallback):
     ],
     ids=["inf", "-inf", "nan float32", "float32 overflow"],
 )
+@pytest.mark.parametrize("trace_lambda", [0.0, 0.5], ids=["one-step", "Q(lambda)"])
 @pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
-def test_a_non_finite_td_update_stops_learning_before_the_table_changes(reward, dtype, failing_step):
+def test_a_non_finite_td_update_stops_learning_before_the_table_changes(
+    reward, dtype, failing_step, trace_lambda
+):
     model = TabularQ(
-        ConstantReward(reward), learning_rate=1.0, gamma=1.0, policy_kwargs={"dtype": dtype}, seed=0
+        ConstantReward(reward),
+        learning_rate=1.0,
+        gamma=1.0,
+        trace_lambda=trace_lambda,
+        policy_kwargs={"dtype": dtype},
+        seed=0,
     )
     recorder = TableRecorder()
     with pytest.raises(ValueError, match=f"non-finite TD update at timestep {failing_step} .*reward="):

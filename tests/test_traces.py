@@ -165,6 +165,27 @@ def test_per_visit_step_sizes_follow_each_entrys_visit_count(power, trace_lambda
         assert model.q_table[0, 0] == pytest.approx(3.0)  # step 1/n averages the targets
 
 
+def test_per_visit_step_sizes_of_an_array_are_the_scalar_ones_bit_for_bit():
+    # numpy's vectorised power differs from Python's in the last bit for some of these counts.
+    step = PerVisitStepSize(0.5, power=0.7, floor=0.01, offset=3)
+    counts = np.arange(1, 2_002).reshape(-1, 3)
+    expected = np.array([[step.at(int(count)) for count in row] for row in counts])
+    np.testing.assert_array_equal(step.at_array(counts), expected)
+
+
+@pytest.mark.parametrize("split", [1_000, 2_500, 4_000])
+def test_per_visit_q_lambda_resumes_as_one_run(split):
+    # Slippery FrozenLake, seed 1: with the old vectorised rates the split runs drifted apart.
+    step = PerVisitStepSize(0.5, power=0.7, offset=3)
+    # A constant epsilon: the schedule of a split run spans each call's own budget.
+    kwargs = {"learning_rate": step, "trace_lambda": 0.9, "seed": 1}
+    kwargs |= {"exploration_initial_eps": 0.2, "exploration_final_eps": 0.2}
+    whole = TabularQ("FrozenLake-v1", **kwargs).learn(6_000)
+    resumed = TabularQ("FrozenLake-v1", **kwargs).learn(split)
+    resumed.learn(6_000 - split, reset_num_timesteps=False)
+    np.testing.assert_array_equal(resumed.q_table, whole.q_table)
+
+
 @pytest.mark.parametrize("trace_lambda", [-0.1, 1.5])
 def test_trace_lambda_out_of_range(trace_lambda):
     with pytest.raises(ValueError, match="trace_lambda must lie in"):

@@ -22,7 +22,6 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import (
     ConstantSchedule,
-    FloatSchedule,
     LinearSchedule,
     check_for_correct_spaces,
     safe_mean,
@@ -31,7 +30,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import serialization
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
-from tabular_sb3.schedules import PerVisitStepSize, check_schedule
+from tabular_sb3.schedules import check_schedule, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import TDStats, make_learner
@@ -549,7 +548,7 @@ class TabularQ(BaseAlgorithm):
         n_actions = policy.n_actions
         action_start = policy.action_start
         to_rows = policy.vec_obs_to_rows
-        step_size = _per_visit_step_size(self.lr_schedule)
+        step_size, constant_lr = step_size_parts(self.lr_schedule)
         learner = make_learner(
             policy.q_rows,
             policy.visits,
@@ -562,7 +561,6 @@ class TabularQ(BaseAlgorithm):
             traces=self._traces,
         )
         update = learner.update
-        constant_lr = _constant_value(self.lr_schedule) if step_size is None else step_size.initial
         explorer = EpsilonGreedy(
             learner.values, n_actions, self._rng, self._pending_draws, track_greedy=learner.traces
         )
@@ -614,7 +612,7 @@ class TabularQ(BaseAlgorithm):
                     except FloatingPointError as error:
                         raise ValueError(
                             f"non-finite TD update at timestep {self.num_timesteps} (env {i}): {error}; "
-                            "the table was left as it was before this step"
+                            "the table was left as it was before this transition"
                         ) from None
                     if done_list[i] and learner.traces:
                         learner.end_episode(i)
@@ -820,17 +818,6 @@ class TabularQ(BaseAlgorithm):
             model.env = wrapped
             model.n_envs = wrapped.num_envs
         return model
-
-
-def _per_visit_step_size(schedule: Schedule) -> PerVisitStepSize | None:
-    inner = schedule.value_schedule if isinstance(schedule, FloatSchedule) else schedule
-    return inner if isinstance(inner, PerVisitStepSize) else None
-
-
-def _constant_value(schedule: Schedule) -> float | None:
-    """The value of a schedule that cannot change (a number, or SB3's ConstantSchedule), else None."""
-    inner = schedule.value_schedule if isinstance(schedule, FloatSchedule) else schedule
-    return float(inner.val) if type(inner) is ConstantSchedule else None
 
 
 def _exploration_schedule(initial: float, final: float, fraction: float) -> Schedule:

@@ -275,21 +275,27 @@ class WatkinsQLambda(Learner):
         target = reward if next_state is None else reward + self._gamma * max(self._values(next_state))
         delta = target - current
         scale = (1.0 / len(rows)) * delta  # the step size is split across tilings
-        # Traces lie in [0, 1] and step sizes in (0, 1]: a finite scale keeps every change finite.
-        if not math.isfinite(scale * (lr if self._rates is None else 1.0)):
+        if not math.isfinite(scale):
             raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
         trace = self._traces[env]
-        trace[cells] = 1.0  # replacing traces
         change = self._change
+        # The change as if the taken pair's traces were already replaced by 1; they are, once the
+        # new table is known to be finite, so a refused update leaves traces and table as they were.
         if self._rates is None:
             np.multiply(trace, scale * lr, out=change)
+            change[cells] = scale * lr
         else:
             np.multiply(self._rates, scale, out=change)
             change *= trace
-        if self._float64:
-            flat_q += change
-        else:
-            flat_q[...] = (flat_q + change).astype(flat_q.dtype)
+            change[cells] = self._rates[cells] * scale
+        # Checked as stored: a float32 table overflows long before the float64 arithmetic does.
+        new_q = (
+            np.add(flat_q, change, out=change) if self._float64 else (flat_q + change).astype(flat_q.dtype)
+        )
+        if not math.isfinite(float(new_q.sum())) and not np.isfinite(new_q).all():
+            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+        flat_q[...] = new_q
+        trace[cells] = 1.0  # replacing traces
         counts = self._flat_visits[cells] + 1
         self._flat_visits[cells] = counts
         if self._rates is not None and self._step_size is not None:

@@ -31,9 +31,8 @@ from stable_baselines3.common.callbacks import (
     ConvertCallback,
     ProgressBarCallback,
 )
-from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule
 
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.updates import TDStats
 from tabular_sb3.vector.adapter import VectorEnvAdapter
 from tabular_sb3.vector.discretize import DiscretizeVectorObservation
@@ -366,14 +365,6 @@ def _add_huber_losses(stats: TDStats, delta: np.ndarray, count: int) -> None:
     stats.count += count
 
 
-def _step_size_parts(schedule: Any) -> tuple[PerVisitStepSize | None, float | None]:
-    """``(per-visit step size, constant lr)`` of a learning-rate schedule; either may be None."""
-    inner = schedule.value_schedule if isinstance(schedule, FloatSchedule) else schedule
-    if isinstance(inner, PerVisitStepSize):
-        return inner, None
-    return None, float(inner.val) if type(inner) is ConstantSchedule else None
-
-
 def _row_function(policy: TabularPolicy, env: VectorEnvAdapter) -> Any:
     """``rows_of(observations) -> int array``: table rows of a batch, checked against the space."""
     space = policy.observation_space
@@ -427,7 +418,7 @@ def learn_vector(
     # The default callback (and the progress bar) read no locals: SB3's per-env info dicts are then
     # built only for the episodes that ended, which the info buffer needs.
     build_infos = _reads_locals(callback)
-    step_size, constant_lr = _step_size_parts(model.lr_schedule)
+    step_size, constant_lr = step_size_parts(model.lr_schedule)
     learner = BatchedQLearning(policy, model.gamma, model._td_stats, step_size, n_envs)
     explorer = BatchedEpsilonGreedy(policy.q_rows, model._rng, n_envs)
     rows = rows_of(model._last_obs)
