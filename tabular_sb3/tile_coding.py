@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from tabular_sb3.wrappers import Discretizer
+from tabular_sb3.wrappers import Discretizer, find_wrapper_attribute
 
 __all__ = ["TileCoder", "TileCoding", "TileSpace"]
 
@@ -281,13 +281,5 @@ class TileCoding(gym.ObservationWrapper[np.ndarray, Any, Any], gym.utils.RecordC
 
 def find_tile_coder(env: Any) -> TileCoder | None:
     """The :class:`TileCoder` of the first :class:`TileCoding` inside a Gymnasium env or SB3 VecEnv."""
-    if hasattr(env, "has_attr") and hasattr(env, "num_envs"):
-        if not env.has_attr("tile_coder"):
-            return None
-        found = env.get_attr("tile_coder", indices=[0])[0]
-        return found if isinstance(found, TileCoder) else None
-    while env is not None:
-        if isinstance(env, TileCoding):
-            return env.tile_coder
-        env = getattr(env, "env", None)
-    return None
+    found = find_wrapper_attribute(env, TileCoding, "tile_coder")
+    return found if isinstance(found, TileCoder) else None

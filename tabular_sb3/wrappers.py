@@ -51,6 +51,7 @@ __all__ = [
     "EarlyTerminationPenalty",
     "describe_grid_difference",
     "find_discretizer",
+    "find_wrapper_attribute",
 ]
 
 _CONFIG_FORMAT = "tabular_sb3.Discretizer"
@@ -1022,14 +1023,24 @@ def find_discretizer(env: Any) -> Discretizer | None:
     :param env: a Gymnasium env (with wrappers) or an SB3 ``VecEnv`` (its first env is read)
     :return: the grid, or None when no ``DiscretizeObservation`` wraps the env
     """
+    found = find_wrapper_attribute(env, DiscretizeObservation, "discretizer")
+    return found if isinstance(found, Discretizer) else None
+
+
+def find_wrapper_attribute(env: Any, wrapper_type: type, attribute: str) -> Any:
+    """``attribute`` of the first ``wrapper_type`` wrapper inside ``env``, or None.
+
+    :param env: a Gymnasium env (with wrappers) or an SB3 ``VecEnv`` (its first env is read, also
+        across processes, where only the attribute's name can be asked for)
+    :param wrapper_type: the wrapper class to look for
+    :param attribute: the wrapper's attribute to return
+    :return: the attribute's value, or None when no such wrapper wraps the env
+    """
     if hasattr(env, "has_attr") and hasattr(env, "num_envs"):  # an SB3 VecEnv, maybe in subprocesses
-        if not env.has_attr("discretizer"):
-            return None
-        found = env.get_attr("discretizer", indices=[0])[0]
-        return found if isinstance(found, Discretizer) else None
+        return env.get_attr(attribute, indices=[0])[0] if env.has_attr(attribute) else None
     while env is not None:
-        if isinstance(env, DiscretizeObservation):
-            return env.discretizer
+        if isinstance(env, wrapper_type):
+            return getattr(env, attribute)
         env = getattr(env, "env", None)
     return None
 
