@@ -10,7 +10,6 @@ from tabular_sb3.extras import MissingExtraError, install_hint
 
 __all__ = [
     "EXTRAS",
-    "EXTRA_MODULES",
     "INSTALL_HINT",
     "MissingExtraError",
     "check_extra",
@@ -20,7 +19,6 @@ __all__ = [
 
 # The modules each extra brings, by extra name (as in pyproject.toml's optional-dependencies).
 EXTRAS = {"compare": ("scipy", "matplotlib"), "ray": ("ray",)}
-EXTRA_MODULES = EXTRAS["compare"]
 INSTALL_HINT = install_hint("compare")
 
 
