@@ -218,7 +218,7 @@ def step_breakdown(name: str, steps: int = 20_000, seed: int = 0) -> dict[str, f
     reps = [None] * 20_000
 
     def select(_: Any) -> Any:
-        return np.array(explorer.select(rows, 0.1))
+        return np.array([explorer.choose(rows[0], 0.1)])
 
     def callbacks(_: Any) -> Any:
         step_locals["actions"] = step_locals["new_obs"] = step_locals["rewards"] = new_obs

@@ -15,7 +15,7 @@ DRAW_BLOCK = 4096
 
 
 class EpsilonGreedy:
-    """Choose one action per state: a uniform random action with probability epsilon, else greedy.
+    """Choose an action for a state: a uniform random action with probability epsilon, else greedy.
 
     Greedy ties are broken at random, or a zero-initialised table keeps choosing action 0 wherever
     it has learned nothing yet. Every decision uses one uniform draw, a random action or a tie one
@@ -25,8 +25,8 @@ class EpsilonGreedy:
     :param n_actions: the number of actions
     :param rng: the model's generator
     :param pending: draws left over from a previous block, used first
-    :param track_greedy: record in ``greedy`` whether each chosen action was greedy (eligibility
-        traces are cut after exploratory actions)
+    :param track_greedy: record in ``was_greedy`` whether the action just chosen was greedy
+        (eligibility traces are cut after exploratory actions)
     """
 
     def __init__(
@@ -43,46 +43,38 @@ class EpsilonGreedy:
         self._draws = pending
         self._position = 0
         self._track_greedy = track_greedy
-        self.greedy: list[bool] = []
+        self.was_greedy = True
 
     def pending(self) -> list[float]:
         """The draws not used yet, to save with the model."""
         return self._draws[self._position :]
 
-    def select(self, states: list[Any], epsilon: float) -> list[int]:
-        """The action indices (from 0) for the given states.
+    def choose(self, state: Any, epsilon: float) -> int:
+        """The action index (from 0) for one state; with ``track_greedy``, ``was_greedy`` says
+        whether it was a greedy one.
 
-        :param states: one state per env (a table row, or the active rows under tile coding)
+        :param state: a table row, or the active rows under tile coding
         :param epsilon: the probability of a random action
-        :return: one action index per state
+        :return: the action index
         """
-        values_of, draws, position = self._values, self._draws, self._position
-        track = self._track_greedy
-        chosen = []
-        greedy = []
-        for state in states:
-            if position >= len(draws) - 1:  # a decision needs up to two draws
-                draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
-                position = 0
-            if draws[position] < epsilon:
-                # uniform in [0, 1) times n_actions floors to a uniform action index
-                action = int(draws[position + 1] * self._n_actions)
-                position += 2
-                if track:
-                    values = values_of(state)
-                    greedy.append(values[action] == max(values))
-                chosen.append(action)
-                continue
-            position += 1
-            values = values_of(state)
-            best = max(values)
-            if values.count(best) == 1:
-                chosen.append(values.index(best))
-            else:
-                ties = [action for action, value in enumerate(values) if value == best]
-                chosen.append(ties[int(draws[position] * len(ties))])
-                position += 1
-            greedy.append(True)
-        self._position = position
-        self.greedy = greedy
-        return chosen
+        draws, position = self._draws, self._position
+        if position >= len(draws) - 1:  # a decision needs up to two draws
+            draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
+            position = 0
+        if draws[position] < epsilon:
+            # uniform in [0, 1) times n_actions floors to a uniform action index
+            action = int(draws[position + 1] * self._n_actions)
+            self._position = position + 2
+            if self._track_greedy:
+                values = self._values(state)
+                self.was_greedy = values[action] == max(values)
+            return action
+        values = self._values(state)
+        best = max(values)
+        self.was_greedy = True
+        if values.count(best) == 1:
+            self._position = position + 1
+            return values.index(best)
+        ties = [action for action, value in enumerate(values) if value == best]
+        self._position = position + 2
+        return ties[int(draws[position + 1] * len(ties))]

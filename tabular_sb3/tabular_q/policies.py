@@ -144,6 +144,8 @@ class TabularPolicy(BasePolicy):
         # The learn loop's fast path: a single Discrete component needs no numpy arithmetic.
         self._single_discrete = isinstance(observation_space, spaces.Discrete)
         self._first_start = int(self._starts[0])
+        #: Whether an observation is its own table row (a Discrete space starting at 0).
+        self.rows_are_observations = self._single_discrete and self._first_start == 0
 
     # ----------------------------------------------------------------- table views
     @property
@@ -219,19 +221,15 @@ class TabularPolicy(BasePolicy):
         :param observation: a batch of observations, as ``VecEnv.step`` returns them
         :return: one row number per env (under tile coding, one list of active rows per env)
         """
-        if (
-            self._single_discrete
-            and type(observation) is np.ndarray
-            and observation.ndim == 1
-            and observation.dtype.kind in "iu"
-        ):
-            rows: list[int] = (
-                (observation - self._first_start).tolist() if self._first_start else observation.tolist()
-            )
-            n_states = self.n_states
-            for row in rows:
-                if row < 0 or row >= n_states:
-                    self.obs_to_index(observation)  # raises, naming the offending value
+        if self._single_discrete and type(observation) is np.ndarray:
+            rows: list[int] = observation.tolist()
+            start, n_states = self._first_start, self.n_states
+            # A float, a bool or a nested list (a 2-D batch) is not an int: obs_to_index handles it.
+            for position, row in enumerate(rows):
+                if type(row) is not int or not start <= row < start + n_states:
+                    return self.obs_to_index(observation)[0].tolist()
+                if start:
+                    rows[position] = row - start
             return rows
         if self.tiled and type(observation) is np.ndarray and observation.ndim == 2:
             tiles = self.observation_sizes[1]

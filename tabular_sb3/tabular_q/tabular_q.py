@@ -33,7 +33,7 @@ from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
-from tabular_sb3.tabular_q.updates import TDStats, make_learner
+from tabular_sb3.tabular_q.updates import Learner, TDStats, make_learner
 from tabular_sb3.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.vector import learn as vector
 from tabular_sb3.vector.adapter import VectorEnvAdapter
@@ -534,20 +534,17 @@ class TabularQ(BaseAlgorithm):
         return super()._init_callback(callback, progress_bar)
 
     def _learn_online(self, callback: BaseCallback, total_timesteps: int, log_interval: int | None) -> None:
-        """The hot loop: act epsilon-greedily, step, run the callbacks, update the table.
+        """The SB3-path loop: act epsilon-greedily, step, run the callbacks, update the table.
 
-        Per-step work that can be hoisted is: rows are read from a row cache (see ``updates``), random draws
-        come in blocks (:class:`EpsilonGreedy`), a constant learning rate is read once, the info
-        buffer is only read on steps where an episode ended (the only steps where it holds episode
-        stats), and the callbacks get one locals dict updated in place rather than a fresh
-        ``locals()`` (see :meth:`learn`).
+        Per-step work that can be hoisted is: rows are read from a row cache (see ``updates``),
+        random draws come in blocks (:class:`EpsilonGreedy`), a constant learning rate is read once,
+        the info buffer is only read on steps where an episode ended (the only steps where it holds
+        episode stats), and the callbacks get one locals dict updated in place rather than a fresh
+        ``locals()`` (see :meth:`learn`). One env, SB3's usual case, has its own loop without the
+        per-env lists (:meth:`_steps_one_env`).
         """
         env = cast(VecEnv, self.env)  # learn() checked it is set
         policy = self.policy
-        n_envs = env.num_envs
-        n_actions = policy.n_actions
-        action_start = policy.action_start
-        to_rows = policy.vec_obs_to_rows
         step_size, constant_lr = step_size_parts(self.lr_schedule)
         learner = make_learner(
             policy.q_rows,
@@ -556,85 +553,171 @@ class TabularQ(BaseAlgorithm):
             self.gamma,
             self._td_stats,
             trace_lambda=self.trace_lambda,
-            n_envs=n_envs,
+            n_envs=env.num_envs,
             step_size=step_size,
             traces=self._traces,
         )
-        update = learner.update
         explorer = EpsilonGreedy(
-            learner.values, n_actions, self._rng, self._pending_draws, track_greedy=learner.traces
+            learner.values, policy.n_actions, self._rng, self._pending_draws, track_greedy=learner.traces
         )
-        rows = to_rows(self._last_obs)
-        step_locals: dict[str, Any] = {
-            "self": self,
-            "env": env,
-            "callback": callback,
-            "total_timesteps": total_timesteps,
-            "log_interval": log_interval,
-        }
-        in_rollout = False
-        policy.q_table.flags.writeable = False  # the cache must see every write: refuse outside ones
+        loop = _Loop(callback, total_timesteps, log_interval, learner, explorer, constant_lr)
+        loop.step_locals.update(self=self, env=env)
+        # The row caches must see every write: refuse outside ones.
+        policy.q_table.flags.writeable = policy.visits.flags.writeable = False
         try:
-            while self.num_timesteps < total_timesteps:
-                if not in_rollout:
-                    callback.on_rollout_start()
-                    in_rollout = True
-                chosen = explorer.select(rows, self.exploration_rate)
-                if learner.traces:
-                    for i, greedy in enumerate(explorer.greedy):
-                        learner.after_action(i, greedy)
-                actions = np.array(chosen) + action_start if action_start else np.array(chosen)
-                new_obs, rewards, dones, infos = env.step(actions)
-                self.num_timesteps += n_envs
-
-                step_locals["actions"] = actions
-                step_locals["new_obs"] = new_obs
-                step_locals["rewards"] = rewards
-                step_locals["dones"] = dones
-                step_locals["infos"] = infos
-                callback.update_locals(step_locals)
-                if not callback.on_step():
-                    self._last_obs = new_obs  # type: ignore[assignment]
-                    break
-
-                done_list = dones.tolist()
-                any_done = True in done_list
-                if any_done:
-                    self._update_info_buffer(infos, dones)
-                progress = 1.0 - self.num_timesteps / total_timesteps
-                self._current_progress_remaining = progress
-                lr = constant_lr if constant_lr is not None else self.lr_schedule(progress)
-                next_rows = to_rows(new_obs)
-                for i, reward in enumerate(rewards.tolist()):
-                    next_row = next_rows[i] if not done_list[i] else self._bootstrap_row(infos[i])
-                    try:
-                        update(i, rows[i], chosen[i], reward, next_row, lr)
-                    except FloatingPointError as error:
-                        raise ValueError(
-                            f"non-finite TD update at timestep {self.num_timesteps} (env {i}): {error}; "
-                            "the table was left as it was before this transition"
-                        ) from None
-                    if done_list[i] and learner.traces:
-                        learner.end_episode(i)
-                self._n_updates += n_envs
-                self._last_obs = new_obs  # type: ignore[assignment]
-                rows = next_rows
-                self.exploration_rate = self.exploration_schedule(progress)
-
-                if any_done:
-                    for done in done_list:
-                        if done:
-                            self._episode_num += 1
-                            if log_interval is not None and self._episode_num % log_interval == 0:
-                                self.dump_logs()
-                    callback.on_rollout_end()
-                    in_rollout = False
+            in_rollout = (
+                self._steps_one_env(env, loop) if env.num_envs == 1 else self._steps_many_envs(env, loop)
+            )
         finally:
-            policy.q_table.flags.writeable = True
+            policy.q_table.flags.writeable = policy.visits.flags.writeable = True
             self._pending_draws = explorer.pending()
             self._traces = learner.trace_state()
         if in_rollout:
             callback.on_rollout_end()
+
+    def _steps_one_env(self, env: VecEnv, loop: _Loop) -> bool:
+        """The loop of :meth:`_steps_many_envs` for one env, on Python scalars instead of per-env
+        lists, which cost a third of the loop's own time. Returns whether a rollout is open."""
+        callback, total_timesteps, learner, explorer = (
+            loop.callback,
+            loop.total_timesteps,
+            loop.learner,
+            loop.explorer,
+        )
+        choose, update, traces = explorer.choose, learner.update, learner.traces
+        update_locals, on_step = callback.update_locals, callback.on_step
+        to_rows, action_start = self.policy.vec_obs_to_rows, self.policy.action_start
+        constant_lr, step_locals = loop.constant_lr, loop.step_locals
+        # A Discrete observation from 0 is its own row: read it without a call into the policy.
+        scalar_rows, n_states = self.policy.rows_are_observations, self.policy.n_states
+        row = to_rows(self._last_obs)[0]
+        in_rollout = False
+        while self.num_timesteps < total_timesteps:
+            if not in_rollout:
+                callback.on_rollout_start()
+                in_rollout = True
+            action = choose(row, self.exploration_rate)
+            if traces:
+                learner.after_action(0, explorer.was_greedy)
+            actions = np.array([action + action_start])
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += 1
+
+            step_locals["actions"] = actions
+            step_locals["new_obs"] = new_obs
+            step_locals["rewards"] = rewards
+            step_locals["dones"] = dones
+            step_locals["infos"] = infos
+            update_locals(step_locals)
+            if not on_step():
+                self._last_obs = new_obs  # type: ignore[assignment]
+                return in_rollout
+
+            done = dones.item()
+            if done:
+                self._update_info_buffer(infos, dones)
+            progress = 1.0 - self.num_timesteps / total_timesteps
+            self._current_progress_remaining = progress
+            lr = constant_lr if constant_lr is not None else self.lr_schedule(progress)
+            next_row = new_obs.item() if scalar_rows and type(new_obs) is np.ndarray else None
+            if type(next_row) is not int or not 0 <= next_row < n_states:
+                next_row = to_rows(new_obs)[0]  # any other observation, or the policy's error
+            try:
+                update(
+                    0, row, action, rewards.item(), self._bootstrap_row(infos[0]) if done else next_row, lr
+                )
+            except FloatingPointError as error:
+                raise self._non_finite_update(error, 0) from None
+            self._n_updates += 1
+            self._last_obs = new_obs  # type: ignore[assignment]
+            row = next_row
+            self.exploration_rate = self.exploration_schedule(progress)
+
+            if done:
+                if traces:
+                    learner.end_episode(0)
+                self._episodes_ended(1, loop.log_interval)
+                callback.on_rollout_end()
+                in_rollout = False
+        return in_rollout
+
+    def _steps_many_envs(self, env: VecEnv, loop: _Loop) -> bool:
+        """The loop over a VecEnv of several envs; returns whether a rollout is open."""
+        callback, total_timesteps, learner, explorer = (
+            loop.callback,
+            loop.total_timesteps,
+            loop.learner,
+            loop.explorer,
+        )
+        choose, update, traces = explorer.choose, learner.update, learner.traces
+        to_rows, action_start = self.policy.vec_obs_to_rows, self.policy.action_start
+        constant_lr, step_locals = loop.constant_lr, loop.step_locals
+        n_envs = env.num_envs
+        rows = to_rows(self._last_obs)
+        in_rollout = False
+        while self.num_timesteps < total_timesteps:
+            if not in_rollout:
+                callback.on_rollout_start()
+                in_rollout = True
+            epsilon = self.exploration_rate
+            chosen = []
+            for i, state in enumerate(rows):
+                chosen.append(choose(state, epsilon))
+                if traces:
+                    learner.after_action(i, explorer.was_greedy)
+            actions = np.array(chosen) + action_start if action_start else np.array(chosen)
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += n_envs
+
+            step_locals["actions"] = actions
+            step_locals["new_obs"] = new_obs
+            step_locals["rewards"] = rewards
+            step_locals["dones"] = dones
+            step_locals["infos"] = infos
+            callback.update_locals(step_locals)
+            if not callback.on_step():
+                self._last_obs = new_obs  # type: ignore[assignment]
+                return in_rollout
+
+            done_list = dones.tolist()
+            n_done = done_list.count(True)
+            if n_done:
+                self._update_info_buffer(infos, dones)
+            progress = 1.0 - self.num_timesteps / total_timesteps
+            self._current_progress_remaining = progress
+            lr = constant_lr if constant_lr is not None else self.lr_schedule(progress)
+            next_rows = to_rows(new_obs)
+            for i, reward in enumerate(rewards.tolist()):
+                next_row = next_rows[i] if not done_list[i] else self._bootstrap_row(infos[i])
+                try:
+                    update(i, rows[i], chosen[i], reward, next_row, lr)
+                except FloatingPointError as error:
+                    raise self._non_finite_update(error, i) from None
+                if done_list[i] and traces:
+                    learner.end_episode(i)
+            self._n_updates += n_envs
+            self._last_obs = new_obs  # type: ignore[assignment]
+            rows = next_rows
+            self.exploration_rate = self.exploration_schedule(progress)
+
+            if n_done:
+                self._episodes_ended(n_done, loop.log_interval)
+                callback.on_rollout_end()
+                in_rollout = False
+        return in_rollout
+
+    def _episodes_ended(self, n_done: int, log_interval: int | None) -> None:
+        """Count the episodes that ended in a step, dumping the logs every ``log_interval`` of them."""
+        for _ in range(n_done):
+            self._episode_num += 1
+            if log_interval is not None and self._episode_num % log_interval == 0:
+                self.dump_logs()
+
+    def _non_finite_update(self, error: FloatingPointError, env_index: int) -> ValueError:
+        return ValueError(
+            f"non-finite TD update at timestep {self.num_timesteps} (env {env_index}): {error}; "
+            "the table was left as it was before this transition"
+        )
 
     def _bootstrap_row(self, info: dict[str, Any]) -> Any:
         """The state to bootstrap from at an episode's end: the terminal observation if truncated."""
@@ -818,6 +901,42 @@ class TabularQ(BaseAlgorithm):
             model.env = wrapped
             model.n_envs = wrapped.num_envs
         return model
+
+
+class _Loop:
+    """What both SB3-path loops need, found once per ``learn`` call."""
+
+    __slots__ = (
+        "callback",
+        "constant_lr",
+        "explorer",
+        "learner",
+        "log_interval",
+        "step_locals",
+        "total_timesteps",
+    )
+
+    def __init__(
+        self,
+        callback: BaseCallback,
+        total_timesteps: int,
+        log_interval: int | None,
+        learner: Learner,
+        explorer: EpsilonGreedy,
+        constant_lr: float | None,
+    ) -> None:
+        self.callback = callback
+        self.total_timesteps = total_timesteps
+        self.log_interval = log_interval
+        self.learner = learner
+        self.explorer = explorer
+        self.constant_lr = constant_lr
+        # One dict updated in place: a fresh locals() per step would cost more than the update.
+        self.step_locals: dict[str, Any] = {
+            "callback": callback,
+            "total_timesteps": total_timesteps,
+            "log_interval": log_interval,
+        }
 
 
 def _exploration_schedule(initial: float, final: float, fraction: float) -> Schedule:

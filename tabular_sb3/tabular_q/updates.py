@@ -67,7 +67,7 @@ class RowCache(dict):
     rows from here. It is only valid while every write goes through both the cache and the table,
     which is why it lives for one ``learn`` call.
 
-    :param q_rows: the ``(n_states, n_actions)`` table
+    :param q_rows: the ``(n_states, n_actions)`` table (or the visit counts, for their own cache)
     """
 
     def __init__(self, q_rows: np.ndarray) -> None:
@@ -142,8 +142,9 @@ def make_learner(
     return Learner(cache.__getitem__, _grid_update(q_rows, visits, cache, gamma, stats, step_size))
 
 
-def _store_function(q_rows: np.ndarray) -> Callable[[float], float]:
-    return float if q_rows.dtype == np.float64 else _round_to_float32
+def _store_function(q_rows: np.ndarray) -> Callable[[float], float] | None:
+    """How a float64 value is rounded to the table's dtype (None: it is stored as it is)."""
+    return None if q_rows.dtype == np.float64 else _round_to_float32
 
 
 def _round_to_float32(value: float) -> float:
@@ -168,6 +169,8 @@ def _grid_update(
     n_actions = q_rows.shape[1]
     flat_q = q_rows.reshape(-1)
     flat_visits = visits.reshape(-1)
+    # Python ints: a numpy scalar's read-add-write costs twice as much.
+    counts_of = RowCache(visits.reshape(-1, n_actions))
     store = _store_function(q_rows)
     isfinite = math.isfinite
 
@@ -175,15 +178,19 @@ def _grid_update(
         values = cache[row]
         target = reward if next_row is None else reward + gamma * max(cache[next_row])
         delta = target - values[action]
-        cell = row * n_actions + action
-        count = flat_visits[cell] + 1
+        counts = counts_of[row]
+        count = counts[action] + 1
         if step_size is not None:
             lr = step_size.at(count)
-        new_value = store(values[action] + lr * delta)
+        new_value = values[action] + lr * delta
+        if store is not None:
+            new_value = store(new_value)
         if not isfinite(new_value):
             raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+        cell = row * n_actions + action
         values[action] = new_value
         flat_q[cell] = new_value
+        counts[action] = count
         flat_visits[cell] = count
         stats.add(delta)
 
@@ -219,7 +226,9 @@ def _tile_update(
             cell = row * n_actions + action
             count = flat_visits[cell] + 1
             rate = (step_size.at(count) if step_size is not None else lr) * share
-            new_value = store(values[action] + rate * delta)
+            new_value = values[action] + rate * delta
+            if store is not None:
+                new_value = store(new_value)
             if not isfinite(new_value):
                 raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
             values[action] = new_value
