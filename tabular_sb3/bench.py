@@ -13,8 +13,10 @@ Every figure is measured in one run, on one machine, and compared as a ratio wit
   bare, against ``TabularQ.learn`` on it, with the default callback and with a callback list, and
   the cost of each part of a vector step.
 
-Bare and learn runs alternate, ``repeats`` times, and the medians are reported, so that a slow
-moment of the machine hits both sides alike.
+The bare loop and ``learn`` alternate in chunks of :data:`CHUNK_STEPS` steps, so that a slow
+moment of the machine hits both sides alike: the ratio of a run is the median of its chunk pairs'
+ratios, and the report gives the median over ``repeats`` runs (fresh envs and model each). The
+vector runs alternate whole runs.
 """
 
 from __future__ import annotations
@@ -53,11 +55,13 @@ from tabular_sb3.wrappers import find_discretizer
 
 __all__ = [
     "BENCH_ENVS",
+    "CHUNK_STEPS",
     "VECTOR_BENCH_ENVS",
     "VECTOR_HYPERPARAMETERS",
     "bench_env",
     "bench_vector",
     "format_report",
+    "paired_seconds",
     "rollout_observations",
     "run_bench",
     "vector_breakdown",
@@ -75,6 +79,9 @@ VECTOR_HYPERPARAMETERS: dict[str, Any] = {
     "exploration_fraction": 0.3,
     "exploration_final_eps": 0.01,
 }
+#: The bare loop and ``learn`` alternate in chunks of this many steps (a few tens of milliseconds):
+#: this machine's speed drifts from one second to the next, and two neighbouring chunks see the same.
+CHUNK_STEPS = 2_000
 # The seed lab's MountainCar rounding, and its 4-dimensional analogue for CartPole: the baseline
 # the discretizer must not exceed.
 _LAB_SCALES = {"MountainCar-v0": [10, 100], "CartPole-v1": [2, 2, 20, 2]}
@@ -109,24 +116,38 @@ def _bench_model(name: str, seed: int) -> TabularQ:
     return TabularQ(make_bench_env(name, seed), seed=seed, **dict(preset.hyperparameters))
 
 
-def bare_loop_seconds(name: str, steps: int, seed: int = 0) -> float:
-    """Seconds to step the VecEnv ``steps`` times with pre-drawn random actions, nothing else."""
+def paired_seconds(
+    name: str, steps: int, seed: int = 0, chunk: int = CHUNK_STEPS
+) -> list[tuple[float, float]]:
+    """Seconds of the bare loop and of ``TabularQ.learn``, chunk by chunk, interleaved.
+
+    The bare loop steps a VecEnv with pre-drawn random actions and does nothing else; ``learn``
+    runs on an identical VecEnv (a new one, same seed) with the preset's hyperparameters, resumed
+    chunk after chunk (``reset_num_timesteps=False``: its per-call setup is timed too). Building
+    the model is not timed.
+
+    :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"`` (see :func:`bench_preset`)
+    :param steps: env steps on each side
+    :param seed: the seed of the envs, the actions and the model
+    :param chunk: steps per chunk
+    :return: ``(bare seconds, learn seconds)`` per chunk
+    """
     env = make_bench_env(name, seed)
     env.reset()
     n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
     actions = np.random.default_rng(seed).integers(n_actions, size=(steps, 1))
-    started = time.perf_counter()
-    for action in actions:
-        env.step(action)
-    return time.perf_counter() - started
-
-
-def learn_seconds(name: str, steps: int, seed: int = 0) -> float:
-    """Seconds for ``TabularQ.learn(steps)`` on the same kind of VecEnv, preset hyperparameters."""
     model = _bench_model(name, seed)
-    started = time.perf_counter()
-    model.learn(steps)
-    return time.perf_counter() - started
+    pairs = []
+    for start in range(0, steps, chunk):
+        block = actions[start : start + chunk]
+        started = time.perf_counter()
+        for action in block:
+            env.step(action)
+        bare = time.perf_counter() - started
+        started = time.perf_counter()
+        model.learn(len(block), reset_num_timesteps=start == 0)
+        pairs.append((bare, time.perf_counter() - started))
+    return pairs
 
 
 def rollout_observations(env_id: str, n: int, seed: int = 0) -> list[np.ndarray]:
@@ -255,21 +276,22 @@ def step_breakdown(name: str, steps: int = 20_000, seed: int = 0) -> dict[str, f
 
 
 def bench_env(name: str, steps: int, repeats: int, seed: int = 0) -> dict[str, Any]:
-    """Bench one env: alternating bare and learn runs, discretizer costs, breakdown, peak memory.
+    """Bench one env: interleaved bare and learn chunks, discretizer costs, breakdown, peak memory.
 
     :param name: ``"ENV_ID"`` (its default preset) or ``"ENV_ID:PRESET"``
-    :param steps: env steps per run
-    :param repeats: bare/learn pairs
+    :param steps: env steps per run, on each side
+    :param repeats: runs (each with fresh envs and a fresh model)
     :param seed: the seed of every run
     :return: the figures, JSON-ready
     """
     preset = bench_preset(name)
     env_id = preset.env_id
-    bare, learn = [], []
+    bare, learn, ratios = [], [], []
     for _ in range(repeats):
-        bare.append(steps / bare_loop_seconds(name, steps, seed))
-        learn.append(steps / learn_seconds(name, steps, seed))
-    ratios = [ours / theirs for ours, theirs in zip(learn, bare, strict=True)]
+        pairs = paired_seconds(name, steps, seed)
+        bare.append(steps / sum(seconds for seconds, _ in pairs))
+        learn.append(steps / sum(seconds for _, seconds in pairs))
+        ratios.append(statistics.median(bare_s / learn_s for bare_s, learn_s in pairs))
     return {
         "env_id": env_id,
         "preset": preset.name,

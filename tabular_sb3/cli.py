@@ -190,8 +190,8 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
         help="measure TabularQ.learn's steps/s against the bare env loop, the discretizer and memory",
         description=(
             "For each env: the bare VecEnv loop's steps/s, TabularQ.learn's steps/s on the same kind of "
-            "VecEnv and their ratio (alternating runs, medians), the discretizer's cost per observation "
-            "against the seed lab's inline rounding, peak memory, and a per-step cost breakdown."
+            "VecEnv and their ratio (interleaved 2,000-step chunks, medians), the discretizer's cost per "
+            "observation against the seed lab's inline rounding, peak memory, and a per-step cost breakdown."
         ),
     )
     parser.add_argument(
@@ -200,7 +200,9 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
         help="comma-separated ENV_ID or ENV_ID:PRESET names (default: %(default)s)",
     )
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per run (default 50000)")
-    parser.add_argument("--repeats", type=int, default=5, help="bare/learn pairs per env (default 5)")
+    parser.add_argument(
+        "--repeats", type=int, default=5, help="runs per env, fresh envs and model each (default 5)"
+    )
     parser.add_argument("--json", default="bench.json", help="write the figures here (default bench.json)")
     parser.set_defaults(handler=_bench, parser=parser)
     return parser
