@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import operator
 import os
 import pathlib
 import sys
@@ -33,7 +34,7 @@ from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
-from tabular_sb3.tabular_q.updates import Learner, TDStats, make_learner
+from tabular_sb3.tabular_q.updates import TDStats, make_learner
 from tabular_sb3.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.vector import learn as vector
 from tabular_sb3.vector.adapter import VectorEnvAdapter
@@ -83,6 +84,10 @@ _DEFAULTS: dict[str, Any] = {
     "trace_lambda": 0.0,
 }
 _NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
+# What the SB3-path loops read from their locals dict before their first step.
+_constants = operator.itemgetter(
+    "env", "callback", "total_timesteps", "log_interval", "learner", "explorer", "constant_lr"
+)
 
 
 class TabularQ(BaseAlgorithm):
@@ -560,14 +565,22 @@ class TabularQ(BaseAlgorithm):
         explorer = EpsilonGreedy(
             learner.values, policy.n_actions, self._rng, self._pending_draws, track_greedy=learner.traces
         )
-        loop = _Loop(callback, total_timesteps, log_interval, learner, explorer, constant_lr)
-        loop.step_locals.update(self=self, env=env)
+        # One dict updated in place: a fresh locals() per step would cost more than the update.
+        step_locals: dict[str, Any] = {
+            "self": self,
+            "env": env,
+            "callback": callback,
+            "total_timesteps": total_timesteps,
+            "log_interval": log_interval,
+            "learner": learner,
+            "explorer": explorer,
+            "constant_lr": constant_lr,
+        }
+        steps = self._steps_one_env if env.num_envs == 1 else self._steps_many_envs
         # The row caches must see every write: refuse outside ones.
         policy.q_table.flags.writeable = policy.visits.flags.writeable = False
         try:
-            in_rollout = (
-                self._steps_one_env(env, loop) if env.num_envs == 1 else self._steps_many_envs(env, loop)
-            )
+            in_rollout = steps(step_locals)
         finally:
             policy.q_table.flags.writeable = policy.visits.flags.writeable = True
             self._pending_draws = explorer.pending()
@@ -575,19 +588,18 @@ class TabularQ(BaseAlgorithm):
         if in_rollout:
             callback.on_rollout_end()
 
-    def _steps_one_env(self, env: VecEnv, loop: _Loop) -> bool:
+    def _steps_one_env(self, step_locals: dict[str, Any]) -> bool:
         """The loop of :meth:`_steps_many_envs` for one env, on Python scalars instead of per-env
-        lists, which cost a third of the loop's own time. Returns whether a rollout is open."""
-        callback, total_timesteps, learner, explorer = (
-            loop.callback,
-            loop.total_timesteps,
-            loop.learner,
-            loop.explorer,
-        )
+        lists, which cost a third of the loop's own time. Returns whether a rollout is open.
+
+        ``step_locals`` is the callbacks' locals dict, which also carries the loop's constants
+        (``env``, ``callback``, ``total_timesteps``, ``log_interval``, ``learner``, ``explorer``,
+        ``constant_lr``) as ``locals()`` would.
+        """
+        env, callback, total_timesteps, log_interval, learner, explorer, constant_lr = _constants(step_locals)
         choose, update, traces = explorer.choose, learner.update, learner.traces
         update_locals, on_step = callback.update_locals, callback.on_step
         to_rows, action_start = self.policy.vec_obs_to_rows, self.policy.action_start
-        constant_lr, step_locals = loop.constant_lr, loop.step_locals
         # A Discrete observation from 0 is its own row: read it without a call into the policy.
         scalar_rows, n_states = self.policy.rows_are_observations, self.policy.n_states
         row = to_rows(self._last_obs)[0]
@@ -610,7 +622,7 @@ class TabularQ(BaseAlgorithm):
             step_locals["infos"] = infos
             update_locals(step_locals)
             if not on_step():
-                self._last_obs = new_obs  # type: ignore[assignment]
+                self._last_obs = new_obs
                 return in_rollout
 
             done = dones.item()
@@ -629,29 +641,24 @@ class TabularQ(BaseAlgorithm):
             except FloatingPointError as error:
                 raise self._non_finite_update(error, 0) from None
             self._n_updates += 1
-            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_obs = new_obs
             row = next_row
             self.exploration_rate = self.exploration_schedule(progress)
 
             if done:
                 if traces:
                     learner.end_episode(0)
-                self._episodes_ended(1, loop.log_interval)
+                self._episodes_ended(1, log_interval)
                 callback.on_rollout_end()
                 in_rollout = False
         return in_rollout
 
-    def _steps_many_envs(self, env: VecEnv, loop: _Loop) -> bool:
-        """The loop over a VecEnv of several envs; returns whether a rollout is open."""
-        callback, total_timesteps, learner, explorer = (
-            loop.callback,
-            loop.total_timesteps,
-            loop.learner,
-            loop.explorer,
-        )
+    def _steps_many_envs(self, step_locals: dict[str, Any]) -> bool:
+        """The loop over a VecEnv of several envs; returns whether a rollout is open (see
+        :meth:`_steps_one_env` for ``step_locals``)."""
+        env, callback, total_timesteps, log_interval, learner, explorer, constant_lr = _constants(step_locals)
         choose, update, traces = explorer.choose, learner.update, learner.traces
         to_rows, action_start = self.policy.vec_obs_to_rows, self.policy.action_start
-        constant_lr, step_locals = loop.constant_lr, loop.step_locals
         n_envs = env.num_envs
         rows = to_rows(self._last_obs)
         in_rollout = False
@@ -676,7 +683,7 @@ class TabularQ(BaseAlgorithm):
             step_locals["infos"] = infos
             callback.update_locals(step_locals)
             if not callback.on_step():
-                self._last_obs = new_obs  # type: ignore[assignment]
+                self._last_obs = new_obs
                 return in_rollout
 
             done_list = dones.tolist()
@@ -696,12 +703,12 @@ class TabularQ(BaseAlgorithm):
                 if done_list[i] and traces:
                     learner.end_episode(i)
             self._n_updates += n_envs
-            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_obs = new_obs
             rows = next_rows
             self.exploration_rate = self.exploration_schedule(progress)
 
             if n_done:
-                self._episodes_ended(n_done, loop.log_interval)
+                self._episodes_ended(n_done, log_interval)
                 callback.on_rollout_end()
                 in_rollout = False
         return in_rollout
@@ -901,42 +908,6 @@ class TabularQ(BaseAlgorithm):
             model.env = wrapped
             model.n_envs = wrapped.num_envs
         return model
-
-
-class _Loop:
-    """What both SB3-path loops need, found once per ``learn`` call."""
-
-    __slots__ = (
-        "callback",
-        "constant_lr",
-        "explorer",
-        "learner",
-        "log_interval",
-        "step_locals",
-        "total_timesteps",
-    )
-
-    def __init__(
-        self,
-        callback: BaseCallback,
-        total_timesteps: int,
-        log_interval: int | None,
-        learner: Learner,
-        explorer: EpsilonGreedy,
-        constant_lr: float | None,
-    ) -> None:
-        self.callback = callback
-        self.total_timesteps = total_timesteps
-        self.log_interval = log_interval
-        self.learner = learner
-        self.explorer = explorer
-        self.constant_lr = constant_lr
-        # One dict updated in place: a fresh locals() per step would cost more than the update.
-        self.step_locals: dict[str, Any] = {
-            "callback": callback,
-            "total_timesteps": total_timesteps,
-            "log_interval": log_interval,
-        }
 
 
 def _exploration_schedule(initial: float, final: float, fraction: float) -> Schedule:
