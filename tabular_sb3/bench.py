@@ -43,6 +43,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 
+from tabular_sb3 import kernels
 from tabular_sb3.presets import Preset, get_preset
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
@@ -528,6 +529,7 @@ def bench_vector(
         "n_envs": n_envs,
         "steps": steps,
         "repeats": repeats,
+        "kernels": kernels.AVAILABLE,
         **figures(0),
         # Per CPU second of this process: what the machine's other jobs do not take away.
         "cpu": figures(1),
@@ -640,7 +642,9 @@ def _row_label(result: dict[str, Any]) -> str:
 def _format_vector(results: list[dict[str, Any]]) -> list[str]:
     sizes = sorted({result["n_envs"] for result in results})
     lines = [
-        f"vector path, N={', '.join(str(n) for n in sizes)} (steps/s; ratio = TabularQ.learn / bare loop):",
+        f"vector path, N={', '.join(str(n) for n in sizes)}, "
+        f"{'compiled kernels (numba)' if all(r.get('kernels') for r in results) else 'numpy'} "
+        "(steps/s; ratio = TabularQ.learn / bare loop):",
         "",
         "| env | clock | bare vector loop | + discretizer | TabularQ.learn | ratio | with a callback list "
         "| ratio | load average (1 min) |",

@@ -45,6 +45,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.core import ActType, ObsType
 
+from tabular_sb3 import kernels
+
 __all__ = [
     "DiscretizeObservation",
     "Discretizer",
@@ -146,6 +148,10 @@ def _scale_from_spacing(spacing: float) -> float:
 
 
 _FLOAT_BITS = {"float32": (np.int32, np.uint32, 31), "float64": (np.int64, np.uint64, 63)}
+
+
+def _nan_in_batch(row: int, dim: int) -> ValueError:
+    return ValueError(f"observation[{dim}] is NaN (row {row} of obs_batch)")
 
 
 def _float32_ceiling(values: np.ndarray) -> np.ndarray:
@@ -414,6 +420,13 @@ class Discretizer:
         self._searched_dims = tuple((d, self._edge_arrays[d]) for d in searched)
         self._searched_dims32 = tuple((d, _float32_ceiling(self._edge_arrays[d])) for d in searched)
         self._strides = tuple(math.prod(counts[d + 1 :]) for d in range(len(counts)))
+        # The same search as flat arrays, for kernels.grid_index.
+        self._kernel_grid = (
+            np.array(searched, dtype=np.int64),
+            np.array(self._strides, dtype=np.int64),
+            np.concatenate([self._edge_arrays[d] for d in searched] or [np.zeros(0)]),
+            np.cumsum([0] + [len(self._edge_arrays[d]) for d in searched]).astype(np.int64),
+        )
         self.clip_counts = np.zeros(len(counts), dtype=np.int64)
 
     # ------------------------------------------------------------------------------ construction
@@ -583,6 +596,15 @@ class Discretizer:
             out.append(bisect_right(edges, x))
         return tuple(out)
 
+    def _float_batch(self, obs_batch: Any) -> np.ndarray:
+        """The batch as a float32 or float64 array of shape ``(N, n_dims)`` (other types as float64)."""
+        batch = obs_batch
+        if type(batch) is not np.ndarray or batch.dtype.char not in "fd":  # float32, float64
+            batch = np.asarray(obs_batch, dtype=np.float64)
+        if batch.ndim != 2 or batch.shape[1] != len(self._bins):
+            raise ValueError(f"obs_batch must have shape (N, {len(self._bins)}), got {batch.shape}")
+        return batch
+
     def _batch_columns(self, obs_batch: Any) -> np.ndarray:
         """The batch as ``(n_dims, N)`` contiguous columns, after the NaN check and the clip count.
 
@@ -592,11 +614,7 @@ class Discretizer:
         in the dimensions whose minimum or maximum crosses a bound. Every NaN is reported before
         any clip is counted, as :meth:`index` does.
         """
-        batch = obs_batch
-        if type(batch) is not np.ndarray or batch.dtype.char not in "fd":  # float32, float64
-            batch = np.asarray(obs_batch, dtype=np.float64)
-        if batch.ndim != 2 or batch.shape[1] != len(self._bins):
-            raise ValueError(f"obs_batch must have shape (N, {len(self._bins)}), got {batch.shape}")
+        batch = self._float_batch(obs_batch)
         # Vector envs often return Fortran-ordered batches, whose transpose is contiguous for free.
         columns = batch.T if batch.flags.f_contiguous else np.ascontiguousarray(batch.T)
         if len(batch) == 0:
@@ -607,7 +625,7 @@ class Discretizer:
                 continue  # the common case; NaN fails both comparisons and lands below
             if lowest != lowest or highest != highest:  # a NaN makes the minimum and maximum NaN
                 rows, dims = np.nonzero(np.isnan(batch))
-                raise ValueError(f"observation[{dims[0]}] is NaN (row {rows[0]} of obs_batch)")
+                raise _nan_in_batch(int(rows[0]), int(dims[0]))
         for d, (lowest, highest) in enumerate(zip(lows, highs, strict=True)):
             # numpy float64 bounds, not Python floats: numpy would round a Python float to a float32
             # batch's precision before comparing.
@@ -635,6 +653,8 @@ class Discretizer:
         :param obs_batch: array-like of shape ``(N, n_dims)``.
         :raises ValueError: if a value is NaN or the shape is wrong.
         """
+        if kernels.AVAILABLE:
+            return self._index_batch_compiled(self._float_batch(obs_batch))
         columns = self._batch_columns(obs_batch)
         flat: np.ndarray | None = None
         for d, edges in self._searched_dims32 if columns.dtype.char == "f" else self._searched_dims:
@@ -646,6 +666,18 @@ class Discretizer:
                 index *= stride
             flat = index if flat is None else np.add(flat, index, out=flat)
         return np.zeros(columns.shape[1], dtype=np.int64) if flat is None else flat
+
+    def _index_batch_compiled(self, batch: np.ndarray) -> np.ndarray:
+        """:meth:`index_batch` through :func:`~tabular_sb3.kernels.grid_index`."""
+        index = np.empty(len(batch), dtype=np.int64)
+        clips = np.zeros(len(self._bins), dtype=np.int64)
+        nan_at = kernels.grid_index(
+            batch, self._low_array, self._high_array, *self._kernel_grid, index, clips
+        )
+        if nan_at >= 0:
+            raise _nan_in_batch(*divmod(nan_at, len(self._bins)))
+        self.clip_counts += clips
+        return index
 
     def unravel(self, index: Any) -> tuple[int, ...]:
         """Per-dimension indices of a flat index (the inverse of the flattening in :meth:`index`).

@@ -32,6 +32,7 @@ from stable_baselines3.common.callbacks import (
     ProgressBarCallback,
 )
 
+from tabular_sb3 import kernels
 from tabular_sb3.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.updates import TDStats
 from tabular_sb3.vector.adapter import VectorEnvAdapter
@@ -124,14 +125,18 @@ class BatchedEpsilonGreedy:
     :param q_rows: the ``(n_states, n_actions)`` table
     :param rng: the model's generator
     :param n_envs: the batch size
+    :param compiled: use :mod:`~tabular_sb3.kernels` (default: when numba is installed)
     """
 
-    def __init__(self, q_rows: np.ndarray, rng: np.random.Generator, n_envs: int) -> None:
+    def __init__(
+        self, q_rows: np.ndarray, rng: np.random.Generator, n_envs: int, compiled: bool | None = None
+    ) -> None:
         self._q_rows = q_rows
         self._rng = rng
         self._n_envs = n_envs
         self._n_actions = q_rows.shape[1]
         self._offsets = np.arange(n_envs, dtype=np.intp) * self._n_actions
+        self.compiled = kernels.AVAILABLE if compiled is None else compiled
 
     def select(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
         """The action indices (from 0), one per row.
@@ -139,6 +144,8 @@ class BatchedEpsilonGreedy:
         :param rows: the rows of the table, one per env
         :param epsilon: the probability of a random action
         """
+        if self.compiled:
+            return self._select_compiled(rows, epsilon)
         n_actions, rng, n_envs = self._n_actions, self._rng, self._n_envs
         values = self._q_rows.take(rows, axis=0)
         if n_actions == 2:
@@ -167,6 +174,20 @@ class BatchedEpsilonGreedy:
             np.copyto(greedy, draws, where=explore, casting="unsafe")  # unsafe: floors
         return greedy
 
+    def _select_compiled(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
+        """:meth:`select` through the kernels: the same draws, taken in the same order."""
+        n_actions, rng, q_rows = self._n_actions, self._rng, self._q_rows
+        greedy = np.empty(len(rows), dtype=np.intp)
+        n_tied = kernels.greedy_actions(q_rows, rows, greedy)
+        if n_tied < 0:
+            raise ValueError(f"a row of {rows} is out of range for a table of {len(q_rows)} rows")
+        if n_tied:
+            draws = rng.random((n_tied, 1)) if n_actions == 2 else rng.random((len(rows), n_actions))
+            kernels.break_ties(q_rows, rows, draws, greedy)
+        if epsilon > 0.0:
+            kernels.explore(rng.random(len(rows)), n_actions / epsilon, n_actions, greedy)
+        return greedy
+
 
 class BatchedQLearning:
     """One-step Q-learning on a batch of transitions, with the duplicate rule (module docstring).
@@ -180,6 +201,8 @@ class BatchedQLearning:
     :param stats: where the Huber loss of the TD errors is added up (DQN's ``train/loss``)
     :param step_size: per-visit step sizes, or None to use the ``lr`` given to :meth:`update`
     :param n_envs: the largest batch (sizes the loss buffer)
+    :param compiled: use :mod:`~tabular_sb3.kernels` (default: when numba is installed;
+        never with per-visit step sizes)
     """
 
     def __init__(
@@ -189,6 +212,7 @@ class BatchedQLearning:
         stats: TDStats,
         step_size: PerVisitStepSize | None = None,
         n_envs: int = 1,
+        compiled: bool | None = None,
     ) -> None:
         self._q_rows = policy.q_rows
         self._flat_q = self._q_rows.reshape(-1)
@@ -205,6 +229,12 @@ class BatchedQLearning:
         self._losses = np.empty(max(_LOSS_BLOCK_STEPS * n_envs, 1), dtype=np.float64)
         self._n_losses = 0
         self._loss_count = 0
+        # The kernel takes a constant step size (per-visit step sizes are computed in Python).
+        self.compiled = (kernels.AVAILABLE if compiled is None else compiled) and step_size is None
+        if self.compiled:
+            self._sums = np.zeros(self._n_cells, dtype=np.float64)
+            self._counts = np.zeros(self._n_cells, dtype=np.int64)
+            self._all_real = np.ones(n_envs, dtype=np.bool_)
 
     def update(
         self,
@@ -229,6 +259,33 @@ class BatchedQLearning:
         """
         if len(cells) == 0:
             return
+        if real is None:
+            n_real = len(cells)
+        elif n_real is None:
+            n_real = int(np.count_nonzero(real))
+        if self.compiled:
+            # The kernel writes the TD errors straight into the loss buffer.
+            delta = self._loss_block(len(cells))
+            bad = kernels.td_update(
+                self._flat_q,
+                self._flat_visits,
+                self._q_rows.shape[1],
+                cells,
+                rewards,
+                next_rows,
+                terminated,
+                self._all_real[: len(cells)] if real is None else real,
+                self._gamma,
+                lr,
+                self._sums,
+                self._counts,
+                delta,
+            )
+            if bad >= 0:
+                raise _refusal(cells, bad, delta, rewards)
+            self._n_losses += len(cells)
+            self._loss_count += n_real
+            return
         q_before = self._flat_q.take(cells)
         next_best = _row_max(self._q_rows.take(next_rows, axis=0))
         if self._widen:
@@ -239,10 +296,6 @@ class BatchedQLearning:
         delta *= self._gamma
         delta += rewards
         delta -= q_before  # float64 even for a float32 table: delta is float64
-        if real is None:
-            n_real = len(cells)
-        elif n_real is None:
-            n_real = int(np.count_nonzero(real))
         if self._dense:
             self._update_table(cells, delta, lr, real, rewards)
             self._add_losses(delta, real, n_real)
@@ -299,22 +352,21 @@ class BatchedQLearning:
     @staticmethod
     def _refuse(cells: np.ndarray, new_values: np.ndarray, delta: np.ndarray, rewards: np.ndarray) -> None:
         bad = np.flatnonzero(~np.isfinite(new_values))
-        if not len(bad):
-            return  # a finite table whose sum overflowed
-        first = int(bad[0])
-        raise ValueError(
-            f"non-finite TD update of table entry {int(cells[first])}: reward={float(rewards[first])}, "
-            f"TD error={float(delta[first])}; the table was left as it was before this batch"
-        )
+        if len(bad):  # else a finite table whose sum overflowed
+            raise _refusal(cells, int(bad[0]), delta, rewards)
 
-    def _add_losses(self, delta: np.ndarray, real: np.ndarray | None, n_real: int) -> None:
-        """Buffer the TD errors of ``n_real`` transitions (a left-out one is stored as 0: no loss)."""
-        n = len(delta)
+    def _loss_block(self, n: int) -> np.ndarray:
+        """The next ``n`` free places of the loss buffer (flushed first if it is full)."""
         if self._n_losses + n > len(self._losses):
             self.flush_losses()
             if n > len(self._losses):
                 self._losses = np.empty(n, dtype=np.float64)
-        block = self._losses[self._n_losses : self._n_losses + n]
+        return self._losses[self._n_losses : self._n_losses + n]
+
+    def _add_losses(self, delta: np.ndarray, real: np.ndarray | None, n_real: int) -> None:
+        """Buffer the TD errors of ``n_real`` transitions (a left-out one is stored as 0: no loss)."""
+        n = len(delta)
+        block = self._loss_block(n)
         if real is None:
             block[...] = delta
         else:
@@ -328,6 +380,14 @@ class BatchedQLearning:
             _add_huber_losses(self._stats, self._losses[: self._n_losses], self._loss_count)
         self._n_losses = 0
         self._loss_count = 0
+
+
+def _refusal(cells: np.ndarray, first: int, delta: np.ndarray, rewards: np.ndarray) -> ValueError:
+    """The error for a batch whose transition ``first`` would make the table non-finite."""
+    return ValueError(
+        f"non-finite TD update of table entry {int(cells[first])}: reward={float(rewards[first])}, "
+        f"TD error={float(delta[first])}; the table was left as it was before this batch"
+    )
 
 
 def _row_max(values: np.ndarray) -> np.ndarray:

@@ -1,0 +1,224 @@
+"""Compiled kernels for the vector path, with numba (the ``fast`` extra).
+
+The vector loop's work per step is a few dozen numpy calls on arrays of a few hundred entries, and
+at that size each call costs more in numpy's dispatch than in its arithmetic. These kernels do the
+same work in one compiled pass each, with the same results, bit for bit: the same actions from the
+same random draws (:func:`greedy_actions`, :func:`break_ties`, :func:`explore`) and the same table,
+visit counts and TD errors (:func:`td_update`), and the same grid indices and clip counts
+(:func:`grid_index`). :mod:`tabular_sb3.vector.learn` and ``Discretizer.index_batch`` use them when
+numba is installed (``pip install "tabular-sb3[fast]"``) and their numpy code otherwise; the tests
+run both and compare them.
+
+Nothing here draws random numbers: the callers draw them from the model's generator, exactly as
+the numpy code does, and pass them in.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["AVAILABLE", "break_ties", "explore", "greedy_actions", "grid_index", "td_update"]
+
+#: Whether numba is installed, so that the kernels can run. numba itself is imported only when a
+#: kernel first runs: importing it costs half a second and 60 MB, which code that never reaches
+#: the vector path should not pay.
+AVAILABLE = importlib.util.find_spec("numba") is not None
+
+
+def _compiled(function: Callable[..., Any]) -> Callable[..., Any]:
+    """``function``, compiled by numba on its first call."""
+    compiled: Callable[..., Any] | None = None
+
+    @functools.wraps(function)
+    def call(*args: Any) -> Any:
+        nonlocal compiled
+        if compiled is None:
+            import numba
+
+            # cache=True keeps the machine code next to this file: a new process does not compile.
+            compiled = numba.njit(cache=True, nogil=True)(function)
+        return compiled(*args)
+
+    return call
+
+
+@_compiled
+def greedy_actions(q_rows: np.ndarray, rows: np.ndarray, out: np.ndarray) -> int:  # pragma: no cover
+    """The greedy action of each row into ``out``: the lowest index among the best.
+
+    :return: how many rows have more than one best action (ties), or -1 if a row is out of range
+    """
+    n_rows, n_actions = q_rows.shape
+    tied = 0
+    for i in range(rows.shape[0]):
+        row = rows[i]
+        if row < 0 or row >= n_rows:
+            return -1
+        best_action = 0
+        best = q_rows[row, 0]
+        n_best = 1
+        for action in range(1, n_actions):
+            value = q_rows[row, action]
+            if value > best:
+                best, best_action, n_best = value, action, 1
+            elif value == best:
+                n_best += 1
+        out[i] = best_action
+        if n_best > 1:
+            tied += 1
+    return tied
+
+
+@_compiled
+def break_ties(
+    q_rows: np.ndarray, rows: np.ndarray, draws: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover
+    """Replace each tied row's action by a uniform choice among its best actions.
+
+    With two actions ``draws`` has shape ``(n_tied, 1)``, one number per tied row in row order, and
+    the second action is taken when it is below 1/2; with more, it has shape
+    ``(len(rows), n_actions)`` and the best action with the largest draw is taken. These are the
+    numpy code's rules for the same draws.
+    """
+    n_actions = q_rows.shape[1]
+    position = 0
+    for i in range(rows.shape[0]):
+        row = rows[i]
+        best = q_rows[row, 0]
+        for action in range(1, n_actions):
+            if q_rows[row, action] > best:
+                best = q_rows[row, action]
+        if n_actions == 2:
+            if q_rows[row, 0] == q_rows[row, 1]:
+                out[i] = 1 if draws[position, 0] < 0.5 else 0
+                position += 1
+            continue
+        chosen, key = -1, -1.0
+        for action in range(n_actions):
+            if q_rows[row, action] == best and draws[i, action] > key:
+                chosen, key = action, draws[i, action]
+        out[i] = chosen
+
+
+@_compiled
+def explore(draws: np.ndarray, scale: float, n_actions: int, out: np.ndarray) -> None:  # pragma: no cover
+    """Random actions where ``draws[i] * scale < n_actions`` (``scale = n_actions / epsilon``): the
+    action is the integer part of that product, uniform given that it explores."""
+    for i in range(draws.shape[0]):
+        scaled = draws[i] * scale
+        if scaled < n_actions:
+            out[i] = int(scaled)
+
+
+@_compiled
+def td_update(
+    flat_q: np.ndarray,
+    flat_visits: np.ndarray,
+    n_actions: int,
+    cells: np.ndarray,
+    rewards: np.ndarray,
+    next_rows: np.ndarray,
+    terminated: np.ndarray,
+    real: np.ndarray,
+    gamma: float,
+    lr: float,
+    sums: np.ndarray,
+    counts: np.ndarray,
+    delta: np.ndarray,
+) -> int:  # pragma: no cover
+    """One batch of Q-learning with the duplicate rule, in place: each entry moves once, by ``lr``
+    times the mean TD error of the real transitions that took it; TD errors use the table as it was
+    before the batch.
+
+    ``sums`` and ``counts`` are zeros of the table's size, and are zeros again on return. ``delta``
+    receives the TD errors, 0 for the transitions that are not real (the numpy code's loss buffer).
+
+    :return: -1, or the position in the batch of the first entry whose new value is not finite, in
+        which case nothing was written and ``delta`` holds every transition's TD error
+    """
+    n = cells.shape[0]
+    for i in range(n):
+        base = next_rows[i] * n_actions
+        best = flat_q[base]
+        for action in range(1, n_actions):
+            if flat_q[base + action] > best:
+                best = flat_q[base + action]
+        # The numpy code's order of operations, in float64 whatever the table's dtype.
+        value = 0.0 if terminated[i] else np.float64(best)
+        value *= gamma
+        value += np.float64(rewards[i])
+        value -= np.float64(flat_q[cells[i]])
+        delta[i] = value
+    for i in range(n):
+        if real[i]:
+            sums[cells[i]] += delta[i]
+            counts[cells[i]] += 1
+    bad = -1
+    for i in range(n):
+        cell = cells[i]
+        if counts[cell] and not np.isfinite(np.float64(flat_q[cell]) + sums[cell] / counts[cell] * lr):
+            bad = i
+            break
+    for i in range(n):
+        cell = cells[i]
+        if counts[cell]:
+            if bad < 0:
+                flat_q[cell] = np.float64(flat_q[cell]) + sums[cell] / counts[cell] * lr
+                flat_visits[cell] += counts[cell]
+            sums[cell] = 0.0
+            counts[cell] = 0
+    if bad < 0:
+        for i in range(n):
+            if not real[i]:
+                delta[i] = 0.0
+    return bad
+
+
+@_compiled
+def grid_index(
+    batch: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    dims: np.ndarray,
+    strides: np.ndarray,
+    edges: np.ndarray,
+    offsets: np.ndarray,
+    index: np.ndarray,
+    clips: np.ndarray,
+) -> int:  # pragma: no cover
+    """``Discretizer.index_batch`` in one pass: each row's flat index into ``index``, and the values
+    outside ``[low, high]`` counted per dimension into ``clips``.
+
+    Dimension ``dims[k]`` is searched in ``edges[offsets[k]:offsets[k + 1]]`` (float64): a float32
+    value compares with a float64 edge exactly as its float64 conversion does, which is what numpy's
+    ``searchsorted`` on the same edges gives.
+
+    :return: -1, or ``row * n_dims + dim`` of the first NaN in row-major order (then ``index`` and
+        ``clips`` are incomplete, and the caller raises)
+    """
+    n_dims = batch.shape[1]
+    for i in range(batch.shape[0]):
+        for d in range(n_dims):
+            value = np.float64(batch[i, d])
+            if value != value:
+                return i * n_dims + d
+            if value < low[d] or value > high[d]:
+                clips[d] += 1
+        flat = 0
+        for k in range(dims.shape[0]):
+            value = np.float64(batch[i, dims[k]])
+            start, lo, hi = offsets[k], offsets[k], offsets[k + 1]
+            while lo < hi:  # the number of edges <= value: numpy's searchsorted(side="right")
+                middle = (lo + hi) // 2
+                if edges[middle] <= value:
+                    lo = middle + 1
+                else:
+                    hi = middle
+            flat += (lo - start) * strides[dims[k]]
+        index[i] = flat
+    return -1

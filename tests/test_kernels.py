@@ -1,0 +1,108 @@
+"""The compiled kernels (the ``fast`` extra) give the numpy code's results, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tabular_sb3 import TabularQ, kernels
+from tabular_sb3.bench import VECTOR_HYPERPARAMETERS
+from tabular_sb3.tabular_q.updates import TDStats
+from tabular_sb3.vector import make_vector_env
+from tabular_sb3.vector.learn import BatchedEpsilonGreedy, BatchedQLearning
+from tabular_sb3.wrappers import Discretizer
+
+pytest.importorskip("numba")
+
+
+@pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
+def compiled(request, monkeypatch):
+    monkeypatch.setattr(kernels, "AVAILABLE", request.param)
+    return request.param
+
+
+def _learned(env_id, dtype, compiled_path, monkeypatch, steps=60_000):
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled_path)
+    model = TabularQ(
+        make_vector_env(env_id, 64), seed=3, policy_kwargs={"dtype": dtype}, **VECTOR_HYPERPARAMETERS
+    )
+    return model.learn(steps, log_interval=None)  # no log dumps: the TD losses add up in _td_stats
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "MountainCar-v0"])
+def test_the_vector_path_learns_the_same_model_compiled_or_not(env_id, dtype, monkeypatch):
+    plain = _learned(env_id, dtype, False, monkeypatch)
+    fast = _learned(env_id, dtype, True, monkeypatch)
+    assert np.count_nonzero(plain.policy.visits) > 10  # something was learned
+    assert plain.q_table.tobytes() == fast.q_table.tobytes()
+    assert np.array_equal(plain.policy.visits, fast.policy.visits)
+    assert plain._rng.random() == fast._rng.random()  # the same draws were taken
+    assert plain._td_stats.count == fast._td_stats.count > 0
+    assert plain._td_stats.loss_sum == pytest.approx(fast._td_stats.loss_sum, rel=1e-12)
+
+
+@pytest.mark.parametrize("n_actions", [1, 2, 3, 5])
+@pytest.mark.parametrize("epsilon", [0.0, 0.3, 1.0])
+def test_actions_are_the_same_draws_for_draws(n_actions, epsilon):
+    values = np.random.default_rng(0).integers(0, 3, size=(20, n_actions)).astype(np.float64)  # many ties
+    rows = np.random.default_rng(1).integers(0, 20, size=300)
+    picked = {}
+    for compiled_path in (False, True):
+        explorer = BatchedEpsilonGreedy(values, np.random.default_rng(7), len(rows), compiled=compiled_path)
+        picked[compiled_path] = [explorer.select(rows, epsilon) for _ in range(5)]
+        picked[compiled_path].append(explorer._rng.random(3))
+    for plain, fast in zip(picked[False], picked[True], strict=True):
+        assert np.array_equal(plain, fast)
+
+
+def test_an_out_of_range_row_is_refused():
+    explorer = BatchedEpsilonGreedy(np.zeros((4, 2)), np.random.default_rng(0), 2, compiled=True)
+    with pytest.raises(ValueError, match="out of range for a table of 4 rows"):
+        explorer.select(np.array([1, 4]), 0.0)
+
+
+class _Policy:
+    def __init__(self, q_table):
+        self.q_rows = q_table
+        self.visits = np.zeros(q_table.shape, dtype=np.int64)
+
+
+def test_a_non_finite_batch_is_refused_alike_and_leaves_the_table(compiled):
+    policy = _Policy(np.zeros((3, 2)))
+    learner = BatchedQLearning(policy, 0.9, TDStats(), n_envs=3)  # type: ignore[arg-type]
+    cells = np.array([0, 3, 3])
+    rewards = np.array([1.0, np.inf, 0.0], dtype=np.float32)
+    with pytest.raises(ValueError, match=r"table entry 3: reward=inf, TD error=inf; the table was left"):
+        learner.update(cells, rewards, np.array([1, 2, 0]), np.zeros(3, dtype=np.bool_), 0.5)
+    assert not policy.q_rows.any()
+    assert not policy.visits.any()
+    learner.update(cells, np.ones(3, dtype=np.float32), np.array([1, 2, 0]), np.zeros(3, dtype=np.bool_), 0.5)
+    assert policy.q_rows.reshape(-1).tolist() == [0.5, 0.0, 0.0, 0.5, 0.0, 0.0]  # the scratch was cleared
+    assert policy.visits.reshape(-1).tolist() == [1, 0, 0, 2, 0, 0]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_grid_indices_and_clip_counts_are_the_numpy_ones(dtype, order, monkeypatch):
+    grid = Discretizer(bins=(1, 4, 7), low=[-1.0, -2.0, 0.0], high=[1.0, 2.0, 0.7])
+    batch = np.random.default_rng(2).uniform(-3, 3, size=(500, 3)).astype(dtype)
+    batch[:5, 2] = np.array([0.1, 0.2, 0.3, 0.7, 0.0], dtype=dtype)  # values on edges and bounds
+    batch = np.asarray(batch, order=order)
+    results = {}
+    for compiled_path in (False, True):
+        monkeypatch.setattr(kernels, "AVAILABLE", compiled_path)
+        copy = Discretizer.from_config(grid.config())
+        results[compiled_path] = (copy.index_batch(batch), copy.clip_counts.copy())
+    assert np.array_equal(results[False][0], results[True][0])
+    assert results[False][1].tolist() == results[True][1].tolist()
+    assert results[True][1].sum() > 0  # the uniform draws do cross the bounds
+
+
+def test_a_nan_is_reported_at_the_same_place(compiled):
+    grid = Discretizer(bins=(3, 3), low=[0.0, 0.0], high=[1.0, 1.0])
+    batch = np.full((4, 2), 0.5)
+    batch[2, 1] = batch[3, 0] = np.nan
+    with pytest.raises(ValueError, match=r"observation\[1\] is NaN \(row 2 of obs_batch\)"):
+        grid.index_batch(batch)
+    assert grid.clip_counts.tolist() == [0, 0]
