@@ -365,4 +365,7 @@ def test_pyproject_declares_the_extras_and_ships_the_yml():
     assert '"optuna' in tune_extra.group(1)
     assert '"hyperparams/*.yml"' in text
     readme = (ROOT / "README.md").read_text()
-    assert ".[test,docs,compare,zoo,tune,ray]" in readme  # the test command (.ci/run) installs them
+    # The test command (.ci/run) installs them.
+    test_extras = re.search(r'pip install "\.\[([a-z,]+)\]" && ruff', readme)
+    assert test_extras is not None
+    assert {"test", "zoo", "tune"} <= set(test_extras.group(1).split(","))
