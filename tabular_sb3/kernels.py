@@ -5,7 +5,8 @@ at that size each call costs more in numpy's dispatch than in its arithmetic. Th
 same work in one compiled pass each, with the same results, bit for bit: the same actions from the
 same random draws (:func:`greedy_actions`, :func:`break_ties`, :func:`explore`) and the same table,
 visit counts and TD errors (:func:`td_update`), and the same grid indices and clip counts
-(:func:`grid_index`). :mod:`tabular_sb3.vector.learn` and ``Discretizer.index_batch`` use them when
+(:func:`grid_index`), and the adapter's per-step flags (:func:`step_flags`).
+:mod:`tabular_sb3.vector.learn`, ``VectorEnvAdapter`` and ``Discretizer.index_batch`` use them when
 numba is installed (``pip install "tabular-sb3[fast]"``) and their numpy code otherwise; the tests
 run both and compare them.
 
@@ -22,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "break_ties", "explore", "greedy_actions", "grid_index", "td_update"]
+__all__ = ["AVAILABLE", "break_ties", "explore", "greedy_actions", "grid_index", "step_flags", "td_update"]
 
 #: Whether numba is installed, so that the kernels can run. numba itself is imported only when a
 #: kernel first runs: importing it costs half a second and 60 MB, which code that never reaches
@@ -222,3 +223,30 @@ def grid_index(
             flat += (lo - start) * strides[dims[k]]
         index[i] = flat
     return -1
+
+
+@_compiled
+def step_flags(
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+    rewards: np.ndarray,
+    returns: np.ndarray,
+    pending: np.ndarray,
+    dones: np.ndarray,
+    real: np.ndarray,
+) -> tuple[int, int]:  # pragma: no cover
+    """The adapter's per-step bookkeeping in one pass: ``dones = terminated | truncated``, the
+    episode returns grown by the rewards, and ``real = ~pending`` (the envs not in a reset step).
+
+    :return: ``(number of dones, number of pending resets)``
+    """
+    n_done = 0
+    n_pending = 0
+    for i in range(terminated.shape[0]):
+        done = terminated[i] or truncated[i]
+        dones[i] = done
+        n_done += done
+        returns[i] += np.float64(rewards[i])
+        real[i] = not pending[i]
+        n_pending += pending[i]
+    return n_done, n_pending

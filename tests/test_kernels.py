@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
 from tabular_sb3 import TabularQ, kernels
 from tabular_sb3.bench import VECTOR_HYPERPARAMETERS
 from tabular_sb3.tabular_q.updates import TDStats
-from tabular_sb3.vector import make_vector_env
+from tabular_sb3.vector import VectorEnvAdapter, make_vector_env
 from tabular_sb3.vector.learn import BatchedEpsilonGreedy, BatchedQLearning
 from tabular_sb3.wrappers import Discretizer
 
@@ -106,3 +108,29 @@ def test_a_nan_is_reported_at_the_same_place(compiled):
     with pytest.raises(ValueError, match=r"observation\[1\] is NaN \(row 2 of obs_batch\)"):
         grid.index_batch(batch)
     assert grid.clip_counts.tolist() == [0, 0]
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_the_adapter_reports_the_same_steps(mode, monkeypatch):
+    steps = {}
+    for compiled_path in (False, True):
+        monkeypatch.setattr(kernels, "AVAILABLE", compiled_path)
+        envs = gym.make_vec(
+            "CartPole-v1", num_envs=4, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}
+        )
+        adapter = VectorEnvAdapter(envs)
+        adapter.seed(0)
+        adapter.reset()
+        actions = np.random.default_rng(0).integers(2, size=(80, 4))
+        steps[compiled_path] = [adapter.step_batch(action) for action in actions]
+    n_done = 0
+    for plain, fast in zip(steps[False], steps[True], strict=True):
+        assert np.array_equal(plain.dones, fast.dones)
+        assert (plain.real is None) == (fast.real is None)
+        if plain.real is not None:
+            assert np.array_equal(plain.real, fast.real)
+        assert plain.n_real == fast.n_real
+        assert plain.done_index.tolist() == fast.done_index.tolist()
+        assert [(e["r"], e["l"]) for e in plain.episodes] == [(e["r"], e["l"]) for e in fast.episodes]
+        n_done += len(plain.done_index)
+    assert n_done > 4  # random CartPole episodes end within 80 steps

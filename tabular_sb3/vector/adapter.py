@@ -35,6 +35,8 @@ from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
+from tabular_sb3 import kernels
+
 __all__ = ["VectorEnvAdapter", "VectorStep"]
 
 _NO_ENVS = np.zeros(0, dtype=np.intp)
@@ -182,6 +184,8 @@ class VectorEnvAdapter(VecEnv):
         self._actions: np.ndarray | None = None
         super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
         self._pending_reset = np.zeros(self.num_envs, dtype=np.bool_)
+        self._no_resets = np.zeros(self.num_envs, dtype=np.bool_)  # what SAME_STEP and DISABLED pend
+        self._no_resets.flags.writeable = False
         self._returns = np.zeros(self.num_envs, dtype=np.float64)
         # Episode lengths as the step count minus each episode's start: one addition per step.
         self._steps = 0
@@ -201,7 +205,8 @@ class VectorEnvAdapter(VecEnv):
         self._reset_options()
         split = _split_infos(info, self.num_envs)
         self.reset_infos = [split.get(i, {}) for i in range(self.num_envs)]
-        self._pending_reset[:] = False
+        # A new array: the last one is the previous step's dones, which the caller may still hold.
+        self._pending_reset = np.zeros(self.num_envs, dtype=np.bool_)
         self._returns[:] = 0.0
         self._starts[:] = self._steps
         return obs
@@ -233,18 +238,11 @@ class VectorEnvAdapter(VecEnv):
             terminated = np.asarray(terminated, dtype=np.bool_)
         if type(truncated) is not np.ndarray or truncated.dtype != np.bool_:
             truncated = np.asarray(truncated, dtype=np.bool_)
-        real: np.ndarray | None = None
-        n_real = self.num_envs
-        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
-            n_resetting = int(np.count_nonzero(self._pending_reset))
-            if n_resetting:
-                real = ~self._pending_reset
-                n_real -= n_resetting
-        dones = terminated | truncated
-        self._returns += rewards
+        dones, real, n_done, n_resetting = self._flags(terminated, truncated, rewards)
+        n_real = self.num_envs - n_resetting
         self._steps += 1
         env_infos = _split_infos(info, self.num_envs) if info else {}
-        if not np.count_nonzero(dones):
+        if not n_done:
             if self.autoreset_mode is AutoresetMode.NEXT_STEP:
                 self._pending_reset = dones
             return VectorStep(
@@ -293,6 +291,24 @@ class VectorEnvAdapter(VecEnv):
             episodes,
             env_infos,
         )
+
+    def _flags(
+        self, terminated: np.ndarray, truncated: np.ndarray, rewards: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None, int, int]:
+        """``dones``, ``real`` (None when every env made a transition), the number of dones and of
+        reset steps; the episode returns grow by the rewards."""
+        pending = self._pending_reset if self.autoreset_mode is AutoresetMode.NEXT_STEP else self._no_resets
+        if kernels.AVAILABLE:
+            dones = np.empty(self.num_envs, dtype=np.bool_)
+            real = np.empty(self.num_envs, dtype=np.bool_)
+            n_done, n_resetting = kernels.step_flags(
+                terminated, truncated, rewards, self._returns, pending, dones, real
+            )
+            return dones, real if n_resetting else None, n_done, n_resetting
+        n_resetting = int(np.count_nonzero(pending))
+        dones = terminated | truncated
+        self._returns += rewards
+        return dones, ~pending if n_resetting else None, int(np.count_nonzero(dones)), n_resetting
 
     def close(self) -> None:
         self.venv.close()
