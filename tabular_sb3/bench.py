@@ -16,7 +16,7 @@ Every figure is measured in one run, on one machine, and compared as a ratio wit
 The bare loop and ``learn`` alternate in chunks of :data:`CHUNK_STEPS` steps, so that a slow
 moment of the machine hits both sides alike: the ratio of a run is the median of its chunk pairs'
 ratios, and the report gives the median over ``repeats`` runs (fresh envs and model each). The
-vector runs alternate whole runs.
+vector sides take turns in the same way, in chunks of :data:`VECTOR_CHUNK_STEPS` vector steps.
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ __all__ = [
     "BENCH_ENVS",
     "CHUNK_STEPS",
     "VECTOR_BENCH_ENVS",
+    "VECTOR_CHUNK_STEPS",
     "VECTOR_HYPERPARAMETERS",
     "bench_env",
     "bench_vector",
@@ -83,6 +84,9 @@ VECTOR_HYPERPARAMETERS: dict[str, Any] = {
 #: The bare loop and ``learn`` alternate in chunks of this many steps (a few tens of milliseconds):
 #: this machine's speed drifts from one second to the next, and two neighbouring chunks see the same.
 CHUNK_STEPS = 2_000
+#: The vector bench's chunk, in vector steps (256,000 env steps at N=256: about a tenth of a second,
+#: long enough that ``learn``'s per-call setup and last log dump cost it about 1%).
+VECTOR_CHUNK_STEPS = 1_000
 # The seed lab's MountainCar rounding, and its 4-dimensional analogue for CartPole: the baseline
 # the discretizer must not exceed.
 _LAB_SCALES = {"MountainCar-v0": [10, 100], "CartPole-v1": [2, 2, 20, 2]}
@@ -320,19 +324,22 @@ def make_bare_vector_env(env_id: str, n_envs: int) -> VectorEnv:
     )
 
 
-def _bare_vector_rate(env: VectorEnv, steps: int, seed: int) -> tuple[float, float]:
-    """Env steps per wall-clock and per CPU second of ``env`` stepped with pre-drawn random actions."""
-    env.reset(seed=seed)
-    n_actions = int(env.single_action_space.n)  # type: ignore[attr-defined]
-    actions = np.random.default_rng(seed).integers(
-        n_actions, size=(max(steps // env.num_envs, 1), env.num_envs)
-    )
-    started, cpu_started = time.perf_counter(), time.process_time()
-    for action in actions:
-        env.step(action)
-    wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
-    env.close()
-    return actions.size / wall, actions.size / cpu
+class _BareVectorSide:
+    """A vector env stepped chunk by chunk with random actions drawn before each chunk is timed."""
+
+    def __init__(self, env: VectorEnv, seed: int) -> None:
+        env.reset(seed=seed)
+        self.env = env
+        self._rng = np.random.default_rng(seed)
+        self._n_actions = int(env.single_action_space.n)  # type: ignore[attr-defined]
+
+    def run(self, vector_steps: int) -> tuple[float, float, int]:
+        """Wall-clock and CPU seconds of ``vector_steps`` steps, and the env steps they made."""
+        actions = self._rng.integers(self._n_actions, size=(vector_steps, self.env.num_envs))
+        started, cpu_started = time.perf_counter(), time.process_time()
+        for action in actions:
+            self.env.step(action)
+        return time.perf_counter() - started, time.process_time() - cpu_started, actions.size
 
 
 def _vector_model(env_id: str, n_envs: int, seed: int, log_dir: str) -> TabularQ:
@@ -342,26 +349,31 @@ def _vector_model(env_id: str, n_envs: int, seed: int, log_dir: str) -> TabularQ
     return model
 
 
-def _learn_vector_rate(
-    env_id: str, n_envs: int, steps: int, seed: int, callback_list: bool
-) -> tuple[float, float]:
-    """Training steps (real transitions) per wall-clock and per CPU second of ``TabularQ.learn``."""
-    with tempfile.TemporaryDirectory() as log_dir:
-        model = _vector_model(env_id, n_envs, seed, log_dir)
+class _LearnVectorSide:
+    """``TabularQ.learn`` on the vector path, resumed chunk by chunk (each call's setup and last log
+    dump are timed too), with the default callback or a callback list."""
+
+    def __init__(self, env_id: str, n_envs: int, seed: int, log_dir: str, callback_list: bool) -> None:
+        self.model = _vector_model(env_id, n_envs, seed, log_dir)
+        self._log_dir = log_dir
+        self._callback_list = callback_list
+
+    def run(self, vector_steps: int) -> tuple[float, float, int]:
+        """Wall-clock and CPU seconds of learning ``vector_steps * n_envs`` training steps."""
+        model = self.model
         callback = None
-        if callback_list:
+        if self._callback_list:
             # Two of SB3's callbacks that read the step's locals, so every step builds SB3's infos.
             callback = CallbackList(
                 [
-                    CheckpointCallback(save_freq=10**12, save_path=log_dir),
+                    CheckpointCallback(save_freq=10**12, save_path=self._log_dir),
                     StopTrainingOnMaxEpisodes(max_episodes=10**12),
                 ]
             )
+        before = model.num_timesteps
         started, cpu_started = time.perf_counter(), time.process_time()
-        model.learn(steps, callback=callback)
-        wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
-        model.env.close()  # type: ignore[union-attr]
-    return model.num_timesteps / wall, model.num_timesteps / cpu
+        model.learn(vector_steps * model.n_envs, callback=callback, reset_num_timesteps=before == 0)
+        return time.perf_counter() - started, time.process_time() - cpu_started, model.num_timesteps - before
 
 
 class _ReplayVectorEnv(VectorEnv):
@@ -484,33 +496,47 @@ def bench_vector(
 ) -> dict[str, Any]:
     """Bench the vector path: the bare native vector loop against ``TabularQ.learn`` on it.
 
-    Each repeat runs, in this order, the bare loop (the native vector env, undiscretized, stepped
-    with pre-drawn random actions), the same loop with the discretizer, ``TabularQ.learn`` with the
-    default callback, and ``TabularQ.learn`` with a callback list (SB3's ``CheckpointCallback`` and
-    ``StopTrainingOnMaxEpisodes``); logging is on (CSV and TensorBoard). The bare loops count every
-    env step; learn counts training steps (``num_timesteps``), which leave out ``NEXT_STEP`` reset
-    steps, so its figure is if anything low. The ratios are per repeat, and medians are reported,
-    per wall-clock second and (under ``"cpu"``) per CPU second of the process, which the machine's
-    other jobs do not take away.
+    Four sides take turns, chunk by chunk (:data:`VECTOR_CHUNK_STEPS` vector steps each, so that a
+    slow moment of the machine hits all four alike): the bare loop (the native vector env,
+    undiscretized, stepped with random actions drawn before each chunk), the same loop with the
+    discretizer, ``TabularQ.learn`` with the default callback, and ``TabularQ.learn`` with a
+    callback list (SB3's ``CheckpointCallback`` and ``StopTrainingOnMaxEpisodes``); logging is on
+    (CSV and TensorBoard). ``learn`` is resumed chunk after chunk, and its per-call setup and last
+    log dump count against it. The bare loops count every env step; learn counts training steps
+    (``num_timesteps``), which leave out ``NEXT_STEP`` reset steps, so its figure is if anything
+    low. The ratios are per chunk, and medians are reported, per wall-clock second and (under
+    ``"cpu"``) per CPU second of the process, which the machine's other jobs do not take away.
 
     :param env_id: ``"CartPole-v1"`` or ``"MountainCar-v0"``
     :param n_envs: the number of envs
-    :param steps: env steps per run
-    :param repeats: rounds of the four runs
-    :param seed: the seed of every run
+    :param steps: env steps per repeat, on each side
+    :param repeats: how many times ``steps``: each side takes ``steps * repeats`` steps in all
+    :param seed: the seed of every side
     :return: the figures, JSON-ready, with the load average before and after
     """
     load_before = os.getloadavg()
-    runs: dict[str, list[tuple[float, float]]] = {"bare": [], "discretized": [], "learn": [], "callbacks": []}
-    for _ in range(repeats):
-        runs["bare"].append(_bare_vector_rate(make_bare_vector_env(env_id, n_envs), steps, seed))
-        runs["discretized"].append(_bare_vector_rate(make_vector_env(env_id, n_envs), steps, seed))
-        runs["learn"].append(_learn_vector_rate(env_id, n_envs, steps, seed, callback_list=False))
-        runs["callbacks"].append(_learn_vector_rate(env_id, n_envs, steps, seed, callback_list=True))
+    chunk = max(min(VECTOR_CHUNK_STEPS, steps // n_envs), 1)
+    n_chunks = max(steps * repeats // (chunk * n_envs), 1)
+    timings: dict[str, list[tuple[float, float, int]]] = {
+        "bare": [],
+        "discretized": [],
+        "learn": [],
+        "callbacks": [],
+    }
+    with tempfile.TemporaryDirectory() as log_dir:
+        sides: dict[str, _BareVectorSide | _LearnVectorSide] = {
+            "bare": _BareVectorSide(make_bare_vector_env(env_id, n_envs), seed),
+            "discretized": _BareVectorSide(make_vector_env(env_id, n_envs), seed),
+            "learn": _LearnVectorSide(env_id, n_envs, seed, log_dir, callback_list=False),
+            "callbacks": _LearnVectorSide(env_id, n_envs, seed, log_dir + "/callbacks", callback_list=True),
+        }
+        for _ in range(n_chunks):
+            for name, side in sides.items():
+                timings[name].append(side.run(chunk))
     load_after = os.getloadavg()
 
     def figures(clock: int) -> dict[str, Any]:
-        rates = {name: [run[clock] for run in values] for name, values in runs.items()}
+        rates = {name: [run[2] / run[clock] for run in runs] for name, runs in timings.items()}
         ratios = [ours / bare for ours, bare in zip(rates["learn"], rates["bare"], strict=True)]
         callback_ratios = [ours / bare for ours, bare in zip(rates["callbacks"], rates["bare"], strict=True)]
         return {
@@ -529,6 +555,7 @@ def bench_vector(
         "n_envs": n_envs,
         "steps": steps,
         "repeats": repeats,
+        "chunk_vector_steps": chunk,
         "kernels": kernels.AVAILABLE,
         **figures(0),
         # Per CPU second of this process: what the machine's other jobs do not take away.

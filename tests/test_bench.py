@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from tabular_sb3.bench import bench_env, discretizer_costs, format_report, make_bench_env
+from tabular_sb3 import kernels
+from tabular_sb3.bench import bench_env, bench_vector, discretizer_costs, format_report, make_bench_env
 from tabular_sb3.cli import main
 
 
@@ -72,3 +73,18 @@ def test_bench_command_refuses_unknown_rows(envs, message, capsys):
     with pytest.raises(SystemExit):
         main(["bench", "--envs", envs])
     assert message in capsys.readouterr().err
+
+
+def test_the_vector_bench_interleaves_its_sides_in_chunks():
+    result = bench_vector("CartPole-v1", n_envs=8, steps=8 * 300, repeats=2)
+    assert result["chunk_vector_steps"] == 300
+    assert len(result["ratios"]) == len(result["ratios_callbacks"]) == 2
+    for clock in (result, result["cpu"]):
+        assert min(clock["ratios"]) <= clock["ratio"] <= max(clock["ratios"])
+        assert clock["learn_steps_per_second"] > 0
+        assert clock["bare_steps_per_second"] > 0
+    assert result["kernels"] is kernels.AVAILABLE
+    taxi = bench_env("Taxi-v4", steps=500, repeats=1)
+    report = {"date": "d", "machine": {"platform": "p", "cpus": 2}, "envs": [taxi], "vector": [result]}
+    title = "compiled kernels (numba)" if kernels.AVAILABLE else "numpy"
+    assert f"vector path, N=8, {title}" in format_report(report)
