@@ -107,13 +107,18 @@ def break_ties(
 
 
 @_compiled
-def explore(draws: np.ndarray, scale: float, n_actions: int, out: np.ndarray) -> None:  # pragma: no cover
+def explore(
+    draws: np.ndarray, scale: float, n_actions: int, rows: np.ndarray, out: np.ndarray, cells: np.ndarray
+) -> None:  # pragma: no cover
     """Random actions where ``draws[i] * scale < n_actions`` (``scale = n_actions / epsilon``): the
-    action is the integer part of that product, uniform given that it explores."""
+    action is the integer part of that product, uniform given that it explores. Then the table
+    entries taken, ``rows * n_actions + out``, into ``cells`` (which may be empty: none wanted)."""
     for i in range(draws.shape[0]):
         scaled = draws[i] * scale
         if scaled < n_actions:
             out[i] = int(scaled)
+    for i in range(cells.shape[0]):
+        cells[i] = rows[i] * n_actions + out[i]
 
 
 @_compiled

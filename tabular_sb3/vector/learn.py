@@ -61,6 +61,9 @@ LOG_EVERY_VECTOR_STEPS = 1_000
 _DENSE_CELLS = 4_096
 # TD errors are buffered for this many vector steps before their Huber losses are added up.
 _LOSS_BLOCK_STEPS = 64
+# Empty arrays for the kernels' optional inputs and outputs.
+_NO_DRAWS = np.zeros(0, dtype=np.float64)
+_NO_CELLS = np.zeros(0, dtype=np.int64)
 
 
 def vector_env_for_table(env: Any) -> Any:
@@ -174,7 +177,21 @@ class BatchedEpsilonGreedy:
             np.copyto(greedy, draws, where=explore, casting="unsafe")  # unsafe: floors
         return greedy
 
-    def _select_compiled(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
+    def select_cells(self, rows: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`select`, and the table entries taken, ``rows * n_actions + actions``, computed
+        at once (the env may write its next observations into the array ``rows`` views).
+
+        :param rows: the rows of the table, one per env
+        :param epsilon: the probability of a random action
+        :return: the action indices and the flat table entries
+        """
+        if self.compiled:
+            cells = np.empty(len(rows), dtype=np.int64)
+            return self._select_compiled(rows, epsilon, cells), cells
+        chosen = self.select(rows, epsilon)
+        return chosen, rows * self._n_actions + chosen
+
+    def _select_compiled(self, rows: np.ndarray, epsilon: float, cells: np.ndarray = _NO_CELLS) -> np.ndarray:
         """:meth:`select` through the kernels: the same draws, taken in the same order."""
         n_actions, rng, q_rows = self._n_actions, self._rng, self._q_rows
         greedy = np.empty(len(rows), dtype=np.intp)
@@ -185,7 +202,9 @@ class BatchedEpsilonGreedy:
             draws = rng.random((n_tied, 1)) if n_actions == 2 else rng.random((len(rows), n_actions))
             kernels.break_ties(q_rows, rows, draws, greedy)
         if epsilon > 0.0:
-            kernels.explore(rng.random(len(rows)), n_actions / epsilon, n_actions, greedy)
+            kernels.explore(rng.random(len(rows)), n_actions / epsilon, n_actions, rows, greedy, cells)
+        elif len(cells):
+            kernels.explore(_NO_DRAWS, 0.0, n_actions, rows, greedy, cells)
         return greedy
 
 
@@ -472,7 +491,6 @@ def learn_vector(
         raise TypeError(f"learn_vector needs a VectorEnvAdapter env, got {type(env).__name__}")
     policy = model.policy
     n_envs = env.num_envs
-    n_actions = policy.n_actions
     action_start = policy.action_start
     rows_of = _row_function(policy, env)
     # The default callback (and the progress bar) read no locals: SB3's per-env info dicts are then
@@ -498,9 +516,7 @@ def learn_vector(
             if not in_rollout:
                 callback.on_rollout_start()
                 in_rollout = True
-            chosen = explorer.select(rows, model.exploration_rate)
-            # Taken before the step: the env may write its next observations into the array rows views.
-            cells = rows * n_actions + chosen
+            chosen, cells = explorer.select_cells(rows, model.exploration_rate)
             actions = chosen + action_start if action_start else chosen
             step = env.step_batch(actions)
             model.num_timesteps += step.n_real
