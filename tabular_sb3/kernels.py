@@ -112,7 +112,7 @@ def explore(
 ) -> None:  # pragma: no cover
     """Random actions where ``draws[i] * scale < n_actions`` (``scale = n_actions / epsilon``): the
     action is the integer part of that product, uniform given that it explores. Then the table
-    entries taken, ``rows * n_actions + out``, into ``cells`` (which may be empty: none wanted)."""
+    entries taken, ``rows * n_actions + out``, into ``cells``."""
     for i in range(draws.shape[0]):
         scaled = draws[i] * scale
         if scaled < n_actions:

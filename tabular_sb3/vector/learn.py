@@ -61,9 +61,8 @@ LOG_EVERY_VECTOR_STEPS = 1_000
 _DENSE_CELLS = 4_096
 # TD errors are buffered for this many vector steps before their Huber losses are added up.
 _LOSS_BLOCK_STEPS = 64
-# Empty arrays for the kernels' optional inputs and outputs.
+# No exploration draws, for kernels.explore when epsilon is 0.
 _NO_DRAWS = np.zeros(0, dtype=np.float64)
-_NO_CELLS = np.zeros(0, dtype=np.int64)
 
 
 def vector_env_for_table(env: Any) -> Any:
@@ -147,8 +146,22 @@ class BatchedEpsilonGreedy:
         :param rows: the rows of the table, one per env
         :param epsilon: the probability of a random action
         """
+        return self.select_cells(rows, epsilon)[0]
+
+    def select_cells(self, rows: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`select`, and the table entries taken, ``rows * n_actions + actions``, computed
+        at once (the env may write its next observations into the array ``rows`` views).
+
+        :param rows: the rows of the table, one per env
+        :param epsilon: the probability of a random action
+        :return: the action indices and the flat table entries
+        """
         if self.compiled:
             return self._select_compiled(rows, epsilon)
+        chosen = self._select_numpy(rows, epsilon)
+        return chosen, rows * self._n_actions + chosen
+
+    def _select_numpy(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
         n_actions, rng, n_envs = self._n_actions, self._rng, self._n_envs
         values = self._q_rows.take(rows, axis=0)
         if n_actions == 2:
@@ -177,35 +190,21 @@ class BatchedEpsilonGreedy:
             np.copyto(greedy, draws, where=explore, casting="unsafe")  # unsafe: floors
         return greedy
 
-    def select_cells(self, rows: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`select`, and the table entries taken, ``rows * n_actions + actions``, computed
-        at once (the env may write its next observations into the array ``rows`` views).
-
-        :param rows: the rows of the table, one per env
-        :param epsilon: the probability of a random action
-        :return: the action indices and the flat table entries
-        """
-        if self.compiled:
-            cells = np.empty(len(rows), dtype=np.int64)
-            return self._select_compiled(rows, epsilon, cells), cells
-        chosen = self.select(rows, epsilon)
-        return chosen, rows * self._n_actions + chosen
-
-    def _select_compiled(self, rows: np.ndarray, epsilon: float, cells: np.ndarray = _NO_CELLS) -> np.ndarray:
-        """:meth:`select` through the kernels: the same draws, taken in the same order."""
+    def _select_compiled(self, rows: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`select_cells` through the kernels: the same draws, taken in the same order."""
         n_actions, rng, q_rows = self._n_actions, self._rng, self._q_rows
         greedy = np.empty(len(rows), dtype=np.intp)
+        cells = np.empty(len(rows), dtype=np.int64)
         n_tied = kernels.greedy_actions(q_rows, rows, greedy)
         if n_tied < 0:
             raise ValueError(f"a row of {rows} is out of range for a table of {len(q_rows)} rows")
         if n_tied:
             draws = rng.random((n_tied, 1)) if n_actions == 2 else rng.random((len(rows), n_actions))
             kernels.break_ties(q_rows, rows, draws, greedy)
-        if epsilon > 0.0:
-            kernels.explore(rng.random(len(rows)), n_actions / epsilon, n_actions, rows, greedy, cells)
-        elif len(cells):
-            kernels.explore(_NO_DRAWS, 0.0, n_actions, rows, greedy, cells)
-        return greedy
+        # With epsilon 0 there is nothing to draw, and the kernel only computes the cells.
+        draws, scale = (rng.random(len(rows)), n_actions / epsilon) if epsilon > 0.0 else (_NO_DRAWS, 0.0)
+        kernels.explore(draws, scale, n_actions, rows, greedy, cells)
+        return greedy, cells
 
 
 class BatchedQLearning:
