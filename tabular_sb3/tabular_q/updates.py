@@ -67,7 +67,7 @@ class RowCache(dict):
     rows from here. It is only valid while every write goes through both the cache and the table,
     which is why it lives for one ``learn`` call.
 
-    :param q_rows: the ``(n_states, n_actions)`` table (or the visit counts, for their own cache)
+    :param q_rows: the ``(n_states, n_actions)`` table, or the visit counts of the same shape
     """
 
     def __init__(self, q_rows: np.ndarray) -> None:
@@ -137,9 +137,12 @@ def make_learner(
     if trace_lambda > 0.0:
         return WatkinsQLambda(q_rows, visits, tiled, gamma, stats, trace_lambda, n_envs, step_size, traces)
     cache = RowCache(q_rows)
+    # The visit counts as Python ints too: a numpy scalar's read-add-write costs twice as much.
+    counts = RowCache(visits.reshape(q_rows.shape))
     if tiled:
-        return Learner(_summed_values(cache), _tile_update(q_rows, visits, cache, gamma, stats, step_size))
-    return Learner(cache.__getitem__, _grid_update(q_rows, visits, cache, gamma, stats, step_size))
+        update = _tile_update(q_rows, visits, cache, counts, gamma, stats, step_size)
+        return Learner(_summed_values(cache), update)
+    return Learner(cache.__getitem__, _grid_update(q_rows, visits, cache, counts, gamma, stats, step_size))
 
 
 def _store_function(q_rows: np.ndarray) -> Callable[[float], float] | None:
@@ -162,6 +165,7 @@ def _grid_update(
     q_rows: np.ndarray,
     visits: np.ndarray,
     cache: RowCache,
+    counts_of: RowCache,
     gamma: float,
     stats: TDStats,
     step_size: PerVisitStepSize | None,
@@ -169,8 +173,6 @@ def _grid_update(
     n_actions = q_rows.shape[1]
     flat_q = q_rows.reshape(-1)
     flat_visits = visits.reshape(-1)
-    # Python ints: a numpy scalar's read-add-write costs twice as much.
-    counts_of = RowCache(visits.reshape(-1, n_actions))
     store = _store_function(q_rows)
     isfinite = math.isfinite
 
@@ -201,6 +203,7 @@ def _tile_update(
     q_rows: np.ndarray,
     visits: np.ndarray,
     cache: RowCache,
+    counts_of: RowCache,
     gamma: float,
     stats: TDStats,
     step_size: PerVisitStepSize | None,
@@ -222,9 +225,9 @@ def _tile_update(
             raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
         share = 1.0 / len(rows)  # the step size is split across tilings
         for row in rows:
-            values = cache[row]
+            values, counts = cache[row], counts_of[row]
             cell = row * n_actions + action
-            count = flat_visits[cell] + 1
+            count = counts[action] + 1
             rate = (step_size.at(count) if step_size is not None else lr) * share
             new_value = values[action] + rate * delta
             if store is not None:
@@ -233,6 +236,7 @@ def _tile_update(
                 raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
             values[action] = new_value
             flat_q[cell] = new_value
+            counts[action] = count
             flat_visits[cell] = count
         stats.add(delta)
 
