@@ -224,20 +224,21 @@ def _tile_update(
         if not isfinite(delta):
             raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
         share = 1.0 / len(rows)  # the step size is split across tilings
+        new_values, new_counts = [], []
         for row in rows:
-            values, counts = cache[row], counts_of[row]
-            cell = row * n_actions + action
-            count = counts[action] + 1
+            count = counts_of[row][action] + 1
             rate = (step_size.at(count) if step_size is not None else lr) * share
-            new_value = values[action] + rate * delta
+            new_value = cache[row][action] + rate * delta
             if store is not None:
                 new_value = store(new_value)
-            if not isfinite(new_value):
+            if not isfinite(new_value):  # before any write: a refused update leaves the table
                 raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-            values[action] = new_value
-            flat_q[cell] = new_value
-            counts[action] = count
-            flat_visits[cell] = count
+            new_values.append(new_value)
+            new_counts.append(count)
+        for row, new_value, count in zip(rows, new_values, new_counts, strict=True):
+            cell = row * n_actions + action
+            cache[row][action] = flat_q[cell] = new_value
+            counts_of[row][action] = flat_visits[cell] = count
         stats.add(delta)
 
     return update
