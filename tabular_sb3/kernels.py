@@ -3,7 +3,7 @@
 The vector loop's work per step is a few dozen numpy calls on arrays of a few hundred entries, and
 at that size each call costs more in numpy's dispatch than in its arithmetic. These kernels do the
 same work in one compiled pass each, with the same results, bit for bit: the same actions from the
-same random draws (:func:`greedy_actions`, :func:`break_ties`, :func:`explore`) and the same table,
+same random draws (:func:`epsilon_greedy`, :func:`break_ties`) and the same table,
 visit counts and TD errors (:func:`td_update`), and the same grid indices and clip counts
 (:func:`grid_index`), and the adapter's per-step flags (:func:`step_flags`).
 :mod:`tabular_sb3.vector.learn`, ``VectorEnvAdapter`` and ``Discretizer.index_batch`` use them when
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "break_ties", "explore", "greedy_actions", "grid_index", "step_flags", "td_update"]
+__all__ = ["AVAILABLE", "break_ties", "epsilon_greedy", "grid_index", "step_flags", "td_update"]
 
 #: Whether numba is installed, so that the kernels can run. numba itself is imported only when a
 #: kernel first runs: importing it costs half a second and 60 MB, which code that never reaches
@@ -32,93 +32,111 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
 def _compiled(function: Callable[..., Any]) -> Callable[..., Any]:
-    """``function``, compiled by numba on its first call."""
+    """``function``, compiled by numba on its first call.
+
+    The compiled function then takes this wrapper's place in the module, so that later calls
+    through ``kernels.<name>`` go straight to numba's dispatcher.
+    """
+
     compiled: Callable[..., Any] | None = None
 
     @functools.wraps(function)
     def call(*args: Any) -> Any:
-        nonlocal compiled
+        nonlocal compiled  # for callers that hold the wrapper itself
         if compiled is None:
             import numba
 
             # cache=True keeps the machine code next to this file: a new process does not compile.
             compiled = numba.njit(cache=True, nogil=True)(function)
+            globals()[function.__name__] = compiled
         return compiled(*args)
 
     return call
 
 
 @_compiled
-def greedy_actions(q_rows: np.ndarray, rows: np.ndarray, out: np.ndarray) -> int:  # pragma: no cover
-    """The greedy action of each row into ``out``: the lowest index among the best.
+def epsilon_greedy(
+    q_rows: np.ndarray, rows: np.ndarray, draws: np.ndarray, scale: float, out: np.ndarray, cells: np.ndarray
+) -> int:  # pragma: no cover
+    """Each row's action into ``out`` and its table entry, ``row * n_actions + action``, into
+    ``cells``: where ``draws[i] * scale < n_actions`` (``scale = n_actions / epsilon``; ``draws`` is
+    empty for no exploration) a random action, the integer part of that product; else the greedy
+    action, the lowest index among the best.
 
-    :return: how many rows have more than one best action (ties), or -1 if a row is out of range
+    :return: how many greedy rows have more than one best action (ties, for :func:`break_ties`),
+        or -1 if a row is out of range (then nothing is written)
     """
     n_rows, n_actions = q_rows.shape
+    for i in range(rows.shape[0]):
+        if rows[i] < 0 or rows[i] >= n_rows:
+            return -1
+    explores = draws.shape[0] > 0
     tied = 0
     for i in range(rows.shape[0]):
         row = rows[i]
-        if row < 0 or row >= n_rows:
-            return -1
-        best_action = 0
-        best = q_rows[row, 0]
-        n_best = 1
-        for action in range(1, n_actions):
-            value = q_rows[row, action]
-            if value > best:
-                best, best_action, n_best = value, action, 1
-            elif value == best:
-                n_best += 1
-        out[i] = best_action
-        if n_best > 1:
-            tied += 1
+        if explores and draws[i] * scale < n_actions:
+            action = int(draws[i] * scale)
+        else:
+            action = 0
+            best = q_rows[row, 0]
+            n_best = 1
+            for candidate in range(1, n_actions):
+                value = q_rows[row, candidate]
+                if value > best:
+                    best, action, n_best = value, candidate, 1
+                elif value == best:
+                    n_best += 1
+            if n_best > 1:
+                tied += 1
+        out[i] = action
+        cells[i] = row * n_actions + action
     return tied
 
 
 @_compiled
 def break_ties(
-    q_rows: np.ndarray, rows: np.ndarray, draws: np.ndarray, out: np.ndarray
+    q_rows: np.ndarray,
+    rows: np.ndarray,
+    draws: np.ndarray,
+    scale: float,
+    tie_draws: np.ndarray,
+    out: np.ndarray,
+    cells: np.ndarray,
 ) -> None:  # pragma: no cover
-    """Replace each tied row's action by a uniform choice among its best actions.
+    """Replace the action (and table entry) of each greedy row with a tie (:func:`epsilon_greedy`)
+    by a uniform choice among its best actions.
 
-    With two actions ``draws`` has shape ``(n_tied, 1)``, one number per tied row in row order, and
-    the second action is taken when it is below 1/2; with more, it has shape
-    ``(len(rows), n_actions)`` and the best action with the largest draw is taken. These are the
-    numpy code's rules for the same draws.
+    ``draws`` and ``scale`` are :func:`epsilon_greedy`'s. With two actions ``tie_draws`` has shape
+    ``(n_tied, 1)``, one number per tied row in row order, and the second action is taken when it is
+    below 1/2; with more, it has shape ``(len(rows), n_actions)`` and the best action with the
+    largest draw is taken. These are the numpy code's rules for the same draws.
     """
     n_actions = q_rows.shape[1]
+    explores = draws.shape[0] > 0
     position = 0
     for i in range(rows.shape[0]):
+        if explores and draws[i] * scale < n_actions:
+            continue
         row = rows[i]
         best = q_rows[row, 0]
+        n_best = 1
         for action in range(1, n_actions):
             if q_rows[row, action] > best:
-                best = q_rows[row, action]
-        if n_actions == 2:
-            if q_rows[row, 0] == q_rows[row, 1]:
-                out[i] = 1 if draws[position, 0] < 0.5 else 0
-                position += 1
+                best, n_best = q_rows[row, action], 1
+            elif q_rows[row, action] == best:
+                n_best += 1
+        if n_best == 1:
             continue
-        chosen, key = -1, -1.0
-        for action in range(n_actions):
-            if q_rows[row, action] == best and draws[i, action] > key:
-                chosen, key = action, draws[i, action]
+        if n_actions == 2:
+            chosen = 1 if tie_draws[position, 0] < 0.5 else 0
+            position += 1
+        else:
+            chosen, key = -1, -1.0
+            for action in range(n_actions):
+                if q_rows[row, action] == best and tie_draws[i, action] > key:
+                    chosen, key = action, tie_draws[i, action]
         out[i] = chosen
-
-
-@_compiled
-def explore(
-    draws: np.ndarray, scale: float, n_actions: int, rows: np.ndarray, out: np.ndarray, cells: np.ndarray
-) -> None:  # pragma: no cover
-    """Random actions where ``draws[i] * scale < n_actions`` (``scale = n_actions / epsilon``): the
-    action is the integer part of that product, uniform given that it explores. Then the table
-    entries taken, ``rows * n_actions + out``, into ``cells``."""
-    for i in range(draws.shape[0]):
-        scaled = draws[i] * scale
-        if scaled < n_actions:
-            out[i] = int(scaled)
-    for i in range(cells.shape[0]):
-        cells[i] = rows[i] * n_actions + out[i]
+        cells[i] = row * n_actions + chosen
 
 
 @_compiled
@@ -190,43 +208,61 @@ def grid_index(
     batch: np.ndarray,
     low: np.ndarray,
     high: np.ndarray,
-    dims: np.ndarray,
     strides: np.ndarray,
     edges: np.ndarray,
     offsets: np.ndarray,
+    scales: np.ndarray,
     index: np.ndarray,
     clips: np.ndarray,
 ) -> int:  # pragma: no cover
     """``Discretizer.index_batch`` in one pass: each row's flat index into ``index``, and the values
-    outside ``[low, high]`` counted per dimension into ``clips``.
+    outside ``[low, high]`` counted per dimension and added to ``clips``.
 
-    Dimension ``dims[k]`` is searched in ``edges[offsets[k]:offsets[k + 1]]`` (float64): a float32
-    value compares with a float64 edge exactly as its float64 conversion does, which is what numpy's
-    ``searchsorted`` on the same edges gives.
+    Dimension ``d`` has the edges ``edges[offsets[d]:offsets[d + 1]]`` (float64): a float32 value
+    compares with a float64 edge exactly as its float64 conversion does, which is what numpy's
+    ``searchsorted`` on the same edges gives. Where ``scales[d]`` is not 0 (a uniform grid of ``n``
+    bins over ``[low, high]``, ``scales[d] = n / (high - low)``) the search starts from the bin the
+    arithmetic gives and steps to the exact one, comparing with the edges; elsewhere it bisects.
+    Both give the number of edges ``<= value``.
 
-    :return: -1, or ``row * n_dims + dim`` of the first NaN in row-major order (then ``index`` and
-        ``clips`` are incomplete, and the caller raises)
+    :return: -1, or ``row * n_dims + dim`` of the first NaN in row-major order (then ``clips`` is
+        as it was and ``index`` incomplete)
     """
-    n_dims = batch.shape[1]
-    for i in range(batch.shape[0]):
+    n_rows, n_dims = batch.shape
+    counted = np.zeros(n_dims, dtype=np.int64)
+    for i in range(n_rows):
+        flat = 0
         for d in range(n_dims):
             value = np.float64(batch[i, d])
             if value != value:
                 return i * n_dims + d
-            if value < low[d] or value > high[d]:
-                clips[d] += 1
-        flat = 0
-        for k in range(dims.shape[0]):
-            value = np.float64(batch[i, dims[k]])
-            start, lo, hi = offsets[k], offsets[k], offsets[k + 1]
-            while lo < hi:  # the number of edges <= value: numpy's searchsorted(side="right")
-                middle = (lo + hi) // 2
-                if edges[middle] <= value:
-                    lo = middle + 1
-                else:
-                    hi = middle
-            flat += (lo - start) * strides[dims[k]]
+            start, stop = offsets[d], offsets[d + 1]
+            # The edges lie strictly inside (low, high): a value at or past a bound is past all of them.
+            if value <= low[d]:
+                found = start
+                counted[d] += value < low[d]
+            elif value >= high[d]:
+                found = stop
+                counted[d] += value > high[d]
+            elif scales[d] != 0.0:
+                found = start + min(int((value - low[d]) * scales[d]), stop - start)
+                while found > start and edges[found - 1] > value:
+                    found -= 1
+                while found < stop and edges[found] <= value:
+                    found += 1
+            else:
+                lo, hi = start, stop
+                while lo < hi:  # numpy's searchsorted(side="right")
+                    middle = (lo + hi) // 2
+                    if edges[middle] <= value:
+                        lo = middle + 1
+                    else:
+                        hi = middle
+                found = lo
+            flat += (found - start) * strides[d]
         index[i] = flat
+    for d in range(n_dims):
+        clips[d] += counted[d]
     return -1
 
 

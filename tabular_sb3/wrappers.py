@@ -420,12 +420,14 @@ class Discretizer:
         self._searched_dims = tuple((d, self._edge_arrays[d]) for d in searched)
         self._searched_dims32 = tuple((d, _float32_ceiling(self._edge_arrays[d])) for d in searched)
         self._strides = tuple(math.prod(counts[d + 1 :]) for d in range(len(counts)))
-        # The same search as flat arrays, for kernels.grid_index.
+        # The grid as flat arrays, for kernels.grid_index, which starts a uniform grid's search at
+        # the bin its arithmetic gives.
+        scales = [n / (hi - lo) for lo, hi, n in zip(lows, highs, counts, strict=True)]
         self._kernel_grid = (
-            np.array(searched, dtype=np.int64),
             np.array(self._strides, dtype=np.int64),
-            np.concatenate([self._edge_arrays[d] for d in searched] or [np.zeros(0)]),
-            np.cumsum([0] + [len(self._edge_arrays[d]) for d in searched]).astype(np.int64),
+            np.concatenate([*self._edge_arrays, np.zeros(0)]),
+            np.cumsum([0] + [len(e) for e in self._edge_arrays]).astype(np.int64),
+            np.array(scales if self._mode == "uniform" else [0.0] * len(counts)),
         )
         self.clip_counts = np.zeros(len(counts), dtype=np.int64)
 
@@ -670,13 +672,11 @@ class Discretizer:
     def _index_batch_compiled(self, batch: np.ndarray) -> np.ndarray:
         """:meth:`index_batch` through :func:`~tabular_sb3.kernels.grid_index`."""
         index = np.empty(len(batch), dtype=np.int64)
-        clips = np.zeros(len(self._bins), dtype=np.int64)
         nan_at = kernels.grid_index(
-            batch, self._low_array, self._high_array, *self._kernel_grid, index, clips
+            batch, self._low_array, self._high_array, *self._kernel_grid, index, self.clip_counts
         )
         if nan_at >= 0:
             raise _nan_in_batch(*divmod(nan_at, len(self._bins)))
-        self.clip_counts += clips
         return index
 
     def unravel(self, index: Any) -> tuple[int, ...]:

@@ -101,6 +101,35 @@ def test_grid_indices_and_clip_counts_are_the_numpy_ones(dtype, order, monkeypat
     assert results[True][1].sum() > 0  # the uniform draws do cross the bounds
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize(
+    "grid",
+    [
+        Discretizer(bins=(10, 999), low=[-1.2, -0.07], high=[0.6, 0.07]),  # the arithmetic first guess
+        Discretizer(None, low=[-1.2, -0.07], high=[0.6, 0.07], spacing=(0.1, 0.01)),  # bisection
+        Discretizer(None, low=[-1.0, 0.0], high=[1.0, 1.0], edges=[[-0.9, 0.95], [1e-9, 0.5, 0.5 + 1e-9]]),
+    ],
+    ids=["uniform", "spacing", "edges"],
+)
+def test_grid_indices_on_and_beside_every_edge_are_the_numpy_ones(grid, dtype, monkeypatch):
+    ftype = np.dtype(dtype).type
+    columns = []
+    for d, edges in enumerate(grid.edges):
+        on = edges.astype(dtype)
+        values = [on, np.nextafter(on, ftype(-np.inf)), np.nextafter(on, ftype(np.inf))]
+        bounds = [grid.low[d], grid.high[d], -np.inf, np.inf, -1e30, 1e30]
+        columns.append(np.concatenate([*values, np.array(bounds, dtype=dtype)]))
+    size = max(len(column) for column in columns)
+    batch = np.stack([np.resize(column, size) for column in columns], axis=1).astype(dtype)
+    results = {}
+    for compiled_path in (False, True):
+        monkeypatch.setattr(kernels, "AVAILABLE", compiled_path)
+        copy = Discretizer.from_config(grid.config())
+        results[compiled_path] = (copy.index_batch(batch), copy.clip_counts.copy())
+    assert np.array_equal(results[False][0], results[True][0])
+    assert results[False][1].tolist() == results[True][1].tolist()
+
+
 def test_a_nan_is_reported_at_the_same_place(compiled):
     grid = Discretizer(bins=(3, 3), low=[0.0, 0.0], high=[1.0, 1.0])
     batch = np.full((4, 2), 0.5)

@@ -18,7 +18,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from tabular_sb3 import DiscretizeObservation, TabularPolicy, TabularQ
+from tabular_sb3 import DiscretizeObservation, TabularPolicy, TabularQ, kernels
 from tabular_sb3.callbacks import PeriodicEvalCallback
 from tabular_sb3.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.updates import TDStats
@@ -33,7 +33,8 @@ from tabular_sb3.vector import (
 from tabular_sb3.vector import learn as vector_learn
 
 # The CartPole grid and settings of the learning test: the cart's position and velocity matter over
-# 500 steps, and a step size annealed to 0.01 settles on a policy that balances (8 seeds of 8 at 500).
+# 500 steps, and a step size annealed to 0.01 settles on a policy that balances (after 3M steps, 21
+# seeds of 24 reach a greedy mean of 475 over 20 episodes; seed 0 reaches 500).
 CARTPOLE_GRID = {"bins": (3, 3, 6, 12), "low": [-2.4, -2.0, -0.21, -2.0], "high": [2.4, 2.0, 0.21, 2.0]}
 CARTPOLE_SETTINGS = {
     "gamma": 0.999,
@@ -351,6 +352,32 @@ def test_every_autoreset_mode_learns_what_one_env_learns(mode, max_episode_steps
     np.testing.assert_allclose(vector.q_table, one.q_table, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(vector.policy.visits, one.policy.visits * n_envs)
     assert vector._episode_num == one._episode_num * n_envs
+
+
+# ---------------------------------------------------------------------------- exploration
+
+PATHS = [False, *([True] if kernels.AVAILABLE else [])]
+
+
+@pytest.mark.parametrize("compiled", PATHS, ids=lambda compiled: "compiled" if compiled else "numpy")
+@pytest.mark.parametrize("n_actions", [2, 3])
+def test_batched_epsilon_greedy_takes_each_action_with_its_probability(compiled, n_actions):
+    # Row 0 has one best action (the last), row 1 ties on all of them.
+    q_rows = np.zeros((2, n_actions))
+    q_rows[0, -1] = 1.0
+    epsilon, n_envs, repeats = 0.3, 1_000, 100
+    explorer = vector_learn.BatchedEpsilonGreedy(q_rows, np.random.default_rng(0), n_envs, compiled=compiled)
+    rows = np.repeat([0, 1], n_envs // 2)
+    counts = np.zeros((2, n_actions))
+    for _ in range(repeats):
+        actions, cells = explorer.select_cells(rows, epsilon)
+        np.testing.assert_array_equal(cells, rows * n_actions + actions)
+        np.add.at(counts, (rows, actions), 1)
+    frequencies = counts / counts.sum(axis=1, keepdims=True)
+    greedy_row = np.full(n_actions, epsilon / n_actions)
+    greedy_row[-1] += 1 - epsilon
+    # 50,000 draws per row: a standard error of at most 0.0023 on each frequency.
+    np.testing.assert_allclose(frequencies, [greedy_row, np.full(n_actions, 1 / n_actions)], atol=0.01)
 
 
 # ---------------------------------------------------------------------------- duplicates

@@ -249,7 +249,7 @@ class VectorEnvAdapter(VecEnv):
                 obs, rewards, terminated, truncated, dones, real, n_real, _NO_ENVS, None, [], env_infos
             )
 
-        done_index = np.flatnonzero(dones)
+        done_index = dones.nonzero()[0]
         now = round(time.time() - self._started, 6)
         steps = self._steps
         # An episode's length counts the steps after its start; under NEXT_STEP the reset step

@@ -61,7 +61,7 @@ LOG_EVERY_VECTOR_STEPS = 1_000
 _DENSE_CELLS = 4_096
 # TD errors are buffered for this many vector steps before their Huber losses are added up.
 _LOSS_BLOCK_STEPS = 64
-# No exploration draws, for kernels.explore when epsilon is 0.
+# No exploration draws, when epsilon is 0.
 _NO_DRAWS = np.zeros(0, dtype=np.float64)
 
 
@@ -119,10 +119,10 @@ class TimestepProgressBar(ProgressBarCallback):
 class BatchedEpsilonGreedy:
     """Epsilon-greedy actions for a batch of states, ties broken at random, from ``rng``.
 
-    Each env draws one uniform number ``u``: it explores when ``u < epsilon``, and then takes action
-    ``floor(u / epsilon * n_actions)``, which given ``u < epsilon`` is uniform. Greedy ties (common
-    in a zero-initialised table, rare later) take more draws: one per tied state with two actions,
-    one per (state, action) of the batch with more.
+    Each env first draws one uniform number ``u``: it explores when ``u < epsilon``, and then takes
+    action ``floor(u / epsilon * n_actions)``, which given ``u < epsilon`` is uniform. The others
+    act greedily; their ties (common in a zero-initialised table, rare later) take more draws: one
+    per tied env with two actions, one per (env, action) of the batch with more.
 
     :param q_rows: the ``(n_states, n_actions)`` table
     :param rng: the model's generator
@@ -137,7 +137,6 @@ class BatchedEpsilonGreedy:
         self._rng = rng
         self._n_envs = n_envs
         self._n_actions = q_rows.shape[1]
-        self._offsets = np.arange(n_envs, dtype=np.intp) * self._n_actions
         self.compiled = kernels.AVAILABLE if compiled is None else compiled
 
     def select(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
@@ -156,55 +155,59 @@ class BatchedEpsilonGreedy:
         :param epsilon: the probability of a random action
         :return: the action indices and the flat table entries
         """
+        # One uniform u per env, scaled to v = u * n_actions / epsilon: the env explores when
+        # v < n_actions (u < epsilon, up to a rounding of v), and then takes action floor(v).
+        draws, scale = _NO_DRAWS, 0.0
+        if epsilon > 0.0:
+            draws, scale = self._rng.random(len(rows)), self._n_actions / epsilon
         if self.compiled:
-            return self._select_compiled(rows, epsilon)
-        chosen = self._select_numpy(rows, epsilon)
+            return self._select_compiled(rows, draws, scale)
+        chosen = self._select_numpy(rows, draws * scale)
         return chosen, rows * self._n_actions + chosen
 
-    def _select_numpy(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
-        n_actions, rng, n_envs = self._n_actions, self._rng, self._n_envs
+    def _select_numpy(self, rows: np.ndarray, scaled: np.ndarray) -> np.ndarray:
+        n_actions, rng = self._n_actions, self._rng
         values = self._q_rows.take(rows, axis=0)
+        explore = np.less(scaled, n_actions) if len(scaled) else None
         if n_actions == 2:
             # Two columns: one comparison each for the greedy action and the ties.
             first, second = values[:, 0], values[:, 1]
-            greedy = np.greater(second, first, out=np.empty(n_envs, dtype=np.intp))
+            greedy = np.greater(second, first, out=np.empty(len(rows), dtype=np.intp))
             ties = np.equal(second, first)
+            if explore is not None:
+                ties &= ~explore
             n_tied = np.count_nonzero(ties)
             if n_tied:
                 greedy[ties] = rng.random(n_tied) < 0.5  # either action, with probability 1/2
         else:
             greedy = values.argmax(axis=1)  # the lowest index among ties
-            best = values.reshape(-1).take(greedy + self._offsets)
+            best = values.reshape(-1).take(greedy + np.arange(len(rows)) * n_actions)
             ties = values == best[:, None]
-            if np.count_nonzero(ties) > n_envs:  # some row has more than one best action
+            tied = ties.sum(axis=1) > 1
+            if explore is not None:
+                tied &= ~explore
+            if tied.any():
                 # A random key per best action, and -1 for the others: the largest key is a
                 # uniform choice among a row's best actions (the only one where there is no tie).
                 greedy = np.where(ties, rng.random(values.shape), -1.0).argmax(axis=1)
-        if epsilon > 0.0:
-            # One uniform u per env, scaled to v = u * n_actions / epsilon: the env explores when
-            # v < n_actions (u < epsilon, up to a rounding of v), and then takes action floor(v),
-            # which is uniform given that.
-            draws = rng.random(n_envs)
-            draws *= n_actions / epsilon
-            explore = np.less(draws, n_actions)
-            np.copyto(greedy, draws, where=explore, casting="unsafe")  # unsafe: floors
+        if explore is not None:
+            np.copyto(greedy, scaled, where=explore, casting="unsafe")  # unsafe: floors
         return greedy
 
-    def _select_compiled(self, rows: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+    def _select_compiled(
+        self, rows: np.ndarray, draws: np.ndarray, scale: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`select_cells` through the kernels: the same draws, taken in the same order."""
-        n_actions, rng, q_rows = self._n_actions, self._rng, self._q_rows
-        greedy = np.empty(len(rows), dtype=np.intp)
+        q_rows = self._q_rows
+        chosen = np.empty(len(rows), dtype=np.intp)
         cells = np.empty(len(rows), dtype=np.int64)
-        n_tied = kernels.greedy_actions(q_rows, rows, greedy)
+        n_tied = kernels.epsilon_greedy(q_rows, rows, draws, scale, chosen, cells)
         if n_tied < 0:
             raise ValueError(f"a row of {rows} is out of range for a table of {len(q_rows)} rows")
         if n_tied:
-            draws = rng.random((n_tied, 1)) if n_actions == 2 else rng.random((len(rows), n_actions))
-            kernels.break_ties(q_rows, rows, draws, greedy)
-        # With epsilon 0 there is nothing to draw, and the kernel only computes the cells.
-        draws, scale = (rng.random(len(rows)), n_actions / epsilon) if epsilon > 0.0 else (_NO_DRAWS, 0.0)
-        kernels.explore(draws, scale, n_actions, rows, greedy, cells)
-        return greedy, cells
+            shape = (n_tied, 1) if self._n_actions == 2 else (len(rows), self._n_actions)
+            kernels.break_ties(q_rows, rows, draws, scale, self._rng.random(shape), chosen, cells)
+        return chosen, cells
 
 
 class BatchedQLearning:
@@ -492,9 +495,9 @@ def learn_vector(
     n_envs = env.num_envs
     action_start = policy.action_start
     rows_of = _row_function(policy, env)
-    # The default callback (and the progress bar) read no locals: SB3's per-env info dicts are then
-    # built only for the episodes that ended, which the info buffer needs.
-    build_infos = _reads_locals(callback)
+    # The default callback (and the progress bar) read no locals: they are then left out, and SB3's
+    # per-env info dicts are built only for the episodes that ended, which the info buffer needs.
+    reads_locals = _reads_locals(callback)
     step_size, constant_lr = step_size_parts(model.lr_schedule)
     learner = BatchedQLearning(policy, model.gamma, model._td_stats, step_size, n_envs)
     explorer = BatchedEpsilonGreedy(policy.q_rows, model._rng, n_envs)
@@ -520,15 +523,16 @@ def learn_vector(
             step = env.step_batch(actions)
             model.num_timesteps += step.n_real
 
-            infos = step.infos(n_envs) if build_infos else None
-            step_locals["actions"] = actions
-            step_locals["new_obs"] = step.obs
-            step_locals["rewards"] = step.rewards
-            step_locals["dones"] = step.dones
-            step_locals["real"] = step.real
-            if infos is not None:
+            infos = None
+            if reads_locals:
+                infos = step.infos(n_envs)
+                step_locals["actions"] = actions
+                step_locals["new_obs"] = step.obs
+                step_locals["rewards"] = step.rewards
+                step_locals["dones"] = step.dones
+                step_locals["real"] = step.real
                 step_locals["infos"] = infos
-            callback.update_locals(step_locals)
+                callback.update_locals(step_locals)
             if not callback.on_step():
                 model._last_obs = step.obs
                 break

@@ -134,11 +134,12 @@ class MountainCarVectorEnv(VectorEnv):
         truncated = self.steps >= self.max_episode_steps
         rewards = self._minus_one.copy()
 
-        resetting = self.prev_done
-        if resetting.any():
-            count = int(np.count_nonzero(resetting))
+        # Training spreads the episode ends out, so a few envs reset at most steps: their indices,
+        # found once, cost less to write through than the mask, six times over.
+        resetting = self.prev_done.nonzero()[0]
+        if len(resetting):
             position[resetting] = self.np_random.uniform(
-                low=self._reset_low, high=self._reset_high, size=count
+                low=self._reset_low, high=self._reset_high, size=len(resetting)
             )
             velocity[resetting] = 0.0
             self.steps[resetting] = 0
