@@ -484,7 +484,6 @@ def vector_breakdown(
         "adapter (autoreset, episode stats)": per_step(adapter_step),
         "action selection": per_step(lambda k: explorer.select(rows_seen[k], epsilon)),
         "TD update": per_step(update),
-        "loop bookkeeping": per_step(lambda k: rows_seen[k] * n_actions + chosen_seen[k]),
         "callbacks (default)": per_step(callbacks),
         "SB3 info dicts (only for callbacks that read them)": per_step(lambda k: steps[k].infos(n_envs)),
         "schedules": per_step(lambda k: model.exploration_schedule(0.5)),
@@ -668,9 +667,11 @@ def _row_label(result: dict[str, Any]) -> str:
 
 def _format_vector(results: list[dict[str, Any]]) -> list[str]:
     sizes = sorted({result["n_envs"] for result in results})
+    code = "compiled kernels (numba)"
+    if not all(result.get("kernels") for result in results):
+        code = 'numpy code (pip install "tabular-sb3[fast]" to compile it)'
     lines = [
-        f"vector path, N={', '.join(str(n) for n in sizes)}, "
-        f"{'compiled kernels (numba)' if all(r.get('kernels') for r in results) else 'numpy'} "
+        f"vector path, N={', '.join(str(n) for n in sizes)}, {code} "
         "(steps/s; ratio = TabularQ.learn / bare loop):",
         "",
         "| env | clock | bare vector loop | + discretizer | TabularQ.learn | ratio | with a callback list "
