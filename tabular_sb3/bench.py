@@ -38,7 +38,12 @@ import gymnasium as gym
 import numpy as np
 import stable_baselines3 as sb3
 from gymnasium.vector import AutoresetMode, VectorEnv
-from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, StopTrainingOnMaxEpisodes
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    CheckpointCallback,
+    StopTrainingOnMaxEpisodes,
+)
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
@@ -349,27 +354,39 @@ def _vector_model(env_id: str, n_envs: int, seed: int, log_dir: str) -> TabularQ
     return model
 
 
+class _InfosReader(BaseCallback):
+    """A callback of one's own that reads SB3's per-env info dicts at every step (successes)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.successes = 0
+
+    def _on_step(self) -> bool:
+        self.successes += sum(1 for info in self.locals["infos"] if info.get("is_success"))
+        return True
+
+
 class _LearnVectorSide:
     """``TabularQ.learn`` on the vector path, resumed chunk by chunk (each call's setup and last log
-    dump are timed too), with the default callback or a callback list."""
+    dump are timed too), with the default callback (``callbacks=""``), SB3's ``CheckpointCallback``
+    and ``StopTrainingOnMaxEpisodes`` (``"sb3"``), or those and :class:`_InfosReader` (``"infos"``)."""
 
-    def __init__(self, env_id: str, n_envs: int, seed: int, log_dir: str, callback_list: bool) -> None:
+    def __init__(self, env_id: str, n_envs: int, seed: int, log_dir: str, callbacks: str) -> None:
         self.model = _vector_model(env_id, n_envs, seed, log_dir)
         self._log_dir = log_dir
-        self._callback_list = callback_list
+        self._callbacks = callbacks
 
     def run(self, vector_steps: int) -> tuple[float, float, int]:
         """Wall-clock and CPU seconds of learning ``vector_steps * n_envs`` training steps."""
         model = self.model
         callback = None
-        if self._callback_list:
-            # Two of SB3's callbacks that read the step's locals, so every step builds SB3's infos.
-            callback = CallbackList(
-                [
-                    CheckpointCallback(save_freq=10**12, save_path=self._log_dir),
-                    StopTrainingOnMaxEpisodes(max_episodes=10**12),
-                ]
-            )
+        if self._callbacks:
+            # SB3's callbacks read the step's dones; a callback of one's own may read its infos.
+            sb3: list[BaseCallback] = [
+                CheckpointCallback(save_freq=10**12, save_path=self._log_dir),
+                StopTrainingOnMaxEpisodes(max_episodes=10**12),
+            ]
+            callback = CallbackList([*sb3, _InfosReader()] if self._callbacks == "infos" else sb3)
         before = model.num_timesteps
         started, cpu_started = time.perf_counter(), time.process_time()
         model.learn(vector_steps * model.n_envs, callback=callback, reset_num_timesteps=before == 0)
@@ -495,16 +512,18 @@ def bench_vector(
 ) -> dict[str, Any]:
     """Bench the vector path: the bare native vector loop against ``TabularQ.learn`` on it.
 
-    Four sides take turns, chunk by chunk (:data:`VECTOR_CHUNK_STEPS` vector steps each, so that a
-    slow moment of the machine hits all four alike): the bare loop (the native vector env,
+    Five sides take turns, chunk by chunk (:data:`VECTOR_CHUNK_STEPS` vector steps each, so that a
+    slow moment of the machine hits all five alike): the bare loop (the native vector env,
     undiscretized, stepped with random actions drawn before each chunk), the same loop with the
-    discretizer, ``TabularQ.learn`` with the default callback, and ``TabularQ.learn`` with a
-    callback list (SB3's ``CheckpointCallback`` and ``StopTrainingOnMaxEpisodes``); logging is on
-    (CSV and TensorBoard). ``learn`` is resumed chunk after chunk, and its per-call setup and last
-    log dump count against it. The bare loops count every env step; learn counts training steps
-    (``num_timesteps``), which leave out ``NEXT_STEP`` reset steps, so its figure is if anything
-    low. The ratios are per chunk, and medians are reported, per wall-clock second and (under
-    ``"cpu"``) per CPU second of the process, which the machine's other jobs do not take away.
+    discretizer, and ``TabularQ.learn`` with the default callback, with SB3's
+    ``CheckpointCallback`` and ``StopTrainingOnMaxEpisodes`` (``*_callbacks``: they read the step's
+    ``dones``), and with those and a callback of one's own that reads SB3's per-env info dicts
+    (``*_infos``: only then are they built at every step); logging is on (CSV and TensorBoard).
+    ``learn`` is resumed chunk after chunk, and its per-call setup and last log dump count against
+    it. The bare loops count every env step; learn counts training steps (``num_timesteps``), which
+    leave out ``NEXT_STEP`` reset steps, so its figure is if anything low. The ratios are per
+    chunk, and medians are reported, per wall-clock second and (under ``"cpu"``) per CPU second of
+    the process, which the machine's other jobs do not take away.
 
     :param env_id: ``"CartPole-v1"`` or ``"MountainCar-v0"``
     :param n_envs: the number of envs
@@ -516,19 +535,16 @@ def bench_vector(
     load_before = os.getloadavg()
     chunk = max(min(VECTOR_CHUNK_STEPS, steps // n_envs), 1)
     n_chunks = max(steps * repeats // (chunk * n_envs), 1)
-    timings: dict[str, list[tuple[float, float, int]]] = {
-        "bare": [],
-        "discretized": [],
-        "learn": [],
-        "callbacks": [],
-    }
     with tempfile.TemporaryDirectory() as log_dir:
         sides: dict[str, _BareVectorSide | _LearnVectorSide] = {
             "bare": _BareVectorSide(make_bare_vector_env(env_id, n_envs), seed),
             "discretized": _BareVectorSide(make_vector_env(env_id, n_envs), seed),
-            "learn": _LearnVectorSide(env_id, n_envs, seed, log_dir, callback_list=False),
-            "callbacks": _LearnVectorSide(env_id, n_envs, seed, log_dir + "/callbacks", callback_list=True),
+            **{
+                name: _LearnVectorSide(env_id, n_envs, seed, f"{log_dir}/{name}", callbacks)
+                for name, callbacks in (("learn", ""), ("callbacks", "sb3"), ("infos", "infos"))
+            },
         }
+        timings: dict[str, list[tuple[float, float, int]]] = {name: [] for name in sides}
         for _ in range(n_chunks):
             for name, side in sides.items():
                 timings[name].append(side.run(chunk))
@@ -536,18 +552,16 @@ def bench_vector(
 
     def figures(clock: int) -> dict[str, Any]:
         rates = {name: [run[2] / run[clock] for run in runs] for name, runs in timings.items()}
-        ratios = [ours / bare for ours, bare in zip(rates["learn"], rates["bare"], strict=True)]
-        callback_ratios = [ours / bare for ours, bare in zip(rates["callbacks"], rates["bare"], strict=True)]
-        return {
+        out: dict[str, Any] = {
             "bare_steps_per_second": statistics.median(rates["bare"]),
             "discretized_steps_per_second": statistics.median(rates["discretized"]),
-            "learn_steps_per_second": statistics.median(rates["learn"]),
-            "learn_callbacks_steps_per_second": statistics.median(rates["callbacks"]),
-            "ratio": statistics.median(ratios),
-            "ratio_callbacks": statistics.median(callback_ratios),
-            "ratios": ratios,
-            "ratios_callbacks": callback_ratios,
         }
+        for name, suffix in (("learn", ""), ("callbacks", "_callbacks"), ("infos", "_infos")):
+            ratios = [ours / bare for ours, bare in zip(rates[name], rates["bare"], strict=True)]
+            out[f"learn{suffix}_steps_per_second"] = statistics.median(rates[name])
+            out[f"ratio{suffix}"] = statistics.median(ratios)
+            out[f"ratios{suffix}"] = ratios
+        return out
 
     return {
         "env_id": env_id,
@@ -672,22 +686,25 @@ def _format_vector(results: list[dict[str, Any]]) -> list[str]:
         code = 'numpy code (pip install "tabular-sb3[fast]" to compile it)'
     lines = [
         f"vector path, N={', '.join(str(n) for n in sizes)}, {code} "
-        "(steps/s; ratio = TabularQ.learn / bare loop):",
+        "(steps/s; ratio = TabularQ.learn / bare loop; SB3 callbacks: CheckpointCallback and "
+        "StopTrainingOnMaxEpisodes; + infos: and a callback that reads SB3's per-env info dicts):",
         "",
-        "| env | clock | bare vector loop | + discretizer | TabularQ.learn | ratio | with a callback list "
-        "| ratio | load average (1 min) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| env | clock | bare vector loop | + discretizer | TabularQ.learn | ratio | with SB3 callbacks "
+        "| ratio | + infos | ratio | load average (1 min) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for result in results:
         load = result["load_average"]
         for clock, figures in (("wall", result), ("CPU", result["cpu"])):
             rates = " | ".join(
-                f"{figures[key]:,.0f}"
-                for key in ("bare_steps_per_second", "discretized_steps_per_second", "learn_steps_per_second")
+                f"{figures[key]:,.0f}" for key in ("bare_steps_per_second", "discretized_steps_per_second")
+            )
+            learned = " | ".join(
+                f"{figures[f'learn{suffix}_steps_per_second']:,.0f} | {figures[f'ratio{suffix}']:.2f}"
+                for suffix in ("", "_callbacks", "_infos")
             )
             lines.append(
-                f"| {result['env_id']} | {clock} | {rates} | {figures['ratio']:.2f} "
-                f"| {figures['learn_callbacks_steps_per_second']:,.0f} | {figures['ratio_callbacks']:.2f} "
+                f"| {result['env_id']} | {clock} | {rates} | {learned} "
                 f"| {load['before'][0]:.1f} -> {load['after'][0]:.1f} |"
             )
     lines += [

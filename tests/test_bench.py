@@ -78,7 +78,7 @@ def test_bench_command_refuses_unknown_rows(envs, message, capsys):
 def test_the_vector_bench_interleaves_its_sides_in_chunks():
     result = bench_vector("CartPole-v1", n_envs=8, steps=8 * 300, repeats=2)
     assert result["chunk_vector_steps"] == 300
-    assert len(result["ratios"]) == len(result["ratios_callbacks"]) == 2
+    assert len(result["ratios"]) == len(result["ratios_callbacks"]) == len(result["ratios_infos"]) == 2
     for clock in (result, result["cpu"]):
         assert min(clock["ratios"]) <= clock["ratio"] <= max(clock["ratios"])
         assert clock["learn_steps_per_second"] > 0

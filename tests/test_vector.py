@@ -13,7 +13,14 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    CheckpointCallback,
+    EvalCallback,
+    ProgressBarCallback,
+    StopTrainingOnMaxEpisodes,
+)
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -28,6 +35,7 @@ from tabular_sb3.vector import (
     DiscretizeVectorObservation,
     MountainCarVectorEnv,
     VectorEnvAdapter,
+    VectorStep,
     make_vector_env,
 )
 from tabular_sb3.vector import learn as vector_learn
@@ -551,6 +559,62 @@ def test_default_callback_and_callback_list_learn_the_same_table():
     np.testing.assert_array_equal(first.q_table, second.q_table)
     assert first.num_timesteps == second.num_timesteps
     assert first._episode_num == second._episode_num
+
+
+class DonesCounter(StopTrainingOnMaxEpisodes):
+    """SB3's episode cap, as a subclass: it may read any local, so it gets SB3's infos too."""
+
+
+@pytest.mark.parametrize(
+    ("make_callback", "expected"),
+    [
+        (lambda: None, vector_learn.NOTHING),
+        (lambda: [ProgressBarCallback()], vector_learn.NOTHING),
+        (
+            lambda: [CheckpointCallback(10**9, "unused"), StopTrainingOnMaxEpisodes(10**9)],
+            vector_learn.ALL_BUT_INFOS,
+        ),
+        (lambda: EvalCallback(gym.make("CartPole-v1"), eval_freq=10**9), vector_learn.ALL_BUT_INFOS),
+        (lambda: PeriodicEvalCallback("CartPole-v1", eval_freq=10**9), vector_learn.ALL_BUT_INFOS),
+        (
+            lambda: EvalCallback(gym.make("CartPole-v1"), callback_on_new_best=Recorder()),
+            vector_learn.EVERYTHING,
+        ),
+        (lambda: [CheckpointCallback(10**9, "unused"), Recorder()], vector_learn.EVERYTHING),
+        (lambda: DonesCounter(10**9), vector_learn.EVERYTHING),
+        (lambda: lambda locals_, globals_: True, vector_learn.EVERYTHING),
+    ],
+    ids=[
+        "default",
+        "progress bar",
+        "sb3 list",
+        "eval",
+        "periodic eval",
+        "eval child",
+        "own",
+        "subclass",
+        "function",
+    ],
+)
+def test_sb3_info_dicts_are_built_for_callbacks_that_may_read_them(make_callback, expected, monkeypatch):
+    model = TabularQ(cartpole_envs(8), seed=0)
+    callback = model._init_callback(make_callback())
+    assert vector_learn.locals_read(callback) == expected
+    built = []
+    infos = VectorStep.infos
+    monkeypatch.setattr(VectorStep, "infos", lambda step, n: built.append(n) or infos(step, n))
+    model.learn(2_000, callback=make_callback())
+    assert bool(built) == (expected == vector_learn.EVERYTHING)
+    assert model._episode_num == len(model.ep_info_buffer or ()) > 0  # episodes are counted in every case
+
+
+def test_sb3_callbacks_see_the_dones_without_the_info_dicts():
+    cap = StopTrainingOnMaxEpisodes(max_episodes=5)  # SB3 caps 5 episodes per env: 40 in all
+    model = TabularQ(cartpole_envs(8), seed=0).learn(100_000, callback=cap)
+    assert 40 <= cap.n_episodes < 40 + 8  # it stopped at the step where the 40th episode ended
+    assert model.num_timesteps < 100_000
+    assert "dones" in cap.locals
+    assert "infos" not in cap.locals
 
 
 def test_progress_bar_counts_timesteps(monkeypatch):

@@ -28,11 +28,18 @@ from gymnasium.vector import VectorEnv
 from stable_baselines3.common.callbacks import (
     BaseCallback,
     CallbackList,
+    CheckpointCallback,
     ConvertCallback,
+    EvalCallback,
+    EveryNTimesteps,
     ProgressBarCallback,
+    StopTrainingOnMaxEpisodes,
+    StopTrainingOnNoModelImprovement,
+    StopTrainingOnRewardThreshold,
 )
 
 from tabular_sb3 import kernels
+from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
 from tabular_sb3.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.updates import TDStats
 from tabular_sb3.vector.adapter import VectorEnvAdapter
@@ -43,12 +50,16 @@ if TYPE_CHECKING:
     from tabular_sb3.tabular_q.tabular_q import TabularQ
 
 __all__ = [
+    "ALL_BUT_INFOS",
+    "EVERYTHING",
     "LOG_EVERY_VECTOR_STEPS",
+    "NOTHING",
     "BatchedEpsilonGreedy",
     "BatchedQLearning",
     "TimestepProgressBar",
     "check_supported",
     "learn_vector",
+    "locals_read",
     "vector_env_for_table",
 ]
 
@@ -426,13 +437,42 @@ def _row_max(values: np.ndarray) -> np.ndarray:
     return best
 
 
-def _reads_locals(callback: BaseCallback) -> bool:
-    """Whether a callback may read the step's locals: all but SB3's empty default and progress bars."""
+# What a callback may read of a vector step's locals (locals_read).
+NOTHING, ALL_BUT_INFOS, EVERYTHING = 0, 1, 2
+# Callbacks that read at most the step's ``dones``: SB3's own and this package's. Exact types only,
+# since a subclass may read more.
+_INFOS_UNREAD = (
+    CheckpointCallback,
+    EpsilonScheduleCallback,
+    EvalCallback,
+    EveryNTimesteps,
+    PeriodicEvalCallback,
+    StopTrainingOnMaxEpisodes,
+    StopTrainingOnNoModelImprovement,
+    StopTrainingOnRewardThreshold,
+)
+
+
+def locals_read(callback: BaseCallback) -> int:
+    """What a callback may read of the step's locals, which decides what the vector loop builds.
+
+    :data:`NOTHING` for SB3's empty default and progress bars; :data:`ALL_BUT_INFOS` for the
+    callbacks of SB3 and of this package (and their child callbacks), which read at most
+    ``dones``; :data:`EVERYTHING`, SB3's per-env info dicts included, for any other callback or a
+    callback function.
+
+    :param callback: the callback ``learn`` runs
+    """
     if isinstance(callback, CallbackList):
-        return any(_reads_locals(child) for child in callback.callbacks)
+        return max((locals_read(child) for child in callback.callbacks), default=NOTHING)
+    if isinstance(callback, ProgressBarCallback):
+        return NOTHING
     if type(callback) is ConvertCallback:
-        return callback.callback is not None
-    return not isinstance(callback, ProgressBarCallback)
+        return NOTHING if callback.callback is None else EVERYTHING
+    if type(callback) not in _INFOS_UNREAD:
+        return EVERYTHING
+    children = [getattr(callback, name, None) for name in ("callback", "callback_on_new_best")]
+    return max([ALL_BUT_INFOS, *(locals_read(child) for child in children if child is not None)])
 
 
 def _add_huber_losses(stats: TDStats, delta: np.ndarray, count: int) -> None:
@@ -481,6 +521,8 @@ def learn_vector(
     callbacks run after every vector step, before its transitions are learned, so ``q_table`` is
     exact in them; their locals are SB3's (``actions``, ``new_obs``, ``rewards``, ``dones``,
     ``infos``) plus ``real``, the mask of the envs that made a transition (None when all did).
+    ``infos``, SB3's per-env info dicts, is built only for callbacks that may read it, and the
+    locals are left out for callbacks that read none (:func:`locals_read`).
 
     :param model: the model, whose env is a :class:`VectorEnvAdapter`
     :param callback: the callback, already initialised
@@ -495,9 +537,9 @@ def learn_vector(
     n_envs = env.num_envs
     action_start = policy.action_start
     rows_of = _row_function(policy, env)
-    # The default callback (and the progress bar) read no locals: they are then left out, and SB3's
-    # per-env info dicts are built only for the episodes that ended, which the info buffer needs.
-    reads_locals = _reads_locals(callback)
+    # SB3's per-env info dicts cost several microseconds a step: they are built only for callbacks
+    # that may read them, and otherwise only for the episodes that ended, for the info buffer.
+    reads = locals_read(callback)
     step_size, constant_lr = step_size_parts(model.lr_schedule)
     learner = BatchedQLearning(policy, model.gamma, model._td_stats, step_size, n_envs)
     explorer = BatchedEpsilonGreedy(policy.q_rows, model._rng, n_envs)
@@ -524,14 +566,14 @@ def learn_vector(
             model.num_timesteps += step.n_real
 
             infos = None
-            if reads_locals:
-                infos = step.infos(n_envs)
+            if reads:
                 step_locals["actions"] = actions
                 step_locals["new_obs"] = step.obs
                 step_locals["rewards"] = step.rewards
                 step_locals["dones"] = step.dones
                 step_locals["real"] = step.real
-                step_locals["infos"] = infos
+                if reads == EVERYTHING:
+                    infos = step_locals["infos"] = step.infos(n_envs)
                 callback.update_locals(step_locals)
             if not callback.on_step():
                 model._last_obs = step.obs
