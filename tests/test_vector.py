@@ -196,6 +196,24 @@ def test_vector_mountain_car_trajectories_follow_gymnasium():
     assert saw_truncation
 
 
+@pytest.mark.parametrize("start", [(-0.6, -0.4), (0.5, 0.55)], ids=["default", "at the goal"])
+def test_a_mountain_car_reset_step_is_never_an_episode_end(start):
+    # Starts at the goal (reset options) would terminate at once if the reset step were a step.
+    envs = MountainCarVectorEnv(num_envs=4, max_episode_steps=3)
+    envs.reset(seed=0, options={"low": start[0], "high": start[1]})
+    resets = 0
+    for _ in range(12):
+        pending = envs.prev_done.copy()
+        obs, rewards, terminated, truncated, _ = envs.step(np.full(4, 2))  # push right, to the goal
+        assert not (terminated | truncated)[pending].any()
+        assert (rewards[pending] == 0.0).all()
+        assert (obs[pending, 1] == 0.0).all()
+        assert ((start[0] <= obs[pending, 0]) & (obs[pending, 0] <= start[1])).all()
+        assert (envs.steps[pending] == 0).all()
+        resets += int(pending.sum())
+    assert resets >= 12  # every env reset at least three times
+
+
 def test_mountain_car_is_registered_with_a_vector_entry_point():
     envs = gym.make_vec(MOUNTAIN_CAR_ID, num_envs=4, vectorization_mode="vector_entry_point")
     assert isinstance(envs.unwrapped, MountainCarVectorEnv)

@@ -129,23 +129,24 @@ class MountainCarVectorEnv(VectorEnv):
         velocity = np.clip(velocity, -self.max_speed, self.max_speed)
         position = np.clip(position + velocity, self.min_position, self.max_position)
         velocity[(position == self.min_position) & (velocity < 0)] = 0.0
-        terminated = (position >= self.goal_position) & (velocity >= self.goal_velocity)
         self.steps += 1
-        truncated = self.steps >= self.max_episode_steps
         rewards = self._minus_one.copy()
-
-        # Training spreads the episode ends out, so a few envs reset at most steps: their indices,
-        # found once, cost less to write through than the mask, six times over.
+        # The envs whose episode ended at the last step only reset now: a new start at rest, a step
+        # count of 0 and a reward of 0 (their action is ignored). Training spreads the episode ends
+        # out, so a few envs reset at most steps: their indices cost less to write through than the
+        # mask.
         resetting = self.prev_done.nonzero()[0]
         if len(resetting):
-            position[resetting] = self.np_random.uniform(
-                low=self._reset_low, high=self._reset_high, size=len(resetting)
-            )
+            position[resetting] = self.np_random.uniform(self._reset_low, self._reset_high, len(resetting))
             velocity[resetting] = 0.0
             self.steps[resetting] = 0
             rewards[resetting] = 0.0
+        # After the resets: a step count of 0 is no truncation, and a start below the goal (as in
+        # the default range) no termination.
+        terminated = (position >= self.goal_position) & (velocity >= self.goal_velocity)
+        truncated = self.steps >= self.max_episode_steps
+        if len(resetting) and self._reset_high >= self.goal_position:
             terminated[resetting] = False
-            truncated[resetting] = False
         self.state = np.stack((position, velocity))
         self.prev_done = terminated | truncated
         return self.state.T.astype(np.float32), rewards, terminated, truncated, {}
