@@ -84,13 +84,8 @@ def test_a_non_finite_batch_is_refused_alike_and_leaves_the_table(compiled):
     assert policy.visits.reshape(-1).tolist() == [1, 0, 0, 2, 0, 0]
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("order", ["C", "F"])
-def test_grid_indices_and_clip_counts_are_the_numpy_ones(dtype, order, monkeypatch):
-    grid = Discretizer(bins=(1, 4, 7), low=[-1.0, -2.0, 0.0], high=[1.0, 2.0, 0.7])
-    batch = np.random.default_rng(2).uniform(-3, 3, size=(500, 3)).astype(dtype)
-    batch[:5, 2] = np.array([0.1, 0.2, 0.3, 0.7, 0.0], dtype=dtype)  # values on edges and bounds
-    batch = np.asarray(batch, order=order)
+def _assert_grid_indices_agree(grid, batch, monkeypatch):
+    """``index_batch`` of fresh copies of ``grid``, numpy and compiled: the same bins and clip counts."""
     results = {}
     for compiled_path in (False, True):
         monkeypatch.setattr(kernels, "AVAILABLE", compiled_path)
@@ -98,7 +93,17 @@ def test_grid_indices_and_clip_counts_are_the_numpy_ones(dtype, order, monkeypat
         results[compiled_path] = (copy.index_batch(batch), copy.clip_counts.copy())
     assert np.array_equal(results[False][0], results[True][0])
     assert results[False][1].tolist() == results[True][1].tolist()
-    assert results[True][1].sum() > 0  # the uniform draws do cross the bounds
+    return results[True][1]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_grid_indices_and_clip_counts_are_the_numpy_ones(dtype, order, monkeypatch):
+    grid = Discretizer(bins=(1, 4, 7), low=[-1.0, -2.0, 0.0], high=[1.0, 2.0, 0.7])
+    batch = np.random.default_rng(2).uniform(-3, 3, size=(500, 3)).astype(dtype)
+    batch[:5, 2] = np.array([0.1, 0.2, 0.3, 0.7, 0.0], dtype=dtype)  # values on edges and bounds
+    clips = _assert_grid_indices_agree(grid, np.asarray(batch, order=order), monkeypatch)
+    assert clips.sum() > 0  # the uniform draws do cross the bounds
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -121,13 +126,7 @@ def test_grid_indices_on_and_beside_every_edge_are_the_numpy_ones(grid, dtype, m
         columns.append(np.concatenate([*values, np.array(bounds, dtype=dtype)]))
     size = max(len(column) for column in columns)
     batch = np.stack([np.resize(column, size) for column in columns], axis=1).astype(dtype)
-    results = {}
-    for compiled_path in (False, True):
-        monkeypatch.setattr(kernels, "AVAILABLE", compiled_path)
-        copy = Discretizer.from_config(grid.config())
-        results[compiled_path] = (copy.index_batch(batch), copy.clip_counts.copy())
-    assert np.array_equal(results[False][0], results[True][0])
-    assert results[False][1].tolist() == results[True][1].tolist()
+    _assert_grid_indices_agree(grid, batch, monkeypatch)
 
 
 def test_a_nan_is_reported_at_the_same_place(compiled):
