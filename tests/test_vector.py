@@ -586,21 +586,15 @@ class DonesCounter(StopTrainingOnMaxEpisodes):
 @pytest.mark.parametrize(
     ("make_callback", "expected"),
     [
-        (lambda: None, vector_learn.NOTHING),
-        (lambda: [ProgressBarCallback()], vector_learn.NOTHING),
-        (
-            lambda: [CheckpointCallback(10**9, "unused"), StopTrainingOnMaxEpisodes(10**9)],
-            vector_learn.ALL_BUT_INFOS,
-        ),
-        (lambda: EvalCallback(gym.make("CartPole-v1"), eval_freq=10**9), vector_learn.ALL_BUT_INFOS),
-        (lambda: PeriodicEvalCallback("CartPole-v1", eval_freq=10**9), vector_learn.ALL_BUT_INFOS),
-        (
-            lambda: EvalCallback(gym.make("CartPole-v1"), callback_on_new_best=Recorder()),
-            vector_learn.EVERYTHING,
-        ),
-        (lambda: [CheckpointCallback(10**9, "unused"), Recorder()], vector_learn.EVERYTHING),
-        (lambda: DonesCounter(10**9), vector_learn.EVERYTHING),
-        (lambda: lambda locals_, globals_: True, vector_learn.EVERYTHING),
+        (lambda: None, False),
+        (lambda: [ProgressBarCallback()], False),
+        (lambda: [CheckpointCallback(10**9, "unused"), StopTrainingOnMaxEpisodes(10**9)], False),
+        (lambda: EvalCallback(gym.make("CartPole-v1"), eval_freq=10**9), False),
+        (lambda: PeriodicEvalCallback("CartPole-v1", eval_freq=10**9), False),
+        (lambda: EvalCallback(gym.make("CartPole-v1"), callback_on_new_best=Recorder()), True),
+        (lambda: [CheckpointCallback(10**9, "unused"), Recorder()], True),
+        (lambda: DonesCounter(10**9), True),
+        (lambda: lambda locals_, globals_: True, True),
     ],
     ids=[
         "default",
@@ -616,13 +610,18 @@ class DonesCounter(StopTrainingOnMaxEpisodes):
 )
 def test_sb3_info_dicts_are_built_for_callbacks_that_may_read_them(make_callback, expected, monkeypatch):
     model = TabularQ(cartpole_envs(8), seed=0)
-    callback = model._init_callback(make_callback())
-    assert vector_learn.locals_read(callback) == expected
+    assert vector_learn.reads_infos(model._init_callback(make_callback())) is expected
     built = []
     infos = VectorStep.infos
     monkeypatch.setattr(VectorStep, "infos", lambda step, n: built.append(n) or infos(step, n))
+    updated = []
+    update_locals = BaseCallback.update_locals
+    monkeypatch.setattr(
+        BaseCallback, "update_locals", lambda cb, step: updated.append(1) or update_locals(cb, step)
+    )
     model.learn(2_000, callback=make_callback())
-    assert bool(built) == (expected == vector_learn.EVERYTHING)
+    assert bool(built) is expected
+    assert len(updated) >= 2_000 // 8  # SB3's protocol: update_locals before every on_step
     assert model._episode_num == len(model.ep_info_buffer or ()) > 0  # episodes are counted in every case
 
 

@@ -50,16 +50,13 @@ if TYPE_CHECKING:
     from tabular_sb3.tabular_q.tabular_q import TabularQ
 
 __all__ = [
-    "ALL_BUT_INFOS",
-    "EVERYTHING",
     "LOG_EVERY_VECTOR_STEPS",
-    "NOTHING",
     "BatchedEpsilonGreedy",
     "BatchedQLearning",
     "TimestepProgressBar",
     "check_supported",
     "learn_vector",
-    "locals_read",
+    "reads_infos",
     "vector_env_for_table",
 ]
 
@@ -437,8 +434,6 @@ def _row_max(values: np.ndarray) -> np.ndarray:
     return best
 
 
-# What a callback may read of a vector step's locals (locals_read).
-NOTHING, ALL_BUT_INFOS, EVERYTHING = 0, 1, 2
 # Callbacks that read at most the step's ``dones``: SB3's own and this package's. Exact types only,
 # since a subclass may read more.
 _INFOS_UNREAD = (
@@ -453,26 +448,26 @@ _INFOS_UNREAD = (
 )
 
 
-def locals_read(callback: BaseCallback) -> int:
-    """What a callback may read of the step's locals, which decides what the vector loop builds.
+def reads_infos(callback: BaseCallback) -> bool:
+    """Whether a callback may read the step's ``infos``, SB3's per-env info dicts, which the vector
+    loop then builds at every step.
 
-    :data:`NOTHING` for SB3's empty default and progress bars; :data:`ALL_BUT_INFOS` for the
-    callbacks of SB3 and of this package (and their child callbacks), which read at most
-    ``dones``; :data:`EVERYTHING`, SB3's per-env info dicts included, for any other callback or a
-    callback function.
+    False for SB3's empty default, progress bars, and the callbacks of SB3 and of this package
+    (with their child callbacks), which read at most ``dones``; True for any other callback (a
+    subclass of those included) and for a callback function.
 
     :param callback: the callback ``learn`` runs
     """
     if isinstance(callback, CallbackList):
-        return max((locals_read(child) for child in callback.callbacks), default=NOTHING)
+        return any(reads_infos(child) for child in callback.callbacks)
     if isinstance(callback, ProgressBarCallback):
-        return NOTHING
+        return False
     if type(callback) is ConvertCallback:
-        return NOTHING if callback.callback is None else EVERYTHING
+        return callback.callback is not None
     if type(callback) not in _INFOS_UNREAD:
-        return EVERYTHING
+        return True
     children = [getattr(callback, name, None) for name in ("callback", "callback_on_new_best")]
-    return max([ALL_BUT_INFOS, *(locals_read(child) for child in children if child is not None)])
+    return any(reads_infos(child) for child in children if child is not None)
 
 
 def _add_huber_losses(stats: TDStats, delta: np.ndarray, count: int) -> None:
@@ -521,8 +516,8 @@ def learn_vector(
     callbacks run after every vector step, before its transitions are learned, so ``q_table`` is
     exact in them; their locals are SB3's (``actions``, ``new_obs``, ``rewards``, ``dones``,
     ``infos``) plus ``real``, the mask of the envs that made a transition (None when all did).
-    ``infos``, SB3's per-env info dicts, is built only for callbacks that may read it, and the
-    locals are left out for callbacks that read none (:func:`locals_read`).
+    ``infos``, SB3's per-env info dicts, is in them only for callbacks that may read it
+    (:func:`reads_infos`).
 
     :param model: the model, whose env is a :class:`VectorEnvAdapter`
     :param callback: the callback, already initialised
@@ -537,9 +532,9 @@ def learn_vector(
     n_envs = env.num_envs
     action_start = policy.action_start
     rows_of = _row_function(policy, env)
-    # SB3's per-env info dicts cost several microseconds a step: they are built only for callbacks
+    # SB3's per-env info dicts cost about 10 microseconds a step: they are built only for callbacks
     # that may read them, and otherwise only for the episodes that ended, for the info buffer.
-    reads = locals_read(callback)
+    build_infos = reads_infos(callback)
     step_size, constant_lr = step_size_parts(model.lr_schedule)
     learner = BatchedQLearning(policy, model.gamma, model._td_stats, step_size, n_envs)
     explorer = BatchedEpsilonGreedy(policy.q_rows, model._rng, n_envs)
@@ -566,15 +561,14 @@ def learn_vector(
             model.num_timesteps += step.n_real
 
             infos = None
-            if reads:
-                step_locals["actions"] = actions
-                step_locals["new_obs"] = step.obs
-                step_locals["rewards"] = step.rewards
-                step_locals["dones"] = step.dones
-                step_locals["real"] = step.real
-                if reads == EVERYTHING:
-                    infos = step_locals["infos"] = step.infos(n_envs)
-                callback.update_locals(step_locals)
+            step_locals["actions"] = actions
+            step_locals["new_obs"] = step.obs
+            step_locals["rewards"] = step.rewards
+            step_locals["dones"] = step.dones
+            step_locals["real"] = step.real
+            if build_infos:
+                infos = step_locals["infos"] = step.infos(n_envs)
+            callback.update_locals(step_locals)
             if not callback.on_step():
                 model._last_obs = step.obs
                 break
