@@ -143,8 +143,9 @@ class BatchedEpsilonGreedy:
     ) -> None:
         self._q_rows = q_rows
         self._rng = rng
-        self._n_envs = n_envs
         self._n_actions = q_rows.shape[1]
+        # Each row's first entry in the flattened batch of values (the numpy code, above 2 actions).
+        self._offsets = np.arange(n_envs, dtype=np.intp) * self._n_actions
         self.compiled = kernels.AVAILABLE if compiled is None else compiled
 
     def select(self, rows: np.ndarray, epsilon: float) -> np.ndarray:
@@ -189,7 +190,7 @@ class BatchedEpsilonGreedy:
                 greedy[ties] = rng.random(n_tied) < 0.5  # either action, with probability 1/2
         else:
             greedy = values.argmax(axis=1)  # the lowest index among ties
-            best = values.reshape(-1).take(greedy + np.arange(len(rows)) * n_actions)
+            best = values.reshape(-1).take(greedy + self._offsets)
             ties = values == best[:, None]
             tied = ties.sum(axis=1) > 1
             if explore is not None:
