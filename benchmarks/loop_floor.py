@@ -36,7 +36,7 @@ from tabular_sb3 import TabularQ
 from tabular_sb3.bench import make_bench_env
 from tabular_sb3.presets import get_preset
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
-from tabular_sb3.tabular_q.updates import TDStats, make_learner
+from tabular_sb3.tabular_q.updates import TDStats, make_rule
 
 NAME = "MountainCar-v0:grid"
 PIECES = ("explorer", "update rule", "bookkeeping")
@@ -55,8 +55,8 @@ class StrippedLoop:
         _, self.callback = model._setup_learn(10**12, None, True, "stripped", False)
         self.callback.on_training_start({}, {})
         policy = model.policy
-        self.learner = make_learner(policy.q_rows, policy.visits, False, model.gamma, TDStats())
-        self.explorer = EpsilonGreedy(self.learner.values, policy.n_actions, model._rng, [])
+        self.learner = make_rule(policy.q_rows, policy.visits, model.gamma, TDStats())
+        self.explorer = EpsilonGreedy(policy.n_actions, model._rng, [])
         self.row = int(np.asarray(model._last_obs).item())
         self.draws: list[float] = []
         self.position = 0
@@ -76,12 +76,12 @@ class StrippedLoop:
         model.policy.q_table.flags.writeable = model.policy.visits.flags.writeable = True
         while model.num_timesteps < end:
             if use_explorer:
-                action = choose(row, model.exploration_rate)
+                action = choose([row], model.exploration_rate, values_of)
             else:
                 if position >= len(draws) - 1:
                     draws = draws[position:] + model._rng.random(4096).tolist()
                     position = 0
-                values = values_of(row)
+                values = values_of([row])
                 if draws[position] < model.exploration_rate:
                     action = int(draws[position + 1] * n_actions)
                     position += 2
@@ -109,10 +109,10 @@ class StrippedLoop:
                 if type(next_row) is not int or not 0 <= next_row < n_states:
                     raise ValueError(f"observation {next_row!r} is not a row of the table")
             if use_update:
-                update(0, row, action, rewards.item(), None if done else next_row, lr)
+                update(0, [row], action, rewards.item(), None if done else [next_row], lr)
             else:
-                values = values_of(row)
-                target = rewards.item() + (0.0 if done else gamma * max(values_of(next_row)))
+                values = values_of([row])
+                target = rewards.item() + (0.0 if done else gamma * max(values_of([next_row])))
                 values[action] += lr * (target - values[action])
                 cell = row * n_actions + action
                 flat_q[cell] = values[action]

@@ -50,9 +50,10 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import kernels
 from tabular_sb3.presets import Preset, get_preset
+from tabular_sb3.schedules import step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import TDStats, make_learner
+from tabular_sb3.tabular_q.updates import TDStats, make_rule
 from tabular_sb3.vector import VectorEnvAdapter, make_vector_env
 from tabular_sb3.vector import learn as vector_learn
 from tabular_sb3.vector.make import VECTOR_IDS
@@ -235,21 +236,20 @@ def step_breakdown(name: str, steps: int = 20_000, seed: int = 0) -> dict[str, f
     obs = env.reset()  # type: ignore[union-attr]
     new_obs: Any
     new_obs, _, dones, _ = env.step(np.zeros(1, dtype=np.int64))  # type: ignore[union-attr]
-    rows = policy.vec_obs_to_rows(obs)
-    learner = make_learner(
-        policy.q_rows, policy.visits, policy.tiled, model.gamma, TDStats(), model.trace_lambda
+    rows = policy.feature_rows(obs)
+    step_size, _ = step_size_parts(model.lr_schedule)
+    rule = make_rule(
+        policy.q_rows, policy.visits, model.gamma, TDStats(), model.trace_lambda, step_size=step_size
     )
-    explorer = EpsilonGreedy(
-        learner.values, policy.n_actions, np.random.default_rng(seed), [], learner.traces
-    )
-    update = learner.update
+    explorer = EpsilonGreedy(policy.n_actions, np.random.default_rng(seed), [])
+    update = rule.update
     callback = model._init_callback(None)
     step_locals: dict[str, Any] = {"self": model}
     episode_length = model.num_timesteps / max(model._episode_num, 1)
     reps = [None] * 20_000
 
     def select(_: Any) -> Any:
-        return np.array([explorer.choose(rows[0], 0.1)])
+        return np.array([explorer.choose(rows[0], 0.1, rule.values)])
 
     def callbacks(_: Any) -> Any:
         step_locals["actions"] = step_locals["new_obs"] = step_locals["rewards"] = new_obs
@@ -270,13 +270,13 @@ def step_breakdown(name: str, steps: int = 20_000, seed: int = 0) -> dict[str, f
     ]
     seconds = {
         "action selection": _ns_per_call(select, reps),
-        "observation to row": _ns_per_call(lambda _: policy.vec_obs_to_rows(new_obs), reps),
+        "observation to row": _ns_per_call(lambda _: policy.feature_rows(new_obs), reps),
         "TD update": _ns_per_call(lambda _: update(0, rows[0], 0, -1.0, rows[0], 0.1), reps),
         "callbacks": _ns_per_call(callbacks, reps),
         "exploration schedule": _ns_per_call(lambda _: model.exploration_schedule(0.5), reps),
         "info handling": _ns_per_call(info_handling, reps)
         + _ns_per_call(lambda _: model._update_info_buffer(ended), reps[:2_000]) / episode_length
-        + _ns_per_call(lambda _: model._bootstrap_row(ended[0]), reps[:2_000]) / episode_length,
+        + _ns_per_call(lambda _: model._bootstrap_rows(ended[0]), reps[:2_000]) / episode_length,
     }
     discretizer = find_discretizer(env)
     if discretizer is not None:

@@ -71,6 +71,9 @@ class EpsilonScheduleCallback(BaseCallback):
     0.798
     """
 
+    #: It reads only ``dones``: the vector loop need not build SB3's per-env info dicts for it.
+    reads_infos = False
+
     def __init__(
         self,
         initial_eps: float,
@@ -195,6 +198,9 @@ class PeriodicEvalCallback(EvalCallback):
     >>> [record["timestep"] for record in evaluation.history]
     [10000, 20000, 30000, 40000]
     """
+
+    #: It reads only ``dones``: the vector loop need not build SB3's per-env info dicts for it.
+    reads_infos = False
 
     def __init__(
         self,

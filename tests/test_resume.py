@@ -184,3 +184,45 @@ def test_a_model_interrupted_in_a_callback_can_be_saved_loaded_and_resumed(hook,
     loaded.set_env(twin.get_env(), force_reset=False)
     loaded.learn(1_000, reset_num_timesteps=False)
     assert_same_state(model, loaded)
+
+
+class StopOrRaise(BaseCallback):
+    """Returns False, or raises KeyboardInterrupt, from its ``at``-th ``on_step``."""
+
+    def __init__(self, at: int, raise_: bool) -> None:
+        super().__init__()
+        self.at, self.raise_, self.calls = at, raise_, 0
+
+    def _on_step(self) -> bool:
+        self.calls += 1
+        if self.calls == self.at and self.raise_:
+            raise KeyboardInterrupt
+        return self.calls != self.at
+
+
+def current_obs(env: Any) -> Any:
+    """The observation a DummyVecEnv would act on next."""
+    return env._obs_from_buf()
+
+
+@pytest.mark.parametrize(
+    ("make_model", "total"),
+    [
+        (lambda: model_for("Taxi-v4", trace_lambda=0.5, **DECAYING), 3_000),
+        (lambda: TabularQ(make_vec_env("FrozenLake-v1", n_envs=3, seed=0), seed=0, trace_lambda=0.5), 3_000),
+        (lambda: TabularQ("MountainCar-v0", seed=0), 3_000),
+    ],
+    ids=["one env", "three envs", "tile coding"],
+)
+@pytest.mark.parametrize("at", [1, 777])
+def test_an_exception_in_a_callback_leaves_the_model_as_a_stop_does(make_model, total, at):
+    raised, stopped = make_model(), make_model()
+    with pytest.raises(KeyboardInterrupt):
+        raised.learn(total, callback=StopOrRaise(at, raise_=True))
+    stopped.learn(total, callback=StopOrRaise(at, raise_=False))
+    np.testing.assert_array_equal(raised._last_obs, current_obs(raised.get_env()))
+    assert_same_state(raised, stopped)
+    np.testing.assert_array_equal(raised._traces, stopped._traces)
+    raised.learn(1_000, reset_num_timesteps=False)
+    stopped.learn(1_000, reset_num_timesteps=False)
+    assert_same_state(raised, stopped)

@@ -155,12 +155,12 @@ def test_tile_coded_q_lambda_learns_mountain_car_in_seconds(seed):
 def test_a_refused_tile_update_leaves_every_tiling_as_it_was():
     # Two tilings: the first one's new value is finite, the second one's overflows float32. The
     # update must be refused before the first tiling is written.
-    from tabular_sb3.tabular_q.updates import TDStats, make_learner
+    from tabular_sb3.tabular_q.updates import TDStats, make_rule
 
     q_rows = np.zeros((2, 1), dtype=np.float32)
     q_rows[1, 0] = 3.0e38
     visits = np.zeros((2, 1), dtype=np.int64)
-    learner = make_learner(q_rows, visits, tiled=True, gamma=1.0, stats=TDStats())
+    learner = make_rule(q_rows, visits, gamma=1.0, stats=TDStats())
     with pytest.raises(FloatingPointError, match="TD error"):
         learner.update(0, [0, 1], 0, 5.0e38, None, 1.0)  # delta 2e38: 1e38 and 4e38 (> float32 max)
     assert q_rows.tolist() == [[0.0], [np.float32(3.0e38)]]

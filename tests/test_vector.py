@@ -583,6 +583,24 @@ class DonesCounter(StopTrainingOnMaxEpisodes):
     """SB3's episode cap, as a subclass: it may read any local, so it gets SB3's infos too."""
 
 
+class DeclaredNoInfos(BaseCallback):
+    """A callback of one's own that declares it reads no infos (it counts the dones)."""
+
+    reads_infos = False
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dones = 0
+
+    def _on_step(self) -> bool:
+        self.dones += int(self.locals["dones"].sum())
+        return True
+
+
+class PeriodicEvalSubclass(PeriodicEvalCallback):
+    """A subclass of a callback that declares no infos, declaring nothing itself."""
+
+
 @pytest.mark.parametrize(
     ("make_callback", "expected"),
     [
@@ -595,6 +613,9 @@ class DonesCounter(StopTrainingOnMaxEpisodes):
         (lambda: [CheckpointCallback(10**9, "unused"), Recorder()], True),
         (lambda: DonesCounter(10**9), True),
         (lambda: lambda locals_, globals_: True, True),
+        (lambda: DeclaredNoInfos(), False),
+        (lambda: [DeclaredNoInfos(), StopTrainingOnMaxEpisodes(10**9)], False),
+        (lambda: PeriodicEvalSubclass("CartPole-v1", eval_freq=10**9), True),
     ],
     ids=[
         "default",
@@ -606,6 +627,9 @@ class DonesCounter(StopTrainingOnMaxEpisodes):
         "own",
         "subclass",
         "function",
+        "declared",
+        "declared in a list",
+        "undeclared subclass",
     ],
 )
 def test_sb3_info_dicts_are_built_for_callbacks_that_may_read_them(make_callback, expected, monkeypatch):

@@ -17,60 +17,72 @@ DRAW_BLOCK = 4096
 class EpsilonGreedy:
     """Choose an action for a state: a uniform random action with probability epsilon, else greedy.
 
-    Greedy ties are broken at random, or a zero-initialised table keeps choosing action 0 wherever
-    it has learned nothing yet. Every decision uses one uniform draw, a random action or a tie one
-    more, all from ``rng`` in blocks of ``DRAW_BLOCK``.
+    The package's one explorer, used by ``learn`` and by ``predict(deterministic=False)``. Greedy
+    ties are broken at random, or a zero-initialised table keeps choosing action 0 wherever it has
+    learned nothing yet. Every decision uses one uniform draw, a random action or a tie one more,
+    all from ``rng`` in blocks of ``DRAW_BLOCK``.
 
-    :param values: ``values(state) -> list[float]``, the action values of a state
     :param n_actions: the number of actions
     :param rng: the model's generator
     :param pending: draws left over from a previous block, used first
-    :param track_greedy: record in ``was_greedy`` whether the action just chosen was greedy
-        (eligibility traces are cut after exploratory actions)
+
+    >>> import numpy as np
+    >>> explorer = EpsilonGreedy(2, np.random.default_rng(0), [])
+    >>> explorer.choose([3], 0.0, lambda rows: [0.0, 1.0]), explorer.was_greedy
+    (1, True)
     """
 
-    def __init__(
-        self,
-        values: Callable[[Any], list[float]],
-        n_actions: int,
-        rng: np.random.Generator,
-        pending: list[float],
-        track_greedy: bool = False,
-    ) -> None:
-        self._values = values
+    def __init__(self, n_actions: int, rng: np.random.Generator, pending: list[float]) -> None:
         self._n_actions = n_actions
         self._rng = rng
         self._draws = pending
         self._position = 0
-        self._track_greedy = track_greedy
+        #: Whether the action just chosen was a greedy one (eligibility traces are cut after
+        #: exploratory actions).
         self.was_greedy = True
 
     def pending(self) -> list[float]:
         """The draws not used yet, to save with the model."""
         return self._draws[self._position :]
 
-    def choose(self, state: Any, epsilon: float) -> int:
-        """The action index (from 0) for one state; with ``track_greedy``, ``was_greedy`` says
-        whether it was a greedy one.
+    def choose_all(
+        self, states: list[Any], epsilon: float, values_of: Callable[[Any], list[float]]
+    ) -> tuple[list[int], list[bool]]:
+        """:meth:`choose` for each state in turn, and whether each choice was greedy.
 
-        :param state: a table row, or the active rows under tile coding
+        :param states: one state per env, each its active rows of the table
         :param epsilon: the probability of a random action
+        :param values_of: ``values_of(state) -> list[float]``, a state's action values
+        :return: the action indices and their ``was_greedy`` flags
+        """
+        if len(states) == 1:  # SB3's usual single env
+            return [self.choose(states[0], epsilon, values_of)], [self.was_greedy]
+        choose, actions, greedy = self.choose, [], []
+        for state in states:
+            actions.append(choose(state, epsilon, values_of))
+            greedy.append(self.was_greedy)
+        return actions, greedy
+
+    def choose(self, state: Any, epsilon: float, values_of: Callable[[Any], list[float]]) -> int:
+        """The action index (from 0) for one state.
+
+        :param state: the state's active rows of the table
+        :param epsilon: the probability of a random action
+        :param values_of: ``values_of(state) -> list[float]``, the state's action values
         :return: the action index
         """
         draws, position = self._draws, self._position
         if position >= len(draws) - 1:  # a decision needs up to two draws
             draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
             position = 0
+        values = values_of(state)
+        best = max(values)
         if draws[position] < epsilon:
             # uniform in [0, 1) times n_actions floors to a uniform action index
             action = int(draws[position + 1] * self._n_actions)
             self._position = position + 2
-            if self._track_greedy:
-                values = self._values(state)
-                self.was_greedy = values[action] == max(values)
+            self.was_greedy = values[action] == best
             return action
-        values = self._values(state)
-        best = max(values)
         self.was_greedy = True
         if values.count(best) == 1:
             self._position = position + 1

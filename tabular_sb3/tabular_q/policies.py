@@ -146,6 +146,10 @@ class TabularPolicy(BasePolicy):
         self._first_start = int(self._starts[0])
         #: Whether an observation is its own table row (a Discrete space starting at 0).
         self.rows_are_observations = self._single_discrete and self._first_start == 0
+        #: ``encoder(batch) -> encoded batch`` for raw observations of the env before its
+        #: discretizer or tile coder, so that ``predict(gym.make(env_id).reset()[0])`` works; set
+        #: by the model (None: observations must be encoded already).
+        self.encoder: Any = None
 
     # ----------------------------------------------------------------- table views
     @property
@@ -182,6 +186,7 @@ class TabularPolicy(BasePolicy):
             raise ValueError(
                 "observation is an (obs, info) pair: pass only obs (Gymnasium's reset() returns both)"
             )
+        observation = self._encode(observation)
         if self.tiled:
             return self._tile_rows(observation)
         components, vectorized = self._components(observation)
@@ -215,33 +220,48 @@ class TabularPolicy(BasePolicy):
             raise ValueError(f"observation {array[bad][0]} is out of range for {self.observation_space}")
         return array + self._tile_offsets, vectorized
 
-    def vec_obs_to_rows(self, observation: Any) -> list[Any]:
-        """Rows of a VecEnv's batched observation as Python ints (the learn loop's fast path).
+    def feature_rows(self, observation: Any) -> list[list[int]]:
+        """:meth:`obs_to_index` as Python lists: each observation's active rows (one on a grid).
 
-        :param observation: a batch of observations, as ``VecEnv.step`` returns them
-        :return: one row number per env (under tile coding, one list of active rows per env)
+        The learn loop's form: a batch of integers, as a VecEnv gives them, is read and checked in
+        Python, far faster than in numpy for a few envs; anything else goes through
+        :meth:`obs_to_index`, which names what is wrong with it.
+
+        :param observation: a batch of observations, or one observation
+        :return: one list of rows per observation (one element for a single observation)
         """
-        if self._single_discrete and type(observation) is np.ndarray:
-            rows: list[int] = observation.tolist()
-            start, n_states = self._first_start, self.n_states
-            # A float, a bool or a nested list (a 2-D batch) is not an int: obs_to_index handles it.
-            for position, row in enumerate(rows):
-                if type(row) is not int or not start <= row < start + n_states:
-                    return self.obs_to_index(observation)[0].tolist()
-                if start:
-                    rows[position] = row - start
-            return rows
-        if self.tiled and type(observation) is np.ndarray and observation.ndim == 2:
-            tiles = self.observation_sizes[1]
-            indices = observation.tolist()
-            for per_env in indices:
-                if min(per_env) < 0 or max(per_env) >= tiles:
-                    self.obs_to_index(observation)  # raises, naming the offending value
-            offsets = self._tile_offset_list
-            return [
-                [tile + offset for tile, offset in zip(per_env, offsets, strict=True)] for per_env in indices
-            ]
-        return self.obs_to_index(observation)[0].tolist()
+        if type(observation) is np.ndarray and observation.dtype.kind in "iu":
+            values: list[Any] = observation.tolist()
+            if self._single_discrete and observation.ndim == 1:
+                low, high = self._first_start, self._first_start + self.n_states
+                if len(values) == 1:  # SB3's usual single env: no min, max or comprehension
+                    if low <= values[0] < high:
+                        return [[values[0] - low]]
+                elif values and low <= min(values) and max(values) < high:
+                    return [[value - low] for value in values]
+            elif self.tiled and observation.ndim == 2 and values:
+                tiles, offsets = self.observation_sizes[1], self._tile_offset_list
+                if len(values[0]) == len(offsets) and all(min(v) >= 0 and max(v) < tiles for v in values):
+                    return [[t + offset for t, offset in zip(v, offsets, strict=True)] for v in values]
+        rows, _ = self.obs_to_index(observation)
+        return rows.reshape(len(rows), -1).tolist()
+
+    def _encode(self, observation: Any) -> Any:
+        """Raw floating-point observations through the :attr:`encoder`; anything else as given.
+
+        Integer observations are already encoded; anything :meth:`obs_to_index` should reject
+        with its own message passes as given too.
+        """
+        if self.encoder is None or isinstance(observation, tuple):
+            return observation
+        try:
+            array = np.asarray(observation)
+        except ValueError:
+            return observation
+        if array.dtype.kind != "f" or array.ndim not in (1, 2):
+            return observation
+        encoded = self.encoder(array.reshape(1, -1) if array.ndim == 1 else array)
+        return encoded[0] if array.ndim == 1 else encoded
 
     def _components(self, observation: Any) -> tuple[list[np.ndarray], bool]:
         """Split an observation into one integer array per component, each of shape (batch,)."""
@@ -284,6 +304,10 @@ class TabularPolicy(BasePolicy):
         the sum of its active rows under tile coding. Shape ``(batch, n_actions)``."""
         values = self.q_rows[rows]
         return values.sum(axis=1) if self.tiled else values
+
+    def state_values(self, rows: list[int]) -> list[float]:
+        """The action values of one state given as its active rows (one on a grid), as a list."""
+        return self.q_rows[rows].sum(axis=0).tolist()
 
     def greedy_actions(self, rows: np.ndarray) -> np.ndarray:
         """The argmax action of each observation (ties to the lowest index), as action-space values."""

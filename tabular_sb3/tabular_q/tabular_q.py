@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import operator
 import os
 import pathlib
 import sys
@@ -34,7 +33,7 @@ from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
-from tabular_sb3.tabular_q.updates import TDStats, make_learner
+from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
 from tabular_sb3.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.vector import learn as vector
 from tabular_sb3.vector.adapter import VectorEnvAdapter
@@ -84,13 +83,9 @@ _DEFAULTS: dict[str, Any] = {
     "trace_lambda": 0.0,
 }
 _NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
-# What the SB3-path loops read from their locals dict before their first step.
-_constants = operator.itemgetter(
-    "env", "callback", "total_timesteps", "log_interval", "learner", "explorer", "constant_lr"
-)
 
 
-class TabularQ(BaseAlgorithm):
+class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     """Tabular Q-learning (Watkins, 1989) with DQN's interface.
 
     The model keeps one action value per (observation, action) pair in ``q_table`` and updates it
@@ -250,7 +245,7 @@ class TabularQ(BaseAlgorithm):
         self.exploration_rate = self.exploration_initial_eps
         self.discretizer = find_discretizer(self.env) if self.env is not None else None
         self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
-        self._raw_encoder: tuple[Any, Discretizer | TileCoder] | None = None
+        self._active_explorer: EpsilonGreedy | None = None  # learn's, while it runs
         self._td_stats = TDStats()
         self._rng = np.random.default_rng(seed)
         self._pending_draws: list[float] = []
@@ -382,6 +377,7 @@ class TabularQ(BaseAlgorithm):
         self.exploration_schedule = _exploration_schedule(
             self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
         )
+        self._sync_encoder()
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """Seed SB3's generators (as ``BaseAlgorithm`` does) and the model's own generator.
@@ -408,8 +404,10 @@ class TabularQ(BaseAlgorithm):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Epsilon-greedy actions with the current ``exploration_rate``, or greedy ones.
 
-        Each observation of a batch gets its own draw from the model's generator (DQN draws once
-        for the whole batch). Greedy ties go to the lowest action index.
+        Greedy (``deterministic=True``) ties go to the lowest action index, as ``numpy.argmax``.
+        Epsilon-greedy actions are drawn as ``learn`` draws them (:class:`EpsilonGreedy`: one
+        decision per observation, ties at random, from the model's generator), so the draws are
+        part of the stream that a saved model resumes exactly.
 
         :param observation: one observation or a batch (VecEnv observations are batches), as the
             training env gives them; floating-point observations of the env *before* the model's
@@ -419,15 +417,23 @@ class TabularQ(BaseAlgorithm):
         :param deterministic: greedy actions if True
         :return: the actions (a numpy integer, of shape ``()``, for one observation) and ``state``
         """
-        rows, vectorized = self.policy.obs_to_index(self._encode_raw(observation))
-        actions = self.policy.greedy_actions(rows)
-        if not deterministic:
-            explore = self._rng.random(len(rows)) < self.exploration_rate
-            n_random = int(explore.sum())
-            if n_random:
-                random_actions = self._rng.integers(self.policy.n_actions, size=n_random)
-                actions[explore] = random_actions + self.policy.action_start
+        rows, vectorized = self.policy.obs_to_index(observation)
+        if deterministic:
+            actions = self.policy.greedy_actions(rows)
+        else:
+            actions = self._explore(rows.reshape(len(rows), -1).tolist())
         return (actions if vectorized else actions[0].reshape(())), state
+
+    def _explore(self, states: list[list[int]]) -> np.ndarray:
+        """Epsilon-greedy actions (action-space values) for states given as their active rows."""
+        explorer = self._active_explorer or EpsilonGreedy(
+            self.policy.n_actions, self._rng, self._pending_draws
+        )
+        values_of = self.policy.state_values
+        chosen = [explorer.choose(rows, self.exploration_rate, values_of) for rows in states]
+        if explorer is not self._active_explorer:
+            self._pending_draws = explorer.pending()
+        return np.array(chosen, dtype=np.int64) + self.policy.action_start
 
     def q_values(self, observation: Any) -> np.ndarray:
         """The action values of each observation.
@@ -435,39 +441,28 @@ class TabularQ(BaseAlgorithm):
         :param observation: one observation or a batch, encoded or raw (as in :meth:`predict`)
         :return: shape ``(n_actions,)`` for one observation, ``(batch, n_actions)`` for a batch
         """
-        rows, vectorized = self.policy.obs_to_index(self._encode_raw(observation))
+        rows, vectorized = self.policy.obs_to_index(observation)
         values = self.policy.values(rows)
         return values if vectorized else values[0]
 
-    def _encode_raw(self, observation: Any) -> Any:
-        """Raw observations (floats) through a copy of the model's tile coder or discretizer.
+    def _sync_encoder(self) -> None:
+        """Give the policy a copy of the model's tile coder or discretizer for raw observations.
 
-        A copy, so that predicting never touches the training env's clip counts. Integer
-        observations are already encoded and pass as given; so does anything ``obs_to_index``
-        should reject with its own message.
+        A copy, so that predicting never touches the training env's clip counts.
         """
         source: Discretizer | TileCoder | None = (
             self.tile_coder if self.tile_coder is not None else self.discretizer
         )
-        if source is None or isinstance(observation, tuple):
-            return observation
-        try:
-            array = np.asarray(observation)
-        except ValueError:
-            return observation
-        if array.dtype.kind != "f" or array.ndim not in (1, 2):
-            return observation
-        if self._raw_encoder is None or self._raw_encoder[0] is not source:
-            self._raw_encoder = (source, type(source).from_config(source.config()))
-        encoder = self._raw_encoder[1]
-        batch = array.reshape(1, -1) if array.ndim == 1 else array
-        if isinstance(encoder, TileCoder):
-            encoded = encoder.encode_batch(batch)
-        elif isinstance(self.observation_space, spaces.MultiDiscrete):
-            encoded = encoder.indices_batch(batch)
-        else:
-            encoded = encoder.index_batch(batch)
-        return encoded[0] if array.ndim == 1 else encoded
+        encoder: Any = None
+        if source is not None:
+            copy = type(source).from_config(source.config())
+            if isinstance(copy, TileCoder):
+                encoder = copy.encode_batch
+            elif isinstance(self.observation_space, spaces.MultiDiscrete):
+                encoder = copy.indices_batch
+            else:
+                encoder = copy.index_batch
+        self.policy.encoder = encoder
 
     # ---------------------------------------------------------------------- learn
     def learn(
@@ -521,7 +516,7 @@ class TabularQ(BaseAlgorithm):
         self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
         callback.on_training_start(locals(), globals())
         if on_vector_env:
-            vector.learn_vector(self, callback, total_timesteps, log_interval)
+            self._learn_batched(callback, total_timesteps, log_interval)
         else:
             self._learn_online(callback, total_timesteps, log_interval)
         callback.on_training_end()
@@ -539,22 +534,18 @@ class TabularQ(BaseAlgorithm):
         return super()._init_callback(callback, progress_bar)
 
     def _learn_online(self, callback: BaseCallback, total_timesteps: int, log_interval: int | None) -> None:
-        """The SB3-path loop: act epsilon-greedily, step, run the callbacks, update the table.
+        """The SB3-path loop, for a VecEnv of any size: act, step, run the callbacks, learn.
 
-        Per-step work that can be hoisted is: rows are read from a row cache (see ``updates``),
-        random draws come in blocks (:class:`EpsilonGreedy`), a constant learning rate is read once,
-        the info buffer is only read on steps where an episode ended (the only steps where it holds
-        episode stats), and the callbacks get one locals dict updated in place rather than a fresh
-        ``locals()`` (see :meth:`learn`). One env, SB3's usual case, has its own loop without the
-        per-env lists (:meth:`_steps_one_env`).
+        Like DQN, each step's callbacks run before its transition is learned, and the model's
+        state is that of a stopped training (``on_step`` returning False) whatever ends the loop:
+        ``_last_obs`` is the env's current observation from the moment it is stepped.
         """
         env = cast(VecEnv, self.env)  # learn() checked it is set
         policy = self.policy
         step_size, constant_lr = step_size_parts(self.lr_schedule)
-        learner = make_learner(
+        rule = make_rule(
             policy.q_rows,
             policy.visits,
-            policy.tiled,
             self.gamma,
             self._td_stats,
             trace_lambda=self.trace_lambda,
@@ -562,156 +553,104 @@ class TabularQ(BaseAlgorithm):
             step_size=step_size,
             traces=self._traces,
         )
-        explorer = EpsilonGreedy(
-            learner.values, policy.n_actions, self._rng, self._pending_draws, track_greedy=learner.traces
-        )
-        # One dict updated in place: a fresh locals() per step would cost more than the update.
-        step_locals: dict[str, Any] = {
-            "self": self,
-            "env": env,
-            "callback": callback,
-            "total_timesteps": total_timesteps,
-            "log_interval": log_interval,
-            "learner": learner,
-            "explorer": explorer,
-            "constant_lr": constant_lr,
-        }
-        steps = self._steps_one_env if env.num_envs == 1 else self._steps_many_envs
-        # The row caches must see every write: refuse outside ones.
+        explorer = self._active_explorer = EpsilonGreedy(policy.n_actions, self._rng, self._pending_draws)
+        # The rule's row caches must see every write: refuse writes from elsewhere meanwhile.
         policy.q_table.flags.writeable = policy.visits.flags.writeable = False
         try:
-            in_rollout = steps(step_locals)
+            in_rollout = self._steps(
+                env, callback, total_timesteps, log_interval, rule, explorer, constant_lr
+            )
         finally:
             policy.q_table.flags.writeable = policy.visits.flags.writeable = True
+            self._active_explorer = None
             self._pending_draws = explorer.pending()
-            self._traces = learner.trace_state()
+            self._traces = rule.trace_state()
         if in_rollout:
             callback.on_rollout_end()
 
-    def _steps_one_env(self, step_locals: dict[str, Any]) -> bool:
-        """The loop of :meth:`_steps_many_envs` for one env, on Python scalars instead of per-env
-        lists, which cost a third of the loop's own time. Returns whether a rollout is open.
-
-        ``step_locals`` is the callbacks' locals dict, which also carries the loop's constants
-        (``env``, ``callback``, ``total_timesteps``, ``log_interval``, ``learner``, ``explorer``,
-        ``constant_lr``) as ``locals()`` would.
-        """
-        env, callback, total_timesteps, log_interval, learner, explorer, constant_lr = _constants(step_locals)
-        choose, update, traces = explorer.choose, learner.update, learner.traces
-        update_locals, on_step = callback.update_locals, callback.on_step
-        to_rows, action_start = self.policy.vec_obs_to_rows, self.policy.action_start
-        # A Discrete observation from 0 is its own row: read it without a call into the policy.
-        scalar_rows, n_states = self.policy.rows_are_observations, self.policy.n_states
-        row = to_rows(self._last_obs)[0]
-        in_rollout = False
-        while self.num_timesteps < total_timesteps:
-            if not in_rollout:
-                callback.on_rollout_start()
-                in_rollout = True
-            action = choose(row, self.exploration_rate)
-            if traces:
-                learner.after_action(0, explorer.was_greedy)
-            actions = np.array([action + action_start])
-            new_obs, rewards, dones, infos = env.step(actions)
-            self.num_timesteps += 1
-
-            step_locals["actions"] = actions
-            step_locals["new_obs"] = new_obs
-            step_locals["rewards"] = rewards
-            step_locals["dones"] = dones
-            step_locals["infos"] = infos
-            update_locals(step_locals)
-            if not on_step():
-                self._last_obs = new_obs
-                return in_rollout
-
-            done = dones.item()
-            if done:
-                self._update_info_buffer(infos, dones)
-            progress = 1.0 - self.num_timesteps / total_timesteps
-            self._current_progress_remaining = progress
-            lr = constant_lr if constant_lr is not None else self.lr_schedule(progress)
-            next_row = new_obs.item() if scalar_rows and type(new_obs) is np.ndarray else None
-            if type(next_row) is not int or not 0 <= next_row < n_states:
-                next_row = to_rows(new_obs)[0]  # any other observation, or the policy's error
-            try:
-                update(
-                    0, row, action, rewards.item(), self._bootstrap_row(infos[0]) if done else next_row, lr
-                )
-            except FloatingPointError as error:
-                raise self._non_finite_update(error, 0) from None
-            self._n_updates += 1
-            self._last_obs = new_obs
-            row = next_row
-            self.exploration_rate = self.exploration_schedule(progress)
-
-            if done:
-                if traces:
-                    learner.end_episode(0)
-                self._episodes_ended(1, log_interval)
-                callback.on_rollout_end()
-                in_rollout = False
-        return in_rollout
-
-    def _steps_many_envs(self, step_locals: dict[str, Any]) -> bool:
-        """The loop over a VecEnv of several envs; returns whether a rollout is open (see
-        :meth:`_steps_one_env` for ``step_locals``)."""
-        env, callback, total_timesteps, log_interval, learner, explorer, constant_lr = _constants(step_locals)
-        choose, update, traces = explorer.choose, learner.update, learner.traces
-        to_rows, action_start = self.policy.vec_obs_to_rows, self.policy.action_start
-        n_envs = env.num_envs
+    def _steps(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        total_timesteps: int,
+        log_interval: int | None,
+        rule: QLearning,
+        explorer: EpsilonGreedy,
+        constant_lr: float | None,
+    ) -> bool:
+        """Step until ``total_timesteps`` or a callback stops; returns whether a rollout is open."""
+        choose_all, values, action_start = explorer.choose_all, rule.values, self.policy.action_start
+        to_rows = self.policy.feature_rows
+        # One dict updated in place: a fresh locals() per step would cost more than the update.
+        step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
+        step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
         rows = to_rows(self._last_obs)
         in_rollout = False
         while self.num_timesteps < total_timesteps:
             if not in_rollout:
                 callback.on_rollout_start()
                 in_rollout = True
-            epsilon = self.exploration_rate
-            chosen = []
-            for i, state in enumerate(rows):
-                chosen.append(choose(state, epsilon))
-                if traces:
-                    learner.after_action(i, explorer.was_greedy)
+            chosen, greedy = choose_all(rows, self.exploration_rate, values)
+            if rule.traces:
+                rule.after_actions(greedy)
             actions = np.array(chosen) + action_start if action_start else np.array(chosen)
             new_obs, rewards, dones, infos = env.step(actions)
-            self.num_timesteps += n_envs
+            self.num_timesteps += env.num_envs
+            self._last_obs = new_obs
 
-            step_locals["actions"] = actions
-            step_locals["new_obs"] = new_obs
-            step_locals["rewards"] = rewards
-            step_locals["dones"] = dones
-            step_locals["infos"] = infos
+            step_locals["actions"], step_locals["new_obs"], step_locals["rewards"] = actions, new_obs, rewards
+            step_locals["dones"], step_locals["infos"] = dones, infos
             callback.update_locals(step_locals)
             if not callback.on_step():
-                self._last_obs = new_obs
                 return in_rollout
 
-            done_list = dones.tolist()
-            n_done = done_list.count(True)
-            if n_done:
-                self._update_info_buffer(infos, dones)
             progress = 1.0 - self.num_timesteps / total_timesteps
             self._current_progress_remaining = progress
             lr = constant_lr if constant_lr is not None else self.lr_schedule(progress)
             next_rows = to_rows(new_obs)
-            for i, reward in enumerate(rewards.tolist()):
-                next_row = next_rows[i] if not done_list[i] else self._bootstrap_row(infos[i])
-                try:
-                    update(i, rows[i], chosen[i], reward, next_row, lr)
-                except FloatingPointError as error:
-                    raise self._non_finite_update(error, i) from None
-                if done_list[i] and traces:
-                    learner.end_episode(i)
-            self._n_updates += n_envs
-            self._last_obs = new_obs
+            n_done = self._learn_step(rule, rows, chosen, rewards, next_rows, dones, infos, lr)
             rows = next_rows
             self.exploration_rate = self.exploration_schedule(progress)
-
             if n_done:
                 self._episodes_ended(n_done, log_interval)
                 callback.on_rollout_end()
                 in_rollout = False
         return in_rollout
+
+    def _learn_step(
+        self,
+        rule: QLearning,
+        rows: list[list[int]],
+        chosen: list[int],
+        rewards: np.ndarray,
+        next_rows: list[list[int]],
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+        lr: float,
+    ) -> int:
+        """Learn one VecEnv step's transitions; returns how many episodes ended in it."""
+        done_list = dones.tolist()
+        n_done = done_list.count(True)
+        if n_done:
+            self._update_info_buffer(infos, dones)
+        update = rule.update
+        for i, reward in enumerate(rewards.tolist()):
+            done = done_list[i]
+            try:
+                update(
+                    i,
+                    rows[i],
+                    chosen[i],
+                    reward,
+                    self._bootstrap_rows(infos[i]) if done else next_rows[i],
+                    lr,
+                )
+            except FloatingPointError as error:
+                raise self._non_finite_update(error, i) from None
+            if done and rule.traces:
+                rule.end_episode(i)
+        self._n_updates += len(done_list)
+        return n_done
 
     def _episodes_ended(self, n_done: int, log_interval: int | None) -> None:
         """Count the episodes that ended in a step, dumping the logs every ``log_interval`` of them."""
@@ -726,11 +665,10 @@ class TabularQ(BaseAlgorithm):
             "the table was left as it was before this transition"
         )
 
-    def _bootstrap_row(self, info: dict[str, Any]) -> Any:
+    def _bootstrap_rows(self, info: dict[str, Any]) -> list[int] | None:
         """The state to bootstrap from at an episode's end: the terminal observation if truncated."""
         if info.get("TimeLimit.truncated", False) and "terminal_observation" in info:
-            rows, _ = self.policy.obs_to_index(info["terminal_observation"])
-            return rows[0].tolist()
+            return self.policy.feature_rows(info["terminal_observation"])[0]
         return None
 
     # -------------------------------------------------------------------- logging
@@ -751,8 +689,9 @@ class TabularQ(BaseAlgorithm):
         if len(ep_success_buffer) > 0:
             self.logger.record("rollout/success_rate", safe_mean(list(ep_success_buffer)))
         self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
-        if self._td_stats.count:
-            self.logger.record("train/loss", self._td_stats.mean_loss())
+        loss = self._td_stats.mean_loss()
+        if loss is not None:
+            self.logger.record("train/loss", loss)
             self._td_stats.reset()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record(
@@ -897,6 +836,7 @@ class TabularQ(BaseAlgorithm):
         model.policy.set_arrays(arrays)
         rebuilt_schedule = model.exploration_schedule
         state.apply(model)
+        model._sync_encoder()
         if _EXPLORATION_ARGUMENTS & set(kwargs):
             model.exploration_schedule = rebuilt_schedule
         if env is not None:

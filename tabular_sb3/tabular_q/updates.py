@@ -1,274 +1,262 @@
-"""The TD update rules that ``TabularQ.learn`` applies to each transition.
+"""The update rules that ``TabularQ.learn`` applies to each transition: one family, on features.
 
-This is the seam between the learn loop (env steps, callbacks, logging) and the table. A
-:class:`Learner` gives the loop two functions: ``values(state)``, the action values the explorer
-acts on, and ``update(env, state, action, reward, next_state, lr)``, called once per transition
-(``next_state`` is None when the episode terminated: no bootstrap). A state is what
-``TabularPolicy.vec_obs_to_rows`` returns for one env: a row of the table, or under tile coding the
-list of active rows. Every change is written to the numpy table at once, so ``q_table`` is exact
-whenever user code can look at it.
+A state is the list of its active rows of the table: one row on a grid (a grid is one tiling),
+one row per tiling under tile coding, where ``Q(s, a)`` is the sum of the active rows' entries and
+each active entry moves by its step size over ``n_tilings`` times the TD error.
 
-Three rules, picked by :func:`make_learner`:
-
-- one-step Q-learning on a grid, reading rows through a :class:`RowCache` of Python lists (a tenth
-  of the cost of numpy for a handful of actions);
-- the same on tile-coded states, where ``Q(s, a)`` is the sum of the active rows' entries and each
-  active weight moves by ``lr / n_tilings`` times the TD error;
-- Watkins's Q(lambda) with replacing traces (either representation): traces are set to 1 on the
-  taken pair, decay by ``gamma * lambda`` per step, are cut when the next action is exploratory
-  (not greedy), and are cleared at episode ends. Traces are dense numpy arrays, one per env, so a
-  step costs time in proportion to the table's size.
-
-The step size is the ``lr`` the loop passes (a constant or a schedule of progress), or with a
-:class:`~tabular_sb3.schedules.PerVisitStepSize` ``initial / n ** power`` for each table entry,
-``n`` counting that entry's updates.
+:class:`QLearning` is the family's base: ``values`` (what the explorer acts on), ``target`` (the
+seam where the family's members differ) and ``update``, called once per transition with
+``next_rows=None`` when the episode terminated (no bootstrap). :class:`WatkinsQLambda` adds
+replacing eligibility traces. Every change is written to the numpy table at once, so ``q_table``
+is exact whenever user code can look at it. The step size is the ``lr`` the loop passes, or with a
+:class:`~tabular_sb3.schedules.PerVisitStepSize` ``initial / n ** power`` per table entry, ``n``
+counting that entry's updates.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from tabular_sb3.schedules import PerVisitStepSize
 
-__all__ = ["Learner", "RowCache", "TDStats", "make_learner"]
+__all__ = ["QLearning", "RowCache", "TDStats", "WatkinsQLambda", "huber_loss_sum", "make_rule"]
+
+# TD errors wait in a list until this many, then their Huber losses are summed in numpy.
+_LOSS_BLOCK = 4_096
+
+
+def huber_loss_sum(delta: np.ndarray) -> float:
+    """The sum of the Huber losses (threshold 1) of TD errors: DQN's loss, as a function of them.
+
+    :param delta: the TD errors
+    """
+    magnitude = np.abs(delta)
+    clipped = np.minimum(magnitude, 1.0)
+    # Huber(d) = m * (|d| - m / 2) with m = min(|d|, 1). Not np.dot: BLAS may start threads.
+    magnitude -= 0.5 * clipped
+    magnitude *= clipped
+    return float(magnitude.sum())
 
 
 class TDStats:
-    """The Huber loss of the TD errors since the last log dump (DQN logs its Huber loss as
-    ``train/loss``; a table has no loss to minimise, so this is the same function of the TD error)."""
+    """The Huber loss of the TD errors since the last log dump (DQN's ``train/loss``).
 
-    __slots__ = ("count", "loss_sum")
+    ``pending`` takes single TD errors (a list append is the cheapest per-update record);
+    :meth:`add_array` takes a batch.
+    """
+
+    __slots__ = ("count", "loss_sum", "pending")
 
     def __init__(self) -> None:
         self.loss_sum = 0.0
         self.count = 0
+        self.pending: list[float] = []
 
     def add(self, delta: float) -> None:
-        magnitude = abs(delta)
-        self.loss_sum += 0.5 * delta * delta if magnitude < 1.0 else magnitude - 0.5
-        self.count += 1
+        """Record one TD error."""
+        self.pending.append(delta)
+        if len(self.pending) >= _LOSS_BLOCK:
+            self.flush()
 
-    def mean_loss(self) -> float:
-        return self.loss_sum / self.count
+    def add_array(self, delta: np.ndarray, count: int) -> None:
+        """Record ``count`` TD errors given as ``delta`` (zeros in it count as no loss)."""
+        self.loss_sum += huber_loss_sum(delta)
+        self.count += count
+
+    def flush(self) -> None:
+        """Sum the pending TD errors' losses."""
+        if self.pending:
+            self.add_array(np.array(self.pending), len(self.pending))
+            self.pending.clear()
+
+    def mean_loss(self) -> float | None:
+        """The mean loss since the last :meth:`reset` (None without any TD error)."""
+        self.flush()
+        return self.loss_sum / self.count if self.count else None
 
     def reset(self) -> None:
         self.loss_sum = 0.0
         self.count = 0
+        self.pending.clear()
 
 
 class RowCache(dict):
     """Python-list copies of table rows, made on first use.
 
-    Reading a 3-element Python list costs a tenth of reading a numpy row, so the learn loop reads
-    rows from here. It is only valid while every write goes through both the cache and the table,
-    which is why it lives for one ``learn`` call.
+    The learn loop reads short rows far faster from Python lists than from numpy. The cache is
+    only valid while every write goes through both it and the table, so it lives for one ``learn``.
 
-    :param q_rows: the ``(n_states, n_actions)`` table, or the visit counts of the same shape
+    :param table_rows: a ``(rows, n_actions)`` array: the table or its visit counts
     """
 
-    def __init__(self, q_rows: np.ndarray) -> None:
+    def __init__(self, table_rows: np.ndarray) -> None:
         super().__init__()
-        self._q_rows = q_rows
+        self._table_rows = table_rows
 
-    def __missing__(self, row: int) -> list[float]:
-        values: list[float] = self._q_rows[row].tolist()
+    def __missing__(self, row: int) -> list:
+        values: list = self._table_rows[row].tolist()
         self[row] = values
         return values
 
 
-class Learner:
-    """What the learn loop calls: ``values``, ``update``, and for traces the two episode hooks.
+class QLearning:
+    """One-step Q-learning (Watkins, 1989) on the active rows of a state.
 
-    :param values: ``values(state) -> list[float]``, the action values of a state
-    :param update: ``update(env, state, action, reward, next_state, lr) -> None``
-    :param traces: whether ``after_action`` and ``end_episode`` must be called
+    ``values`` and ``update`` are closures over the table and its caches, built once: the loop
+    calls them at every step, and local names are the cheapest to read. Values are computed in
+    float64 and stored rounded to the table's dtype, so a float32 table learns exactly what it
+    holds. A non-finite update raises ``FloatingPointError`` before anything is written.
+
+    :param q_rows: the ``(rows, n_actions)`` table, written in place
+    :param visits: the visit counts of the same shape, incremented in place
+    :param gamma: the discount factor
+    :param stats: where the TD errors are recorded for the loss log
+    :param step_size: per-visit step sizes, or None to use the ``lr`` given to ``update``
     """
 
-    def __init__(
-        self, values: Callable[[Any], list[float]], update: Callable[..., None], traces: bool = False
-    ):
-        self.values = values
-        self.update = update
-        self.traces = traces
+    #: Whether the loop must call :meth:`after_actions` and :meth:`end_episode`.
+    traces = False
 
-    def after_action(self, env: int, greedy: bool) -> None:
-        """Called with whether the action just chosen for ``env`` was greedy."""
+    def __init__(
+        self,
+        q_rows: np.ndarray,
+        visits: np.ndarray,
+        gamma: float,
+        stats: TDStats,
+        step_size: PerVisitStepSize | None = None,
+    ) -> None:
+        self._q_rows = q_rows
+        self._flat_q = q_rows.reshape(-1)
+        self._flat_visits = visits.reshape(-1)
+        self._n_actions = q_rows.shape[1]
+        self._gamma = gamma
+        self._stats = stats
+        self._step_size = step_size
+        cache = RowCache(q_rows)
+        self.values = self._make_values(cache)
+        self.bootstrap = self._make_bootstrap(self.values, cache)
+        self.update = self._make_update(cache, RowCache(visits.reshape(q_rows.shape)))
+
+    def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
+        def values(rows: list[int]) -> list[float]:
+            """The action values of a state: the sum of its active rows (one row on a grid)."""
+            if len(rows) == 1:
+                return cache[rows[0]]
+            return [sum(column) for column in zip(*[cache[row] for row in rows], strict=True)]
+
+        return values
+
+    def _make_bootstrap(
+        self, values: Callable[[list[int]], list[float]], cache: RowCache
+    ) -> Callable[[list[int]], float]:
+        """``bootstrap(next_rows)``, the value a target bootstraps from: the family's seam.
+
+        Q-learning's is the greedy value of the next state.
+        """
+        if self.traces:
+            return lambda next_rows: max(values(next_rows))
+
+        def bootstrap(next_rows: list[int]) -> float:
+            # A grid's row is its values: read it without the call to values().
+            return max(cache[next_rows[0]]) if len(next_rows) == 1 else max(values(next_rows))
+
+        return bootstrap
+
+    def _make_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
+        flat_q, flat_visits, n_actions, gamma = self._flat_q, self._flat_visits, self._n_actions, self._gamma
+        at = None if self._step_size is None else self._step_size.at
+        rounding = None if self._q_rows.dtype == np.float64 else _round_to_float32
+        bootstrap, stats, isfinite = self.bootstrap, self._stats, math.isfinite
+        pending = stats.pending
+
+        def _update_tilings(
+            rows: list[int], action: int, delta: float, lr: float, reward: float, target: float
+        ) -> None:
+            share = 1.0 / len(rows)  # the step size is split across tilings
+            new_values, new_counts = [], []
+            for row in rows:  # checked before any write: a refused update leaves the table as it was
+                count = counts_of[row][action] + 1
+                value = cache[row][action] + (lr if at is None else at(count)) * share * delta
+                if rounding is not None:
+                    value = rounding(value)
+                if not isfinite(value):
+                    raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+                new_values.append(value)
+                new_counts.append(count)
+            for row, value, count in zip(rows, new_values, new_counts, strict=True):
+                cell = row * n_actions + action
+                cache[row][action] = flat_q[cell] = value
+                counts_of[row][action] = flat_visits[cell] = count
+
+        def update(
+            env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+        ) -> None:
+            """Learn one transition of env ``env`` (``next_rows`` None: no bootstrap)."""
+            target = reward if next_rows is None else reward + gamma * bootstrap(next_rows)
+            if len(rows) == 1:  # one tiling, a grid: its row's entry is the value, and takes the whole step
+                row = rows[0]
+                entry, counts = cache[row], counts_of[row]
+                count = counts[action] + 1
+                delta = target - entry[action]
+                value = entry[action] + (lr if at is None else at(count)) * delta
+                if rounding is not None:
+                    value = rounding(value)
+                if not isfinite(value):
+                    raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+                cell = row * n_actions + action
+                entry[action] = flat_q[cell] = value
+                counts[action] = flat_visits[cell] = count
+            else:
+                delta = target - sum(cache[row][action] for row in rows)
+                _update_tilings(rows, action, delta, lr, reward, target)
+            pending.append(delta)
+            if len(pending) >= _LOSS_BLOCK:
+                stats.flush()
+
+        return update
+
+    def after_actions(self, greedy: list[bool]) -> None:
+        """Called with whether each env's action just chosen was greedy (for traces)."""
 
     def end_episode(self, env: int) -> None:
-        """Called when ``env``'s episode ended (after its last update)."""
+        """Called when ``env``'s episode ended, after its last update (for traces)."""
 
     def trace_state(self) -> np.ndarray | None:
         """The eligibility traces, to save with the model (None without traces)."""
         return None
 
 
-def make_learner(
-    q_rows: np.ndarray,
-    visits: np.ndarray,
-    tiled: bool,
-    gamma: float,
-    stats: TDStats,
-    trace_lambda: float = 0.0,
-    n_envs: int = 1,
-    step_size: PerVisitStepSize | None = None,
-    traces: np.ndarray | None = None,
-) -> Learner:
-    """The update rule for a table: grid or tiles, one-step or Q(lambda).
+class WatkinsQLambda(QLearning):
+    """Watkins's Q(lambda) with replacing traces.
 
-    Values are computed in float64 and stored rounded to the table's dtype, so a float32 table
-    learns exactly what it holds. A non-finite update raises ``FloatingPointError`` before anything
-    is written.
+    Traces are set to 1 on the taken pair, decay by ``gamma * lambda`` per step, are cut when the
+    next action is exploratory (not greedy), and are cleared at episode ends. They are dense numpy
+    arrays, one per env, so a step costs time in proportion to the table's size.
 
-    :param q_rows: the ``(rows, n_actions)`` table, written in place
-    :param visits: the visit counts of the same shape, incremented in place
-    :param tiled: whether states are lists of active rows (tile coding)
-    :param gamma: the discount factor
-    :param stats: where the Huber loss of each TD error is added up
-    :param trace_lambda: lambda of Watkins's Q(lambda); 0 is one-step Q-learning
+    :param trace_lambda: lambda, in (0, 1]
     :param n_envs: the number of envs (each has its own traces)
-    :param step_size: per-visit step sizes, or None to use the ``lr`` the loop passes
     :param traces: traces saved by a previous ``learn`` call, shape ``(n_envs, q_rows.size)``
-    :return: the learner
     """
-    if trace_lambda > 0.0:
-        return WatkinsQLambda(q_rows, visits, tiled, gamma, stats, trace_lambda, n_envs, step_size, traces)
-    cache = RowCache(q_rows)
-    # The visit counts as Python ints too: a numpy scalar's read-add-write costs twice as much.
-    counts = RowCache(visits.reshape(q_rows.shape))
-    if tiled:
-        update = _tile_update(q_rows, visits, cache, counts, gamma, stats, step_size)
-        return Learner(_summed_values(cache), update)
-    return Learner(cache.__getitem__, _grid_update(q_rows, visits, cache, counts, gamma, stats, step_size))
 
-
-def _store_function(q_rows: np.ndarray) -> Callable[[float], float] | None:
-    """How a float64 value is rounded to the table's dtype (None: it is stored as it is)."""
-    return None if q_rows.dtype == np.float64 else _round_to_float32
-
-
-def _round_to_float32(value: float) -> float:
-    return float(np.float32(value))
-
-
-def _summed_values(cache: RowCache) -> Callable[[list[int]], list[float]]:
-    def values(rows: list[int]) -> list[float]:
-        return [sum(column) for column in zip(*[cache[row] for row in rows], strict=True)]
-
-    return values
-
-
-def _grid_update(
-    q_rows: np.ndarray,
-    visits: np.ndarray,
-    cache: RowCache,
-    counts_of: RowCache,
-    gamma: float,
-    stats: TDStats,
-    step_size: PerVisitStepSize | None,
-) -> Callable[..., None]:
-    n_actions = q_rows.shape[1]
-    flat_q = q_rows.reshape(-1)
-    flat_visits = visits.reshape(-1)
-    store = _store_function(q_rows)
-    isfinite = math.isfinite
-
-    def update(env: int, row: int, action: int, reward: float, next_row: int | None, lr: float) -> None:
-        values = cache[row]
-        target = reward if next_row is None else reward + gamma * max(cache[next_row])
-        delta = target - values[action]
-        counts = counts_of[row]
-        count = counts[action] + 1
-        if step_size is not None:
-            lr = step_size.at(count)
-        new_value = values[action] + lr * delta
-        if store is not None:
-            new_value = store(new_value)
-        if not isfinite(new_value):
-            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        cell = row * n_actions + action
-        values[action] = new_value
-        flat_q[cell] = new_value
-        counts[action] = count
-        flat_visits[cell] = count
-        stats.add(delta)
-
-    return update
-
-
-def _tile_update(
-    q_rows: np.ndarray,
-    visits: np.ndarray,
-    cache: RowCache,
-    counts_of: RowCache,
-    gamma: float,
-    stats: TDStats,
-    step_size: PerVisitStepSize | None,
-) -> Callable[..., None]:
-    n_actions = q_rows.shape[1]
-    flat_q = q_rows.reshape(-1)
-    flat_visits = visits.reshape(-1)
-    store = _store_function(q_rows)
-    values_of = _summed_values(cache)
-    isfinite = math.isfinite
-
-    def update(
-        env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
-    ) -> None:
-        current = sum(cache[row][action] for row in rows)
-        target = reward if next_rows is None else reward + gamma * max(values_of(next_rows))
-        delta = target - current
-        if not isfinite(delta):
-            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        share = 1.0 / len(rows)  # the step size is split across tilings
-        new_values, new_counts = [], []
-        for row in rows:
-            count = counts_of[row][action] + 1
-            rate = (step_size.at(count) if step_size is not None else lr) * share
-            new_value = cache[row][action] + rate * delta
-            if store is not None:
-                new_value = store(new_value)
-            if not isfinite(new_value):  # before any write: a refused update leaves the table
-                raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-            new_values.append(new_value)
-            new_counts.append(count)
-        for row, new_value, count in zip(rows, new_values, new_counts, strict=True):
-            cell = row * n_actions + action
-            cache[row][action] = flat_q[cell] = new_value
-            counts_of[row][action] = flat_visits[cell] = count
-        stats.add(delta)
-
-    return update
-
-
-class WatkinsQLambda(Learner):
-    """Watkins's Q(lambda) with replacing traces, on a grid or on tiles (see the module docstring)."""
+    traces = True
 
     def __init__(
         self,
         q_rows: np.ndarray,
         visits: np.ndarray,
-        tiled: bool,
         gamma: float,
         stats: TDStats,
+        step_size: PerVisitStepSize | None,
         trace_lambda: float,
         n_envs: int,
-        step_size: PerVisitStepSize | None,
         traces: np.ndarray | None,
     ) -> None:
-        super().__init__(self._values, self._update, traces=True)
-        self._q_rows = q_rows
-        self._flat_q = q_rows.reshape(-1)
-        self._flat_visits = visits.reshape(-1)
-        self._n_actions = q_rows.shape[1]
-        self._tiled = tiled
-        self._gamma = gamma
+        super().__init__(q_rows, visits, gamma, stats, step_size)
+        self.update = self._trace_update
         self._decay = gamma * trace_lambda
-        self._stats = stats
-        self._step_size = step_size
         shape = (n_envs, self._flat_q.size)
         self._traces = np.zeros(shape) if traces is None or traces.shape != shape else traces.copy()
         # Per-visit step sizes of every entry, kept up to date for the entries that are visited.
@@ -276,17 +264,23 @@ class WatkinsQLambda(Learner):
         self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
         self._float64 = q_rows.dtype == np.float64
 
-    def _values(self, state: Any) -> list[float]:
-        values = self._q_rows[state]
-        return (values.sum(axis=0) if self._tiled else values).tolist()
+    def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
+        q_rows = self._q_rows
 
-    def _update(self, env: int, state: Any, action: int, reward: float, next_state: Any, lr: float) -> None:
-        rows = state if self._tiled else (state,)
+        def values(rows: list[int]) -> list[float]:
+            # Every entry may change at every step, so values are read from the table itself.
+            return q_rows[rows].sum(axis=0).tolist()
+
+        return values
+
+    def _trace_update(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
         flat_q = self._flat_q
         current = float(flat_q[cells].sum())
-        target = reward if next_state is None else reward + self._gamma * max(self._values(next_state))
+        target = reward if next_rows is None else reward + self._gamma * self.bootstrap(next_rows)
         delta = target - current
         scale = (1.0 / len(rows)) * delta  # the step size is split across tilings
         if not math.isfinite(scale):
@@ -318,12 +312,44 @@ class WatkinsQLambda(Learner):
         trace *= self._decay
         self._stats.add(delta)
 
-    def after_action(self, env: int, greedy: bool) -> None:
-        if not greedy:
-            self._traces[env].fill(0.0)  # Watkins: an exploratory action ends the backup
+    def after_actions(self, greedy: list[bool]) -> None:
+        for env, was_greedy in enumerate(greedy):
+            if not was_greedy:
+                self._traces[env].fill(0.0)  # Watkins: an exploratory action ends the backup
 
     def end_episode(self, env: int) -> None:
         self._traces[env].fill(0.0)
 
     def trace_state(self) -> np.ndarray | None:
         return self._traces
+
+
+def make_rule(
+    q_rows: np.ndarray,
+    visits: np.ndarray,
+    gamma: float,
+    stats: TDStats,
+    trace_lambda: float = 0.0,
+    n_envs: int = 1,
+    step_size: PerVisitStepSize | None = None,
+    traces: np.ndarray | None = None,
+) -> QLearning:
+    """The update rule of a model: one-step Q-learning, or Q(lambda) when ``trace_lambda > 0``.
+
+    :param q_rows: the ``(rows, n_actions)`` table, written in place
+    :param visits: the visit counts of the same shape, incremented in place
+    :param gamma: the discount factor
+    :param stats: where the TD errors are recorded for the loss log
+    :param trace_lambda: lambda of Watkins's Q(lambda); 0 is one-step Q-learning
+    :param n_envs: the number of envs (each has its own traces)
+    :param step_size: per-visit step sizes, or None to use the ``lr`` the loop passes
+    :param traces: traces saved by a previous ``learn`` call
+    :return: the rule
+    """
+    if trace_lambda > 0.0:
+        return WatkinsQLambda(q_rows, visits, gamma, stats, step_size, trace_lambda, n_envs, traces)
+    return QLearning(q_rows, visits, gamma, stats, step_size)
+
+
+def _round_to_float32(value: float) -> float:
+    return float(np.float32(value))

@@ -20,7 +20,8 @@ entry's next visit, ``initial / (n + 1) ** power``, ``n`` counting its visits be
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -39,19 +40,15 @@ from stable_baselines3.common.callbacks import (
 )
 
 from tabular_sb3 import kernels
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
 from tabular_sb3.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.updates import TDStats
 from tabular_sb3.vector.adapter import VectorEnvAdapter
 from tabular_sb3.vector.discretize import DiscretizeVectorObservation
 
-if TYPE_CHECKING:
-    from tabular_sb3.tabular_q.policies import TabularPolicy
-    from tabular_sb3.tabular_q.tabular_q import TabularQ
-
 __all__ = [
     "LOG_EVERY_VECTOR_STEPS",
     "BatchedEpsilonGreedy",
+    "BatchedLearning",
     "BatchedQLearning",
     "TimestepProgressBar",
     "check_supported",
@@ -89,7 +86,7 @@ def vector_env_for_table(env: Any) -> Any:
     return env
 
 
-def check_supported(model: TabularQ) -> None:
+def check_supported(model: Any) -> None:
     """Refuse what the vector path does not do: eligibility traces and tile coding.
 
     :param model: the model, with a :class:`VectorEnvAdapter` env
@@ -237,7 +234,7 @@ class BatchedQLearning:
 
     def __init__(
         self,
-        policy: TabularPolicy,
+        policy: Any,
         gamma: float,
         stats: TDStats,
         step_size: PerVisitStepSize | None = None,
@@ -407,7 +404,7 @@ class BatchedQLearning:
     def flush_losses(self) -> None:
         """Add the Huber losses of the buffered TD errors to ``stats`` (left-out ones are zeros)."""
         if self._loss_count:
-            _add_huber_losses(self._stats, self._losses[: self._n_losses], self._loss_count)
+            self._stats.add_array(self._losses[: self._n_losses], self._loss_count)
         self._n_losses = 0
         self._loss_count = 0
 
@@ -435,14 +432,11 @@ def _row_max(values: np.ndarray) -> np.ndarray:
     return best
 
 
-# Callbacks that read at most the step's ``dones``: SB3's own and this package's. Exact types only,
-# since a subclass may read more.
-_INFOS_UNREAD = (
+# SB3's callbacks that read at most the step's ``dones``; SB3's classes cannot declare it.
+_SB3_INFOS_UNREAD = (
     CheckpointCallback,
-    EpsilonScheduleCallback,
     EvalCallback,
     EveryNTimesteps,
-    PeriodicEvalCallback,
     StopTrainingOnMaxEpisodes,
     StopTrainingOnNoModelImprovement,
     StopTrainingOnRewardThreshold,
@@ -453,9 +447,11 @@ def reads_infos(callback: BaseCallback) -> bool:
     """Whether a callback may read the step's ``infos``, SB3's per-env info dicts, which the vector
     loop then builds at every step.
 
-    False for SB3's empty default, progress bars, and the callbacks of SB3 and of this package
-    (with their child callbacks), which read at most ``dones``; True for any other callback (a
-    subclass of those included) and for a callback function.
+    A callback class declares it with a class attribute ``reads_infos = False`` (this package's
+    callbacks do), on its own class: a subclass may read more, so it declares for itself. SB3's own
+    callbacks, progress bars and the empty default read at most ``dones``. Anything else,
+    a callback function included, is assumed to read them. A list asks each of its callbacks,
+    and a callback its children.
 
     :param callback: the callback ``learn`` runs
     """
@@ -465,53 +461,17 @@ def reads_infos(callback: BaseCallback) -> bool:
         return False
     if type(callback) is ConvertCallback:
         return callback.callback is not None
-    if type(callback) not in _INFOS_UNREAD:
+    declared = vars(type(callback)).get("reads_infos")
+    if declared is None and type(callback) not in _SB3_INFOS_UNREAD:
+        return True
+    if declared:
         return True
     children = [getattr(callback, name, None) for name in ("callback", "callback_on_new_best")]
-    return any(reads_infos(child) for child in children if child is not None)
+    return any(reads_infos(child) for child in children if isinstance(child, BaseCallback))
 
 
-def _add_huber_losses(stats: TDStats, delta: np.ndarray, count: int) -> None:
-    # Huber(d) = m * (|d| - m / 2) with m = min(|d|, 1), without a where(). Not np.dot: BLAS may
-    # start threads for a long vector, which costs milliseconds on a busy machine.
-    magnitude = np.abs(delta)
-    clipped = np.minimum(magnitude, 1.0)
-    magnitude -= 0.5 * clipped
-    magnitude *= clipped
-    stats.loss_sum += float(magnitude.sum())
-    stats.count += count
-
-
-def _row_function(policy: TabularPolicy, env: VectorEnvAdapter) -> Any:
-    """``rows_of(observations) -> int array``: table rows of a batch, checked against the space."""
-    space = policy.observation_space
-    if not isinstance(space, spaces.Discrete):
-        return lambda observations: policy.obs_to_index(observations)[0]
-    start, n_states = int(space.start), int(space.n)
-    outer = env.venv
-    if (
-        isinstance(outer, DiscretizeVectorObservation)
-        and outer.single_observation_space == space
-        and not start
-    ):
-        # The discretizer's flat indices are rows of this very grid: nothing to convert or check.
-        return lambda observations: observations
-
-    def rows_of(observations: Any) -> np.ndarray:
-        if type(observations) is np.ndarray and observations.ndim == 1 and observations.dtype.kind in "iu":
-            rows = observations - start if start else observations
-            if len(rows) and (rows.min() < 0 or rows.max() >= n_states):
-                policy.obs_to_index(observations)  # raises, naming the value
-            return rows
-        return policy.obs_to_index(observations)[0]
-
-    return rows_of
-
-
-def learn_vector(
-    model: TabularQ, callback: BaseCallback, total_timesteps: int, log_interval: int | None
-) -> None:
-    """The vector loop of ``TabularQ.learn`` (see the module docstring).
+class BatchedLearning:
+    """``TabularQ``'s vector loop, as a method of the model (TabularQ inherits this class).
 
     ``num_timesteps`` counts real transitions only: a ``NEXT_STEP`` reset step adds nothing. The
     callbacks run after every vector step, before its transitions are learned, so ``q_table`` is
@@ -519,99 +479,125 @@ def learn_vector(
     ``infos``) plus ``real``, the mask of the envs that made a transition (None when all did).
     ``infos``, SB3's per-env info dicts, is in them only for callbacks that may read it
     (:func:`reads_infos`).
+    """
+
+    def _learn_batched(
+        self: Any, callback: BaseCallback, total_timesteps: int, log_interval: int | None
+    ) -> None:
+        """Learn on the model's :class:`VectorEnvAdapter` (see the class docstring).
+
+        :param callback: the callback, already initialised
+        :param total_timesteps: stop once ``num_timesteps`` reaches this
+        :param log_interval: dump the logs every ``log_interval * LOG_EVERY_VECTOR_STEPS * n_envs``
+            timesteps, and at the end (None: never)
+        """
+        env = self.env
+        if not isinstance(env, VectorEnvAdapter):
+            raise TypeError(f"the vector loop needs a VectorEnvAdapter env, got {type(env).__name__}")
+        step_size, constant_lr = step_size_parts(self.lr_schedule)
+        rule = BatchedQLearning(self.policy, self.gamma, self._td_stats, step_size, env.num_envs)
+        explorer = BatchedEpsilonGreedy(self.policy.q_rows, self._rng, env.num_envs)
+        rows_of = _rows_function(self.policy, env)
+        # SB3's per-env info dicts are built only for callbacks that may read them.
+        build_infos = reads_infos(callback)
+        step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
+        step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
+        every = None if log_interval is None else log_interval * LOG_EVERY_VECTOR_STEPS * env.num_envs
+        next_dump = 0 if every is None else (self.num_timesteps // every + 1) * every
+        dumped_at, in_rollout, rows = -1, False, rows_of(self._last_obs)
+        action_start = self.policy.action_start
+        try:
+            while self.num_timesteps < total_timesteps:
+                if not in_rollout:
+                    callback.on_rollout_start()
+                    in_rollout = True
+                chosen, cells = explorer.select_cells(rows, self.exploration_rate)
+                actions = chosen + action_start if action_start else chosen
+                step = env.step_batch(actions)
+                self.num_timesteps += step.n_real
+                self._last_obs = step.obs
+                step_locals.update(actions=actions, new_obs=step.obs, rewards=step.rewards)
+                step_locals.update(dones=step.dones, real=step.real)
+                infos = None
+                if build_infos:
+                    infos = step_locals["infos"] = step.infos(env.num_envs)
+                callback.update_locals(step_locals)
+                if not callback.on_step():
+                    break
+                rows = self._learn_batch(rule, rows_of, cells, step, infos, total_timesteps, constant_lr)
+                if len(step.done_index):
+                    self._episode_num += len(step.done_index)
+                    callback.on_rollout_end()
+                    in_rollout = False
+                if every is not None and self.num_timesteps >= next_dump:
+                    rule.flush_losses()
+                    self.dump_logs()
+                    dumped_at, next_dump = self.num_timesteps, (self.num_timesteps // every + 1) * every
+        finally:
+            rule.flush_losses()
+        if in_rollout:
+            callback.on_rollout_end()
+        if log_interval is not None and dumped_at != self.num_timesteps:
+            self.dump_logs()
+
+    def _learn_batch(
+        self: Any,
+        rule: BatchedQLearning,
+        rows_of: Callable[[Any], np.ndarray],
+        cells: np.ndarray,
+        step: Any,
+        infos: list[dict[str, Any]] | None,
+        total_timesteps: int,
+        constant_lr: float | None,
+    ) -> np.ndarray:
+        """Learn one vector step's real transitions; returns the rows of the new observations."""
+        done_index = step.done_index
+        n_done = len(done_index)
+        if n_done:
+            if infos is None and not step.env_infos:
+                # What _update_info_buffer takes from Monitor-style infos, without building them.
+                self.ep_info_buffer.extend(step.episodes)
+            else:
+                done_infos = [infos[i] for i in done_index.tolist()] if infos else step.done_infos()
+                self._update_info_buffer(done_infos, np.ones(n_done, dtype=np.bool_))
+        progress = 1.0 - self.num_timesteps / total_timesteps
+        self._current_progress_remaining = progress
+        lr = constant_lr if constant_lr is not None else float(self.lr_schedule(progress))
+        new_rows = next_rows = rows_of(step.obs)
+        if step.terminal_obs is not None:  # SAME_STEP or DISABLED: bootstrap from the last observation
+            next_rows = new_rows.copy()
+            next_rows[done_index] = rows_of(step.terminal_obs)
+        try:
+            rule.update(cells, step.rewards, next_rows, step.terminated, lr, step.real, step.n_real)
+        except ValueError as error:
+            raise ValueError(f"at timestep {self.num_timesteps}: {error}") from None
+        self._n_updates += step.n_real
+        self.exploration_rate = self.exploration_schedule(progress)
+        return new_rows
+
+
+def _rows_function(policy: Any, env: VectorEnvAdapter) -> Callable[[Any], np.ndarray]:
+    """``rows_of(observations)``: the policy's rows of a batch (:meth:`TabularPolicy.obs_to_index`).
+
+    When the env's own discretizer made the observations, its flat indices are rows of this very
+    grid: nothing is left to convert or check.
+    """
+    outer = env.venv
+    if (
+        policy.rows_are_observations
+        and isinstance(outer, DiscretizeVectorObservation)
+        and outer.single_observation_space == policy.observation_space
+    ):
+        return lambda observations: observations
+    return lambda observations: policy.obs_to_index(observations)[0]
+
+
+def learn_vector(model: Any, callback: BaseCallback, total_timesteps: int, log_interval: int | None) -> None:
+    """``model._learn_batched(...)``: kept for code written against the first release.
 
     :param model: the model, whose env is a :class:`VectorEnvAdapter`
     :param callback: the callback, already initialised
     :param total_timesteps: stop once ``num_timesteps`` reaches this
-    :param log_interval: dump the logs every ``log_interval * LOG_EVERY_VECTOR_STEPS * n_envs``
-        timesteps, and at the end (None: never)
+    :param log_interval: as in :meth:`BatchedLearning._learn_batched`
     """
-    env = model.env
-    if not isinstance(env, VectorEnvAdapter):
-        raise TypeError(f"learn_vector needs a VectorEnvAdapter env, got {type(env).__name__}")
-    policy = model.policy
-    n_envs = env.num_envs
-    action_start = policy.action_start
-    rows_of = _row_function(policy, env)
-    # SB3's per-env info dicts cost about 10 microseconds a step: they are built only for callbacks
-    # that may read them, and otherwise only for the episodes that ended, for the info buffer.
-    build_infos = reads_infos(callback)
-    step_size, constant_lr = step_size_parts(model.lr_schedule)
-    learner = BatchedQLearning(policy, model.gamma, model._td_stats, step_size, n_envs)
-    explorer = BatchedEpsilonGreedy(policy.q_rows, model._rng, n_envs)
-    rows = rows_of(model._last_obs)
-    step_locals: dict[str, Any] = {
-        "self": model,
-        "env": env,
-        "callback": callback,
-        "total_timesteps": total_timesteps,
-        "log_interval": log_interval,
-    }
-    dump_every = None if log_interval is None else log_interval * LOG_EVERY_VECTOR_STEPS * n_envs
-    next_dump = 0 if dump_every is None else (model.num_timesteps // dump_every + 1) * dump_every
-    dumped_at = -1
-    in_rollout = False
-    try:
-        while model.num_timesteps < total_timesteps:
-            if not in_rollout:
-                callback.on_rollout_start()
-                in_rollout = True
-            chosen, cells = explorer.select_cells(rows, model.exploration_rate)
-            actions = chosen + action_start if action_start else chosen
-            step = env.step_batch(actions)
-            model.num_timesteps += step.n_real
-
-            infos = None
-            step_locals["actions"] = actions
-            step_locals["new_obs"] = step.obs
-            step_locals["rewards"] = step.rewards
-            step_locals["dones"] = step.dones
-            step_locals["real"] = step.real
-            if build_infos:
-                infos = step_locals["infos"] = step.infos(n_envs)
-            callback.update_locals(step_locals)
-            if not callback.on_step():
-                model._last_obs = step.obs
-                break
-
-            done_index = step.done_index
-            n_done = len(done_index)
-            if n_done:
-                if infos is None and not step.env_infos:
-                    # What _update_info_buffer takes from Monitor-style infos, without building them.
-                    model.ep_info_buffer.extend(step.episodes)  # type: ignore[union-attr]
-                else:
-                    done_infos = [infos[i] for i in done_index.tolist()] if infos else step.done_infos()
-                    model._update_info_buffer(done_infos, np.ones(n_done, dtype=np.bool_))
-            progress = 1.0 - model.num_timesteps / total_timesteps
-            model._current_progress_remaining = progress
-            lr = constant_lr if constant_lr is not None else float(model.lr_schedule(progress))
-            new_rows = rows_of(step.obs)
-            next_rows = new_rows
-            if step.terminal_obs is not None:  # SAME_STEP or DISABLED: bootstrap from the last observation
-                next_rows = new_rows.copy()
-                next_rows[done_index] = rows_of(step.terminal_obs)
-            try:
-                learner.update(cells, step.rewards, next_rows, step.terminated, lr, step.real, step.n_real)
-            except ValueError as error:
-                raise ValueError(f"at timestep {model.num_timesteps}: {error}") from None
-            model._n_updates += step.n_real
-            model._last_obs = step.obs
-            rows = new_rows
-            model.exploration_rate = model.exploration_schedule(progress)
-
-            if n_done:
-                model._episode_num += n_done
-                callback.on_rollout_end()
-                in_rollout = False
-            if dump_every is not None and model.num_timesteps >= next_dump:
-                learner.flush_losses()
-                model.dump_logs()
-                dumped_at = model.num_timesteps
-                next_dump = (model.num_timesteps // dump_every + 1) * dump_every
-    finally:
-        learner.flush_losses()
-    if in_rollout:
-        callback.on_rollout_end()
-    if log_interval is not None and dumped_at != model.num_timesteps:
-        model.dump_logs()
+    model._learn_batched(callback, total_timesteps, log_interval)

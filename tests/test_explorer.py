@@ -1,0 +1,48 @@
+"""The one explorer: ``learn`` and ``predict(deterministic=False)`` draw epsilon-greedy actions alike."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from tabular_sb3 import TabularQ
+from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+
+
+@pytest.mark.parametrize(
+    ("env_id", "epsilon"), [("Taxi-v4", 0.3), ("MountainCar-v0", 0.5), ("FrozenLake-v1", 0.0)]
+)
+def test_predict_draws_what_the_learn_loop_explorer_draws(env_id, epsilon):
+    model = TabularQ(env_id, seed=0).learn(1_500)
+    model.exploration_rate = epsilon
+    batch = np.repeat(model.get_env().reset(), 50, axis=0)
+    rng, pending = copy.deepcopy(model._rng), list(model._pending_draws)
+    explorer = EpsilonGreedy(model.policy.n_actions, rng, pending)
+    rows, _ = model.policy.obs_to_index(batch)
+    states = rows.reshape(len(rows), -1).tolist()
+    expected = [explorer.choose(state, epsilon, model.policy.state_values) for state in states]
+
+    actions, _ = model.predict(batch, deterministic=False)
+    assert actions.tolist() == [action + model.policy.action_start for action in expected]
+    assert model._pending_draws == explorer.pending()
+    assert model._rng.bit_generator.state == rng.bit_generator.state
+
+
+def test_greedy_ties_go_to_the_lowest_action_and_epsilon_greedy_ties_are_shared(tiny_chain):
+    model = TabularQ(tiny_chain, seed=0, exploration_initial_eps=0.0, exploration_final_eps=0.0)
+    states = np.zeros(400, dtype=np.int64)  # a zero table: both actions tie everywhere
+    assert set(model.predict(states, deterministic=True)[0].tolist()) == {0}
+    chosen = model.predict(states, deterministic=False)[0]
+    assert 150 < np.count_nonzero(chosen) < 250  # ties broken at random, half each
+
+
+def test_epsilon_greedy_predictions_are_part_of_the_saved_draw_stream(tmp_path):
+    model = TabularQ("Taxi-v4", seed=0).learn(2_000)
+    model.predict(np.arange(40), deterministic=False)
+    model.save(tmp_path / "model")
+    loaded = TabularQ.load(tmp_path / "model")
+    assert loaded.predict(np.arange(40), deterministic=False)[0].tolist() == (
+        model.predict(np.arange(40), deterministic=False)[0].tolist()
+    )
