@@ -9,11 +9,14 @@ are accepted. Each one is described by its class name and a few numbers.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
+
+from tabular_sb3.common.checks import check_int, check_range, shown
 
 __all__ = [
     "CountdownSchedule",
@@ -21,6 +24,8 @@ __all__ = [
     "PerVisitStepSize",
     "SerializableSchedule",
     "check_schedule",
+    "check_step_size",
+    "schedule_bounds",
     "schedule_from_json",
     "schedule_to_json",
 ]
@@ -208,11 +213,7 @@ def step_size_parts(schedule: Any) -> tuple[PerVisitStepSize | None, float | Non
 
 
 def _count(name: str, value: Any, low: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    if value < low:
-        raise ValueError(f"{name} must be >= {low}, got {value}")
-    return value
+    return check_int(name, value, low)
 
 
 def _number(
@@ -223,15 +224,7 @@ def _number(
     low_open: bool = False,
 ) -> float:
     """Check that ``value`` is a finite real number in range, and return it as a float."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    if value < low or value > high or (low_open and value == low):
-        bracket = "(" if low_open else "["
-        raise ValueError(f"{name} must lie in {bracket}{low}, {high}], got {value}")
-    return value
+    return check_range(name, value, low, None if high == math.inf else high, low_open)
 
 
 def _accepted_types() -> str:
@@ -251,7 +244,7 @@ def check_schedule(name: str, value: Any) -> None:
     try:
         schedule_to_json(value)
     except TypeError as error:
-        raise TypeError(f"{name} must be {_accepted_types()}; got {value!r} ({error})") from None
+        raise TypeError(f"{name} must be {_accepted_types()}; got {shown(value)} ({error})") from None
 
 
 def schedule_to_json(schedule: float | Callable[[float], float]) -> float | dict[str, Any]:
@@ -284,7 +277,7 @@ def schedule_from_json(data: Any, name: str = "schedule") -> float | Callable[[f
     if isinstance(data, (int, float)) and not isinstance(data, bool):
         return _as_value(name, data)
     if not isinstance(data, dict) or not isinstance(data.get("type"), str):
-        raise ValueError(f"{name} must be a number or a schedule object, got {data!r}")
+        raise ValueError(f"{name} must be a number or a schedule object, got {shown(data)}")
     type_name = data["type"]
     fields = {key: value for key, value in data.items() if key != "type"}
     if type_name == "FloatSchedule":
@@ -304,7 +297,7 @@ def schedule_from_json(data: Any, name: str = "schedule") -> float | Callable[[f
         return cls(**values)
     own = SerializableSchedule.registry.get(type_name)
     if own is None:
-        raise ValueError(f"{name} has an unknown schedule type {type_name!r}")
+        raise ValueError(f"{name} has an unknown schedule type {shown(type_name)}")
     _expect_fields(name, type_name, fields, own.json_fields)
     try:
         return own(**fields)
@@ -315,7 +308,7 @@ def schedule_from_json(data: Any, name: str = "schedule") -> float | Callable[[f
 def _expect_fields(name: str, type_name: str, fields: dict[str, Any], expected: tuple[str, ...]) -> None:
     if set(fields) != set(expected):
         raise ValueError(
-            f"{name} ({type_name}) must have the fields {sorted(expected)}, got {sorted(fields)}"
+            f"{name} ({type_name}) must have the fields {sorted(expected)}, got {shown(sorted(fields))}"
         )
 
 
@@ -324,3 +317,56 @@ def _as_value(name: str, value: Any) -> float:
         return _number(name, value)
     except (TypeError, ValueError) as error:
         raise ValueError(str(error)) from None
+
+
+def schedule_bounds(schedule: Any) -> tuple[float, float]:
+    """The smallest and the largest value a number or a storable schedule can take.
+
+    :param schedule: a number, an SB3 schedule or one of the package's schedules
+    :return: ``(smallest, largest)``
+    """
+    if isinstance(schedule, FloatSchedule):
+        return schedule_bounds(schedule.value_schedule)
+    if isinstance(schedule, (int, float, np.integer, np.floating)) and not isinstance(schedule, bool):
+        return float(schedule), float(schedule)
+    ends: tuple[float, ...]
+    if type(schedule) is ConstantSchedule:
+        ends = (schedule.val,)
+    elif type(schedule) is LinearSchedule or isinstance(schedule, ExponentialSchedule):
+        ends = (schedule.start, schedule.end)
+    elif isinstance(schedule, CountdownSchedule):
+        # Driven by its count, not by the progress: its two ends are initial and final.
+        ends = (schedule.initial, schedule.final)
+    elif isinstance(schedule, PerVisitStepSize):
+        ends = (schedule.floor, schedule.initial)
+    else:
+        # Every other storable schedule is monotone in the progress, so its ends bound it.
+        ends = (schedule(1.0), schedule(0.0))
+    return float(min(ends)), float(max(ends))
+
+
+def check_step_size(name: str, value: Any, warn_above_one: bool = False) -> None:
+    """Check a step size, a number or a schedule: every value it takes lies in [0, 1].
+
+    A step size above 1 overshoots the target at every update; 0 is allowed (a schedule that ends
+    at 0, as rl-zoo's ``lin_0.5`` does). The constructor refuses a value above 1; a file saved by an
+    older version with one loads with a ``UserWarning`` (``warn_above_one``).
+
+    :param name: the argument's name, for the message
+    :param value: a number or a storable schedule (see :func:`check_schedule`)
+    :param warn_above_one: warn instead of refusing values above 1 (negative ones stay refused)
+    :raises ValueError: if a value lies below 0, or above 1 without ``warn_above_one``
+    """
+    low, high = schedule_bounds(value)
+    if low >= 0.0 and (high <= 1.0 or warn_above_one):
+        if high > 1.0:
+            warnings.warn(
+                f"{name} reaches {high}, above 1: a step size above 1 overshoots the target at every "
+                "update. It is kept as saved; pass learning_rate= to load() to choose another",
+                UserWarning,
+                stacklevel=2,
+            )
+        return
+    if not callable(value):
+        raise ValueError(f"{name} must lie in [0, 1], got {low}")
+    raise ValueError(f"{name} must stay in [0, 1], got values {low} to {high}")

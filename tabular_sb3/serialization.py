@@ -28,10 +28,8 @@ import hashlib
 import io
 import json
 import math
-import os
 import pathlib
 import platform
-import secrets
 import tokenize
 import zipfile
 from collections import deque
@@ -43,7 +41,17 @@ import numpy as np
 import stable_baselines3 as sb3
 from gymnasium import spaces
 
-from tabular_sb3.schedules import schedule_from_json, schedule_to_json
+from tabular_sb3.common.checks import (
+    check_finite,
+    check_int,
+    check_range,
+    check_str,
+    check_unit_interval,
+    shown,
+)
+from tabular_sb3.common.files import open_regular_file, path_or_file, write_atomically
+from tabular_sb3.presets import EnvSpec
+from tabular_sb3.schedules import check_step_size, schedule_bounds, schedule_from_json, schedule_to_json
 from tabular_sb3.tile_coding import TileSpace
 from tabular_sb3.version import __version__
 
@@ -55,6 +63,7 @@ __all__ = [
     "OPTIONAL_FIELDS",
     "InvalidModelFile",
     "ModelState",
+    "check_env_id",
     "check_table_arrays",
     "model_state_from_data",
     "model_to_data",
@@ -109,7 +118,10 @@ def write_archive(
     :param data: JSON-ready fields
     :param arrays: named arrays; none may hold objects
     :param kind: ``"model"`` or ``"policy"``, checked again on load
+    :raises TypeError: if ``path`` is neither a str, an ``os.PathLike`` nor a binary file object
+    :raises OSError: naming ``path`` if it cannot be written there (before anything is written)
     """
+    target = path_or_file("path", path, "w")
     members = {f"{name}.npy": _npy_bytes(array) for name, array in arrays.items()}
     data = {
         **data,
@@ -124,34 +136,16 @@ def write_archive(
         raise ValueError(f"cannot save the model as JSON: {error}") from None
     members = {"data": encoded, **members, "_stable_baselines3_version": sb3.__version__.encode()}
     members["system_info.txt"] = system_info().encode()
-    if isinstance(path, (str, os.PathLike)):
-        _write_atomically(_with_zip_suffix(pathlib.Path(path)), members)
+    if isinstance(target, pathlib.Path):
+        write_atomically(_with_zip_suffix(target), lambda file: _write_zip(file, members))
     else:
-        _write_zip(path, members)
+        _write_zip(target, members)
 
 
 def _write_zip(file: Any, members: dict[str, bytes]) -> None:
     with zipfile.ZipFile(file, mode="w", compression=zipfile.ZIP_DEFLATED) as archive:
         for name, content in members.items():
             archive.writestr(name, content)
-
-
-def _write_atomically(path: pathlib.Path, members: dict[str, bytes]) -> None:
-    """Write to a temporary file beside ``path``, then rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
-    # Mode 0o666 lets the umask decide, as for a plain open(); mkstemp would force 0o600.
-    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(descriptor, "wb") as file:
-            _write_zip(file, members)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
 
 
 def _with_zip_suffix(path: pathlib.Path) -> pathlib.Path:
@@ -165,18 +159,18 @@ def _npy_bytes(array: np.ndarray) -> bytes:
 
 
 @contextlib.contextmanager
-def _open_for_reading(path: str | pathlib.Path | io.BufferedIOBase) -> Iterator[BinaryIO]:
-    if not isinstance(path, (str, os.PathLike)):
-        yield path  # type: ignore[misc]
+def _open_for_reading(path: pathlib.Path | BinaryIO) -> Iterator[BinaryIO]:
+    if not isinstance(path, pathlib.Path):
+        yield path
         return
-    candidate = pathlib.Path(path)
+    candidate = path
     # Not only when the path is missing: rl-zoo3's run folder holds an ENV_ID/ folder beside the
     # ENV_ID.zip that save("…/ENV_ID") wrote.
     if not candidate.is_file() and pathlib.Path(f"{candidate}.zip").is_file():
         candidate = pathlib.Path(f"{candidate}.zip")
     if not candidate.exists():
         raise FileNotFoundError(f"no model file at {path} (nor {path}.zip)")
-    with candidate.open("rb") as file:
+    with open_regular_file(candidate) as file:
         yield file
 
 
@@ -197,8 +191,13 @@ def read_archive(
     :param kind: the expected ``file_kind``
     :param max_table_bytes: the largest table accepted (default: the library's table-size limit)
     :return: the ``data`` fields and the arrays by name
+    :raises TypeError: for a ``path`` or ``max_table_bytes`` of the wrong type
+    :raises ValueError: for a ``max_table_bytes`` below 1, or a path that is not a regular file
+    :raises InvalidModelFile: for anything wrong in the file
     """
-    with _open_for_reading(path) as file:
+    if max_table_bytes is not None:
+        check_int("max_table_bytes", max_table_bytes, low=1)
+    with _open_for_reading(path_or_file("path", path, "r")) as file:
         try:
             archive = zipfile.ZipFile(file)
         except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError) as error:
@@ -221,7 +220,7 @@ def read_archive(
             checksums = data["checksums"]
             unexpected = names - set(checksums) - {"data", "_stable_baselines3_version", "system_info.txt"}
             if unexpected:
-                raise InvalidModelFile(f"unexpected members {sorted(unexpected)}")
+                raise InvalidModelFile(f"unexpected members {shown(sorted(unexpected))}")
             caps = _member_caps(data, kind, max_table_bytes)
             arrays = {}
             for member, digest in checksums.items():
@@ -256,7 +255,8 @@ def _member_caps(data: dict[str, Any], kind: str, max_table_bytes: int | None) -
         space_from_json(data["action_space"], "action_space"),
     )
     dtype = np.dtype(settings.get("dtype", "float64"))
-    limit = min(max_table_bytes or DEFAULT_MAX_TABLE_BYTES, settings.get("max_table_bytes", math.inf))
+    default = DEFAULT_MAX_TABLE_BYTES if max_table_bytes is None else max_table_bytes
+    limit = min(default, settings.get("max_table_bytes", math.inf))
     try:
         check_table_size(shape, dtype.type, limit)
     except ValueError as error:
@@ -296,8 +296,19 @@ def _parse_data(content: bytes) -> dict[str, Any]:
     def refuse_constant(name: str) -> Any:
         raise InvalidModelFile(f"'data' holds the non-JSON constant {name}")
 
+    def refuse_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        # json.loads keeps the last of two equal keys, other readers the first: refuse both.
+        fields: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in fields:
+                raise InvalidModelFile(f"'data' holds the key {shown(key)} twice in one object")
+            fields[key] = value
+        return fields
+
     try:
-        data = json.loads(content.decode("utf-8"), parse_constant=refuse_constant)
+        data = json.loads(
+            content.decode("utf-8"), parse_constant=refuse_constant, object_pairs_hook=refuse_duplicates
+        )
     except InvalidModelFile:
         raise
     except (ValueError, RecursionError) as error:
@@ -318,14 +329,14 @@ def _check_header(data: dict[str, Any], kind: str) -> None:
             )
         raise InvalidModelFile("'format_version' is missing")
     if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-        raise InvalidModelFile(f"'format_version' must be a positive int, got {version!r:.80}")
+        raise InvalidModelFile(f"'format_version' must be a positive int, got {shown(version, 80)}")
     if version > FORMAT_VERSION:
         raise InvalidModelFile(
             f"format_version {version} is newer than this tabular_sb3 ({__version__}) reads "
             f"(up to {FORMAT_VERSION}); upgrade tabular-sb3"
         )
     if data.get("file_kind") != kind:
-        raise InvalidModelFile(f"it holds a {data.get('file_kind')!r:.80}, expected a {kind!r}")
+        raise InvalidModelFile(f"it holds a {shown(data.get('file_kind'), 80)}, expected a {kind!r}")
     _str("tabular_sb3_version", data.get("tabular_sb3_version"))
     checksums = data.get("checksums")
     if not isinstance(checksums, dict) or not all(
@@ -442,13 +453,13 @@ def space_from_json(data: Any, name: str) -> spaces.Space:
             _int(f"{name}.n_tilings", fields["n_tilings"], low=1),
             _int(f"{name}.tiles_per_tiling", fields["tiles_per_tiling"], low=1),
         )
-    raise InvalidModelFile(f"{name} has an unsupported space type {kind!r:.80}")
+    raise InvalidModelFile(f"{name} has an unsupported space type {shown(kind, 80)}")
 
 
 def _discrete_from_json(data: Any, name: str) -> spaces.Discrete:
     fields = _fields(data, name)
     if fields.get("type") != "Discrete":
-        raise InvalidModelFile(f"{name} must be a Discrete space, got type {fields.get('type')!r:.80}")
+        raise InvalidModelFile(f"{name} must be a Discrete space, got type {shown(fields.get('type'), 80)}")
     _exact_keys(name, fields, {"type", "n", "start", "dtype"})
     n = _int(f"{name}.n", fields["n"], low=1)
     start = _int(f"{name}.start", fields["start"])
@@ -462,6 +473,73 @@ def _check_fits(name: str, start: int, n: int, dtype: np.dtype) -> None:
     bounds = np.iinfo(dtype)
     if start < bounds.min or start + n - 1 > bounds.max or n > bounds.max:
         raise InvalidModelFile(f"{name}: values {start}..{start + n - 1} do not fit its dtype {dtype}")
+
+
+# ======================================================================= env ids
+def check_env_id(env_id: Any, allow_import: bool = False) -> str:
+    """Check that making ``env_id`` imports nothing that the id itself names.
+
+    Gymnasium imports ``module`` for an id of the form ``"module:Env-v0"``, so an id read from a
+    file could make ``gym.make`` run any installed module. Without ``allow_import``, only an id in
+    Gymnasium's registry is accepted (made as the registry says; ``import tabular_sb3`` registers
+    the package's own ids).
+
+    :param env_id: the env id, for instance from a loaded model file
+    :param allow_import: accept a ``module:`` prefix and ids not yet registered (for a trusted file)
+    :return: ``env_id``
+    :raises TypeError: if ``env_id`` is not a string
+    :raises ValueError: if it names a module, or is not registered, and ``allow_import`` is False
+    """
+    check_str("env_id", env_id)
+    if allow_import:
+        return env_id  # type: ignore[no-any-return]
+    if ":" in env_id:
+        raise ValueError(
+            f"env_id {shown(env_id)} names a module that Gymnasium would import to make it; an env id from "
+            "a model file is made only from Gymnasium's registry. If you trust the file, pass "
+            "allow_import=True (model.make_env(allow_import=True))"
+        )
+    if not _registered(env_id):
+        raise ValueError(
+            f"env_id {shown(env_id)} is not registered with Gymnasium: import the package that registers it "
+            "first, or pass allow_import=True if you trust the file"
+        )
+    return env_id  # type: ignore[no-any-return]
+
+
+def _registered(env_id: str) -> bool:
+    if env_id in gym.registry:
+        return True
+    # gym.make takes an id without its version as the latest registered version.
+    try:
+        namespace, name, version = gym.envs.registration.parse_env_id(env_id)
+    except gym.error.Error:
+        return False
+    return version is None and gym.envs.registration.find_highest_version(namespace, name) is not None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LoadedEnvSpec(EnvSpec):
+    """An :class:`~tabular_sb3.presets.EnvSpec` read from a model file: it checks its env id
+    with :func:`check_env_id` before making the env, so that a file cannot make it import a module.
+    """
+
+    def make_env(self, allow_import: bool = False, **make_kwargs: Any) -> gym.Env:
+        """Build the env as :meth:`EnvSpec.make_env` does, once the id is checked.
+
+        :param allow_import: make an id that names a module, or is not registered (a trusted file)
+        :param make_kwargs: extra ``gym.make`` arguments, e.g. ``render_mode="rgb_array"``
+        :return: the wrapped env
+        """
+        check_env_id(self.env_id, allow_import)
+        return super().make_env(**make_kwargs)
+
+    def __eq__(self, other: object) -> bool:
+        # Equal to the EnvSpec it was saved from: the check is about where it came from.
+        return isinstance(other, EnvSpec) and other.to_json() == self.to_json()
+
+    # The saved spec's hash, as equal objects must have.
+    __hash__ = EnvSpec.__hash__
 
 
 # ====================================================================== model data
@@ -590,7 +668,7 @@ def model_state_from_data(
     unknown = set(data) - _REQUIRED_FIELDS - OPTIONAL_FIELDS - _HEADER_FIELDS
     if unknown:
         raise InvalidModelFile(
-            f"'data' has fields unknown to format_version {data['format_version']}: {sorted(unknown)}"
+            f"'data' has fields unknown to format_version {data['format_version']}: {shown(sorted(unknown))}"
         )
     for member in ("pending_draws", "traces"):
         if member not in arrays:
@@ -633,12 +711,13 @@ def model_state_from_data(
             "_n_updates",
         )
     }
-    attributes["_current_progress_remaining"] = field("_current_progress_remaining", _finite_float)
+    attributes["_current_progress_remaining"] = field("_current_progress_remaining", _progress)
     attributes["exploration_rate"] = field("exploration_rate", _unit_float)
     attributes["exploration_schedule"] = field("exploration_schedule", _exploration_schedule)
     attributes["env_spec"] = field("env_spec", _env_spec)
     attributes["discretizer"] = field("discretizer", _discretizer)
-    attributes["tile_coder"] = field("tile_coder", _tile_coder)
+    table_limit = policy_kwargs.get("max_table_bytes")
+    attributes["tile_coder"] = field("tile_coder", lambda n, v: _tile_coder(n, v, table_limit))
     attributes["_last_obs"] = (
         field("_last_obs", lambda n, v: _obs_from_json(n, v, observation_space, n_envs))
         if "_last_obs" in data
@@ -738,17 +817,21 @@ def _fields(data: Any, name: str) -> dict[str, Any]:
 
 def _exact_keys(name: str, fields: dict[str, Any], expected: set[str]) -> None:
     if set(fields) != expected:
-        raise InvalidModelFile(f"{name} must have the keys {sorted(expected)}, got {sorted(fields)}")
+        raise InvalidModelFile(f"{name} must have the keys {sorted(expected)}, got {shown(sorted(fields))}")
+
+
+def _from_file(check: Callable[..., Any], name: str, value: Any, *args: Any) -> Any:
+    """``check(name, value, *args)``, its ``TypeError`` or ``ValueError`` as :class:`InvalidModelFile`."""
+    try:
+        return check(name, value, *args)
+    except (TypeError, ValueError) as error:
+        raise InvalidModelFile(str(error)) from None
 
 
 def _int(name: str, value: Any, low: int = _INT64_MIN, high: int = _INT64_MAX) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise InvalidModelFile(f"{name} must be an int, got {type(value).__name__} {value!r:.80}")
-    if value < low:
-        raise InvalidModelFile(f"{name} must be >= {low}, got {value:.3g}")
-    if value > high:
-        raise InvalidModelFile(f"{name} must be <= {high}, got {value:.3g}")
-    return value
+    # One bound at a time, so that the message says which one is crossed (">= low" or "<= high").
+    number = _from_file(check_int, name, value, low)
+    return _from_file(check_int, name, number, None, high)  # type: ignore[no-any-return]
 
 
 def _seed(name: str, value: Any) -> int | None:
@@ -757,9 +840,7 @@ def _seed(name: str, value: Any) -> int | None:
 
 
 def _str(name: str, value: Any) -> str:
-    if not isinstance(value, str):
-        raise InvalidModelFile(f"{name} must be a string, got {type(value).__name__}")
-    return value
+    return _from_file(check_str, name, value)  # type: ignore[no-any-return]
 
 
 def _optional_str(name: str, value: Any) -> str | None:
@@ -767,16 +848,16 @@ def _optional_str(name: str, value: Any) -> str | None:
 
 
 def _finite_float(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InvalidModelFile(f"{name} must be a finite number, got {value!r:.80}")
-    return float(value)
+    return _from_file(check_finite, name, value)  # type: ignore[no-any-return]
 
 
 def _unit_float(name: str, value: Any) -> float:
-    value = _finite_float(name, value)
-    if not 0.0 <= value <= 1.0:
-        raise InvalidModelFile(f"{name} must lie in [0, 1], got {value}")
-    return value
+    return _from_file(check_unit_interval, name, value)  # type: ignore[no-any-return]
+
+
+def _progress(name: str, value: Any) -> float:
+    # 1 - num_timesteps / total: never above 1; below 0 when the last step of several envs overshoots.
+    return _from_file(check_range, name, value, -math.inf, 1.0)  # type: ignore[no-any-return]
 
 
 def _int_list(name: str, value: Any, low: int = _INT64_MIN) -> list[int]:
@@ -787,26 +868,24 @@ def _int_list(name: str, value: Any, low: int = _INT64_MIN) -> list[int]:
 
 def _integer_dtype(name: str, value: Any) -> np.dtype:
     if value not in ("int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64"):
-        raise InvalidModelFile(f"{name} must name an integer dtype, got {value!r:.80}")
+        raise InvalidModelFile(f"{name} must name an integer dtype, got {shown(value, 80)}")
     return np.dtype(value)
 
 
-def _schedule(name: str, value: Any, low: float, high: float = math.inf, low_open: bool = False) -> Any:
+def _schedule(name: str, value: Any, low: float, high: float) -> Any:
     """A stored number or schedule whose values all lie between ``low`` and ``high``."""
-    try:
-        schedule = schedule_from_json(value, name)
-    except ValueError as error:
-        raise InvalidModelFile(str(error)) from None
-    # Every storable schedule is monotone in the progress, so its two ends bound its values.
-    ends = [schedule(progress) for progress in (0.0, 1.0)] if callable(schedule) else [schedule]
-    if not all((end > low if low_open else end >= low) and end <= high for end in ends):
-        interval = f"{'(' if low_open else '['}{low}, {high}]"
-        raise InvalidModelFile(f"{name} must stay in {interval}, got values {min(ends)} to {max(ends)}")
+    schedule = _from_file(lambda n, v: schedule_from_json(v, n), name, value)
+    smallest, largest = schedule_bounds(schedule)
+    if smallest < low or largest > high:
+        raise InvalidModelFile(f"{name} must stay in [{low}, {high}], got values {smallest} to {largest}")
     return schedule
 
 
 def _learning_rate(name: str, value: Any) -> Any:
-    return _schedule(name, value, 0.0, low_open=True)
+    # A step size lies in [0, 1]; older versions saved values above 1, which load with a warning.
+    schedule = _from_file(lambda n, v: schedule_from_json(v, n), name, value)
+    _from_file(lambda n, v: check_step_size(n, v, warn_above_one=True), name, schedule)
+    return schedule
 
 
 def _exploration_schedule(name: str, value: Any) -> Any:
@@ -831,16 +910,18 @@ def _policy_class(name: str, value: Any) -> None:
     # The class is never imported from the file: only TabularPolicy itself is accepted.
     expected = {"__module__": "tabular_sb3.tabular_q.policies", "__name__": "TabularPolicy"}
     if value != expected:
-        raise InvalidModelFile(f"{name} must be {expected}, got {value!r:.200}")
+        raise InvalidModelFile(f"{name} must be {expected}, got {shown(value)}")
 
 
 def _policy_kwargs(name: str, value: Any) -> dict[str, Any]:
     fields = _fields(value, name)
     unknown = set(fields) - {"dtype", "max_table_bytes"}
     if unknown:
-        raise InvalidModelFile(f"{name} has unknown keys {sorted(unknown)}")
+        raise InvalidModelFile(f"{name} has unknown keys {shown(sorted(unknown))}")
     if "dtype" in fields and fields["dtype"] not in ("float64", "float32"):
-        raise InvalidModelFile(f"{name}.dtype must be 'float64' or 'float32', got {fields['dtype']!r:.80}")
+        raise InvalidModelFile(
+            f"{name}.dtype must be 'float64' or 'float32', got {shown(fields['dtype'], 80)}"
+        )
     if "max_table_bytes" in fields:
         _int(f"{name}.max_table_bytes", fields["max_table_bytes"], low=1)
     return dict(fields)
@@ -850,47 +931,52 @@ def _rng_state(name: str, value: Any) -> dict[str, Any]:
     fields = _fields(value, name)
     _exact_keys(name, fields, {"bit_generator", "state", "has_uint32", "uinteger"})
     if fields["bit_generator"] != "PCG64":
-        raise InvalidModelFile(f"{name}.bit_generator must be 'PCG64', got {fields['bit_generator']!r:.80}")
+        raise InvalidModelFile(
+            f"{name}.bit_generator must be 'PCG64', got {shown(fields['bit_generator'], 80)}"
+        )
     inner = _fields(fields["state"], f"{name}.state")
     _exact_keys(f"{name}.state", inner, {"state", "inc"})
     for key in ("state", "inc"):
         _int(f"{name}.state.{key}", inner[key], low=0, high=2**128 - 1)
+    # PCG64 steps its state by an odd increment (numpy's seeding always makes it odd); an even
+    # one, 0 say, gives a generator that repeats a few values forever.
+    if inner["inc"] % 2 == 0:
+        raise InvalidModelFile(
+            f"{name}.state.inc must be odd, as PCG64's increment is, got {shown(inner['inc'])}"
+        )
     _int(f"{name}.has_uint32", fields["has_uint32"], low=0, high=1)
     _int(f"{name}.uinteger", fields["uinteger"], low=0, high=2**32 - 1)
     return fields
 
 
-def _env_spec(name: str, value: Any) -> Any:
-    from tabular_sb3.presets import EnvSpec
-
+def _from_config(name: str, value: Any, build: Callable[[Any], Any]) -> Any:
+    """``build(value)`` for a stored config (None stays None); a refusal as :class:`InvalidModelFile`."""
     if value is None:
         return None
     try:
-        return EnvSpec.from_json(value)
-    except ValueError as error:
+        return build(value)
+    except (TypeError, ValueError) as error:
         raise InvalidModelFile(f"{name} is invalid: {error}") from None
+
+
+def _env_spec(name: str, value: Any) -> Any:
+    spec = _from_config(name, value, EnvSpec.from_json)
+    if spec is None:
+        return None
+    # The same fields, in the class that checks its env id before making the env.
+    return LoadedEnvSpec(**{field.name: getattr(spec, field.name) for field in dataclasses.fields(spec)})
 
 
 def _discretizer(name: str, value: Any) -> Any:
     from tabular_sb3.wrappers import Discretizer
 
-    if value is None:
-        return None
-    try:
-        return Discretizer.from_config(value)
-    except ValueError as error:
-        raise InvalidModelFile(f"{name} is invalid: {error}") from None
+    return _from_config(name, value, Discretizer.from_config)
 
 
-def _tile_coder(name: str, value: Any) -> Any:
+def _tile_coder(name: str, value: Any, max_table_bytes: int | None) -> Any:
     from tabular_sb3.tile_coding import TileCoder
 
-    if value is None:
-        return None
-    try:
-        return TileCoder.from_config(value)
-    except ValueError as error:
-        raise InvalidModelFile(f"{name} is invalid: {error}") from None
+    return _from_config(name, value, lambda config: TileCoder.from_config(config, max_table_bytes))
 
 
 def _obs_to_json(observation: Any) -> list[list[int]]:

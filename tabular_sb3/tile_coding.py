@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from tabular_sb3.common.checks import check_int, is_int, shown
 from tabular_sb3.wrappers import Discretizer, find_wrapper_attribute
 
 __all__ = ["TileCoder", "TileCoding", "TileSpace"]
@@ -44,11 +45,8 @@ class TileSpace(spaces.Space[np.ndarray]):
     """
 
     def __init__(self, n_tilings: int, tiles_per_tiling: int, seed: int | None = None) -> None:
-        for name, value in (("n_tilings", n_tilings), ("tiles_per_tiling", tiles_per_tiling)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        self.n_tilings = int(n_tilings)
-        self.tiles_per_tiling = int(tiles_per_tiling)
+        self.n_tilings = _positive_int("n_tilings", n_tilings)
+        self.tiles_per_tiling = _positive_int("tiles_per_tiling", tiles_per_tiling)
         super().__init__(shape=(self.n_tilings,), dtype=np.int64, seed=seed)
 
     @property
@@ -97,6 +95,8 @@ class TileCoder:
     :param high: the upper bound of each dimension (finite)
     :param tiles: intervals per dimension in each tiling, an int or one per dimension
     :param n_tilings: the number of offset tilings
+    :param max_table_bytes: refuse a coder whose smallest table (one action) would exceed this many
+        bytes, as ``TabularQ``'s ``policy_kwargs["max_table_bytes"]`` does (default: the same 1 GiB)
 
     Two tilings of 2 intervals over [0, 1]: tiling 1 is shifted by half a tile width.
 
@@ -111,22 +111,18 @@ class TileCoder:
         high: Sequence[float],
         tiles: int | Sequence[int],
         n_tilings: int,
+        max_table_bytes: int | None = None,
     ) -> None:
         bounds = Discretizer(1, low, high)  # checks the bounds: finite, one per dimension, low < high
         self.low = list(bounds.low)
         self.high = list(bounds.high)
         n_dims = len(self.low)
-        if isinstance(n_tilings, bool) or not isinstance(n_tilings, (int, np.integer)) or n_tilings < 1:
-            raise ValueError(f"n_tilings must be a positive int, got {n_tilings!r}")
-        self.n_tilings = int(n_tilings)
-        tile_list = [tiles] * n_dims if isinstance(tiles, (int, np.integer)) else list(tiles)
-        if len(tile_list) != n_dims or any(
-            isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 for n in tile_list
-        ):
-            raise ValueError(f"tiles must be a positive int or one positive int per dimension, got {tiles!r}")
-        self.tiles = [int(n) for n in tile_list]
+        self.n_tilings = _positive_int("n_tilings", n_tilings)
+        self.tiles = _tile_counts(tiles, n_dims)
         # Each tiling has one more tile per dimension, so that its shifted grid covers [low, high].
         self.tiles_per_tiling = math.prod(n + 1 for n in self.tiles)
+        # Before the offsets below, which take time and memory in proportion to n_tilings.
+        _check_table_size(self.tiles, self.n_tilings, self.tiles_per_tiling, max_table_bytes)
         self._scale = [n / (hi - lo) for n, lo, hi in zip(self.tiles, self.low, self.high, strict=True)]
         self._offsets = [
             [(t * (2 * d + 1) % self.n_tilings) / self.n_tilings for d in range(n_dims)]
@@ -200,15 +196,20 @@ class TileCoder:
         }
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any]) -> TileCoder:
-        """Rebuild a coder from :meth:`config`, checking every field (``ValueError``)."""
+    def from_config(cls, config: Mapping[str, Any], max_table_bytes: int | None = None) -> TileCoder:
+        """Rebuild a coder from :meth:`config`, checking every field (``ValueError``).
+
+        :param config: the mapping :meth:`config` returned (for instance after a JSON round trip)
+        :param max_table_bytes: the table-size limit, as for the constructor
+        :return: the coder
+        """
         expected = {"format", "low", "high", "tiles", "n_tilings"}
         if not isinstance(config, Mapping) or set(config) != expected or config["format"] != _CONFIG_FORMAT:
             raise ValueError(
                 f"a TileCoder config must have the keys {sorted(expected)} and format {_CONFIG_FORMAT!r}"
             )
         try:
-            return cls(config["low"], config["high"], config["tiles"], config["n_tilings"])
+            return cls(config["low"], config["high"], config["tiles"], config["n_tilings"], max_table_bytes)
         except (TypeError, ValueError) as error:
             raise ValueError(f"invalid TileCoder config: {error}") from None
 
@@ -229,6 +230,7 @@ class TileCoding(gym.ObservationWrapper[np.ndarray, Any, Any], gym.utils.RecordC
     :param n_tilings: the number of offset tilings
     :param low: finite lower bounds replacing the box's (required where it is infinite)
     :param high: finite upper bounds replacing the box's (required where it is infinite)
+    :param max_table_bytes: the table-size limit the coder is checked against (see :class:`TileCoder`)
 
     >>> env = TileCoding(gym.make("MountainCar-v0"), tiles=8, n_tilings=8)
     >>> env.observation_space
@@ -246,13 +248,14 @@ class TileCoding(gym.ObservationWrapper[np.ndarray, Any, Any], gym.utils.RecordC
         *,
         low: Any = None,
         high: Any = None,
+        max_table_bytes: int | None = None,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, tiles=tiles, n_tilings=n_tilings, low=low, high=high)
         gym.ObservationWrapper.__init__(self, env)
         if not isinstance(env.observation_space, spaces.Box):
             raise TypeError(f"TileCoding needs a Box observation space, got {env.observation_space}")
         bounds = Discretizer.from_box(env.observation_space, 1, low=low, high=high)
-        self.tile_coder = TileCoder(list(bounds.low), list(bounds.high), tiles, n_tilings)
+        self.tile_coder = TileCoder(list(bounds.low), list(bounds.high), tiles, n_tilings, max_table_bytes)
         self.observation_space = self.tile_coder.space
 
     @property
@@ -273,13 +276,66 @@ class TileCoding(gym.ObservationWrapper[np.ndarray, Any, Any], gym.utils.RecordC
         return self.tile_coder.config()
 
     @classmethod
-    def from_config(cls, env: gym.Env, config: Mapping[str, Any]) -> TileCoding:
-        """Wrap ``env`` with the coder :meth:`config` describes."""
-        coder = TileCoder.from_config(config)
-        return cls(env, coder.tiles, coder.n_tilings, low=coder.low, high=coder.high)
+    def from_config(
+        cls, env: gym.Env, config: Mapping[str, Any], max_table_bytes: int | None = None
+    ) -> TileCoding:
+        """Wrap ``env`` with the coder :meth:`config` describes.
+
+        :param env: the env to wrap
+        :param config: the mapping :meth:`config` returned
+        :param max_table_bytes: the table-size limit, as for the constructor
+        :return: the wrapped env
+        """
+        coder = TileCoder.from_config(config, max_table_bytes)
+        return cls(
+            env, coder.tiles, coder.n_tilings, low=coder.low, high=coder.high, max_table_bytes=max_table_bytes
+        )
 
 
 def find_tile_coder(env: Any) -> TileCoder | None:
     """The :class:`TileCoder` of the first :class:`TileCoding` inside a Gymnasium env or SB3 VecEnv."""
     found = find_wrapper_attribute(env, TileCoding, "tile_coder")
     return found if isinstance(found, TileCoder) else None
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if not is_int(value):
+        raise TypeError(f"{name} must be a positive int, got {type(value).__name__} {shown(value)}")
+    if value < 1:
+        raise ValueError(f"{name} must be a positive int, got {shown(value)}")
+    return int(value)
+
+
+def _tile_counts(tiles: Any, n_dims: int) -> list[int]:
+    """``tiles`` as one count per dimension: an int for all, or a sequence of one int each."""
+    if is_int(tiles):
+        return [_positive_int("tiles", tiles)] * n_dims
+    if not isinstance(tiles, (Sequence, np.ndarray)) or isinstance(tiles, (str, bytes)):
+        raise TypeError(
+            f"tiles must be a positive int or one positive int per dimension, got {type(tiles).__name__} "
+            f"{shown(tiles)}"
+        )
+    counts = list(tiles)
+    if len(counts) != n_dims:
+        raise ValueError(
+            f"tiles must be a positive int or one positive int per dimension ({n_dims}), got "
+            f"{len(counts)} values: {shown(tiles)}"
+        )
+    return [_positive_int(f"tiles[{d}]", n) for d, n in enumerate(counts)]
+
+
+def _check_table_size(tiles: list[int], n_tilings: int, tiles_per_tiling: int, limit: int | None) -> None:
+    """Refuse a coder whose table, even for one action, would exceed the table-size limit."""
+    # policies imports this module, so the limit is looked up when a coder is built.
+    from tabular_sb3.tabular_q.policies import DEFAULT_MAX_TABLE_BYTES
+
+    limit = DEFAULT_MAX_TABLE_BYTES if limit is None else check_int("max_table_bytes", limit, 1)
+    # The smallest table TabularQ can build: one action, float32 weights, int64 visit counts.
+    size = n_tilings * tiles_per_tiling * (4 + 8)
+    if size > limit:
+        raise ValueError(
+            f"tiles={shown(tiles, 80)} and n_tilings={shown(n_tilings, 40)} give {shown(n_tilings, 40)} x "
+            f"{shown(tiles_per_tiling, 40)} weights per action: a table of at least {shown(size, 40)} bytes, "
+            f"over the limit of {limit} bytes (max_table_bytes); use fewer tiles or tilings, or raise "
+            "max_table_bytes"
+        )

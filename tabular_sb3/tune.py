@@ -46,6 +46,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.callbacks import PeriodicEvalCallback
+from tabular_sb3.common.checks import check_int, shown
 from tabular_sb3.extras import require
 from tabular_sb3.presets import EnvSpec, get_preset
 from tabular_sb3.tabular_q import TabularQ
@@ -178,11 +179,11 @@ class TuneConfig:
         if seed is not None:
             _check_int("--seed", seed, 0)
             if seed > 2**31 - 1:
-                raise ValueError(f"--seed must be at most {2**31 - 1}, got {seed}")
+                raise ValueError(f"--seed must be at most {2**31 - 1}, got {shown(seed)}")
         if sampler not in SAMPLERS:
-            raise ValueError(f"--sampler: unknown {sampler!r}; choose from {', '.join(SAMPLERS)}")
+            raise ValueError(f"--sampler: unknown {shown(sampler)}; choose from {', '.join(SAMPLERS)}")
         if pruner not in PRUNERS:
-            raise ValueError(f"--pruner: unknown {pruner!r}; choose from {', '.join(PRUNERS)}")
+            raise ValueError(f"--pruner: unknown {shown(pruner)}; choose from {', '.join(PRUNERS)}")
         folder = pathlib.Path(out) if out is not None else pathlib.Path("runs", "tune", env_id)
         name = study_name if study_name is not None else f"tabular_q-{env_id}"
         if not name.strip():
@@ -220,10 +221,11 @@ class TuneConfig:
 
 
 def _check_int(name: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < low:
-        raise ValueError(f"{name} must be >= {low}, got {value}")
+    try:
+        check_int(name, value, low)
+    except TypeError as error:
+        # The options are the command line's: every refusal is a usage error (exit 2, one line).
+        raise ValueError(str(error)) from None
 
 
 # ------------------------------------------------------------------------------- search space

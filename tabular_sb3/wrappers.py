@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import numbers
 import operator
 from bisect import bisect_right
 from collections.abc import Mapping, Sequence
@@ -46,6 +45,7 @@ from gymnasium import spaces
 from gymnasium.core import ActType, ObsType
 
 from tabular_sb3 import kernels
+from tabular_sb3.common.checks import is_int, is_real, shown
 
 __all__ = [
     "DiscretizeObservation",
@@ -65,14 +65,6 @@ _MAX_STATES = 2**63 - 1  # flat indices are int64 in index_batch
 _INTP_IS_INT64 = np.dtype(np.intp) == np.dtype(np.int64)  # searchsorted returns intp
 
 
-def _is_real(value: object) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
-
-
 def _is_sequence(value: object) -> bool:
     return isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, (str, bytes))
 
@@ -86,10 +78,18 @@ def _float_list(value: object, name: str) -> list[float]:
     out: list[float] = []
     item: Any
     for i, item in enumerate(value):  # type: ignore[arg-type]
-        if not _is_real(item):
-            raise TypeError(f"{name}[{i}] must be a real number, got {item!r}")
-        out.append(float(item))
+        if not is_real(item):
+            raise TypeError(f"{name}[{i}] must be a real number, got {shown(item)}")
+        out.append(_float(item, f"{name}[{i}]"))
     return out
+
+
+def _float(value: Any, name: str) -> float:
+    """A real number as a float; an int too large for one (``10**400``) is a ``ValueError``."""
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(f"{name} = {shown(value)} is too large for a float") from None
 
 
 def _per_dim(value: object, n_dims: int, name: str, element_ok: Any, kind: str) -> list[Any]:
@@ -100,7 +100,7 @@ def _per_dim(value: object, n_dims: int, name: str, element_ok: Any, kind: str) 
     for i, item in enumerate(items):
         if not element_ok(item):
             where = name if not _is_sequence(value) else f"{name}[{i}]"
-            raise TypeError(f"{where} must be {kind}, got {item!r}")
+            raise TypeError(f"{where} must be {kind}, got {shown(item)}")
     return items
 
 
@@ -323,7 +323,7 @@ class Discretizer:
             per_dim_edges = [_uniform_edges(lows[d], highs[d], counts[d], d) for d in range(n_dims)]
         if bins is not None and self._mode != "uniform" and self._parse_bins(bins, n_dims) != counts:
             raise ValueError(
-                f"bins = {bins!r} does not match the {self._mode}= grid, which has {counts} bins"
+                f"bins = {shown(bins)} does not match the {self._mode}= grid, which has {counts} bins"
             )
         self._finish(lows, highs, counts, per_dim_edges)
 
@@ -352,9 +352,9 @@ class Discretizer:
 
     @staticmethod
     def _parse_bins(bins: object, n_dims: int) -> list[int]:
-        if not (_is_int(bins) or _is_sequence(bins)):
-            raise TypeError(f"bins must be an int or a sequence of ints, got {bins!r}")
-        counts = [int(b) for b in _per_dim(bins, n_dims, "bins", _is_int, "an int")]
+        if not (is_int(bins) or _is_sequence(bins)):
+            raise TypeError(f"bins must be an int or a sequence of ints, got {shown(bins)}")
+        counts = [int(b) for b in _per_dim(bins, n_dims, "bins", is_int, "an int")]
         for d, n in enumerate(counts):
             if n < 1:
                 raise ValueError(f"bins[{d}] must be >= 1, got {n}")
@@ -381,7 +381,8 @@ class Discretizer:
 
     @staticmethod
     def _parse_spacing(spacing: object, n_dims: int) -> list[float]:
-        values = [float(s) for s in _per_dim(spacing, n_dims, "spacing", _is_real, "a real number")]
+        given = _per_dim(spacing, n_dims, "spacing", is_real, "a real number")
+        values = [_float(s, f"spacing[{d}]") for d, s in enumerate(given)]
         for d, s in enumerate(values):
             if not (math.isfinite(s) and s > 0):
                 raise ValueError(f"spacing[{d}] must be a finite number > 0, got {s}")
@@ -393,7 +394,7 @@ class Discretizer:
         if isinstance(name, (type, np.dtype)):
             name = np.dtype(name).name
         if name not in _SPACING_DTYPES:
-            raise ValueError(f"dtype must be one of {_SPACING_DTYPES}, got {dtype!r}")
+            raise ValueError(f"dtype must be one of {_SPACING_DTYPES}, got {shown(dtype)}")
         return str(name)
 
     def _finish(
@@ -483,8 +484,8 @@ class Discretizer:
     def _override(box_values: list[float], given: object, name: str) -> list[float]:
         if given is None:
             return box_values
-        items = _per_dim(given, len(box_values), name, lambda v: v is None or _is_real(v), "a number or None")
-        return [box_values[d] if v is None else float(v) for d, v in enumerate(items)]
+        items = _per_dim(given, len(box_values), name, lambda v: v is None or is_real(v), "a number or None")
+        return [box_values[d] if v is None else _float(v, f"{name}[{d}]") for d, v in enumerate(items)]
 
     @staticmethod
     def _infinite_bounds_message(dims: list[int], lows: list[float], highs: list[float]) -> str:
@@ -687,7 +688,7 @@ class Discretizer:
         try:
             flat = operator.index(index)
         except TypeError:
-            raise TypeError(f"index must be an int, got {index!r}") from None
+            raise TypeError(f"index must be an int, got {shown(index)}") from None
         if not 0 <= flat < self._n_states:
             raise ValueError(f"index must be in [0, {self._n_states}), got {flat}")
         out = []
@@ -761,26 +762,28 @@ class Discretizer:
             raise ValueError(f"config must be a mapping, got {type(config).__name__}")
         if config.get("format") != _CONFIG_FORMAT:
             raise ValueError(
-                f"config field 'format' must be {_CONFIG_FORMAT!r}, got {config.get('format')!r}"
+                f"config field 'format' must be {_CONFIG_FORMAT!r}, got {shown(config.get('format'))}"
             )
         if config.get("version") != _CONFIG_VERSION:
             raise ValueError(
-                f"config field 'version' must be {_CONFIG_VERSION}, got {config.get('version')!r}"
+                f"config field 'version' must be {_CONFIG_VERSION}, got {shown(config.get('version'))}"
             )
         mode = config.get("mode")
         if mode not in cls._CONFIG_FIELDS:
-            raise ValueError(f"config field 'mode' must be one of {sorted(cls._CONFIG_FIELDS)}, got {mode!r}")
+            raise ValueError(
+                f"config field 'mode' must be one of {sorted(cls._CONFIG_FIELDS)}, got {shown(mode)}"
+            )
         expected = cls._CONFIG_FIELDS[mode]
         missing, unknown = sorted(expected - set(config)), sorted(set(config) - expected)
         if missing or unknown:
             raise ValueError(
-                f"config for mode {mode!r}: missing field(s) {missing}, unknown field(s) {unknown}"
+                f"config for mode {mode!r}: missing field(s) {missing}, unknown field(s) {shown(unknown)}"
             )
         for name in ("bins", "low", "high", "edges", "spacing"):
             if name in config and not isinstance(config[name], list):
                 raise ValueError(f"config field {name!r} must be a list, got {type(config[name]).__name__}")
         if "dtype" in config and not isinstance(config["dtype"], str):
-            raise ValueError(f"config field 'dtype' must be a string, got {config['dtype']!r}")
+            raise ValueError(f"config field 'dtype' must be a string, got {shown(config['dtype'])}")
         try:
             return cls(
                 config["bins"],
@@ -871,7 +874,7 @@ class DiscretizeObservation(
         spacing: float | Sequence[float] | None = None,
     ) -> None:
         if not isinstance(multidiscrete, (bool, np.bool_)):
-            raise TypeError(f"multidiscrete must be a bool, got {multidiscrete!r}")
+            raise TypeError(f"multidiscrete must be a bool, got {shown(multidiscrete)}")
         gym.utils.RecordConstructorArgs.__init__(
             self, bins=bins, multidiscrete=multidiscrete, low=low, high=high, edges=edges, spacing=spacing
         )
@@ -1025,12 +1028,12 @@ class EarlyTerminationPenalty(
     def __init__(
         self, env: gym.Env[ObsType, ActType], penalty: float = -375.0, penalize_truncation: bool = False
     ):
-        if not _is_real(penalty):
-            raise TypeError(f"penalty must be a real number, got {penalty!r}")
-        if not math.isfinite(float(penalty)):
-            raise ValueError(f"penalty must be finite, got {penalty!r}")
+        if not is_real(penalty):
+            raise TypeError(f"penalty must be a real number, got {shown(penalty)}")
+        if not math.isfinite(_float(penalty, "penalty")):
+            raise ValueError(f"penalty must be finite, got {shown(penalty)}")
         if not isinstance(penalize_truncation, (bool, np.bool_)):
-            raise TypeError(f"penalize_truncation must be a bool, got {penalize_truncation!r}")
+            raise TypeError(f"penalize_truncation must be a bool, got {shown(penalize_truncation)}")
         gym.utils.RecordConstructorArgs.__init__(
             self, penalty=penalty, penalize_truncation=penalize_truncation
         )

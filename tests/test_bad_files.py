@@ -441,7 +441,7 @@ BAD_VALUES: dict[str, tuple[tuple[str, ...], Any, str]] = {
     "gamma below 0": (("gamma",), -0.1, r"gamma must lie in \[0, 1\]"),
     "exploration_rate above 1": (("exploration_rate",), 2, "exploration_rate must lie in"),
     "exploration_fraction below 0": (("exploration_fraction",), -1, "exploration_fraction must lie in"),
-    "learning_rate 0": (("learning_rate",), 0.0, r"learning_rate must stay in \(0.0"),
+    "learning_rate negative constant": (("learning_rate",), -0.5, r"learning_rate must lie in \[0, 1\]"),
     "learning_rate negative": (("learning_rate",), {"type": "ConstantSchedule", "val": -1.0}, "stay in"),
     "learning rate schedule crossing 0": (
         ("learning_rate",),

@@ -1,0 +1,237 @@
+"""Path arguments, bounded reads and atomic writes, for the model files.
+
+- :func:`path_or_file` accepts what Stable-Baselines3's ``save``/``load`` accept (a str, an
+  ``os.PathLike`` or a binary file object) and refuses the rest with a ``TypeError``.
+- :func:`open_regular_file` opens a path for reading only if it is a regular file (after following
+  symlinks): a FIFO would block, and a device such as ``/dev/zero`` never ends.
+- :func:`write_atomically` writes beside the target and renames over it. The temporary file's name
+  holds the writer's PID (``.NAME.PID.HEX.tmp``), so that the next save of the same target can
+  remove the temporary files of writers that are gone (killed with SIGKILL, say) without touching
+  those of a slow save still running. A SIGTERM during the write removes the temporary file first.
+
+This module depends on the standard library only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import io
+import os
+import pathlib
+import re
+import secrets
+import signal
+import stat
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any, BinaryIO
+
+from tabular_sb3.common.checks import shown
+
+__all__ = ["open_regular_file", "path_or_file", "remove_stale_temporaries", "write_atomically"]
+
+_TOKEN = re.compile(r"[0-9a-f]{8}")
+_KINDS = (
+    (stat.S_ISFIFO, "FIFO (named pipe)"),
+    (stat.S_ISCHR, "character device"),
+    (stat.S_ISBLK, "block device"),
+    (stat.S_ISSOCK, "socket"),
+)
+
+
+def path_or_file(name: str, value: Any, mode: str) -> pathlib.Path | BinaryIO:
+    """Check a ``path`` argument: a str or ``os.PathLike`` becomes a Path; a binary file is kept.
+
+    :param name: the argument's name, for the message
+    :param value: the argument
+    :param mode: ``"r"`` (the file object must be readable) or ``"w"`` (writable)
+    :return: the path, or the file object itself
+    :raises TypeError: for anything else (None, a number, a text file, ...)
+    :raises ValueError: for an empty path, or a file object closed or not open for ``mode``
+    """
+    if isinstance(value, (str, os.PathLike)):
+        text = os.fsdecode(os.fspath(value))
+        if not text:
+            raise ValueError(f"{name} must not be empty")
+        return pathlib.Path(text)
+    if isinstance(value, io.TextIOBase):
+        raise TypeError(f"{name} is a text file: open it in binary mode ('{mode}b')")
+    method = "read" if mode == "r" else "write"
+    if not callable(getattr(value, method, None)):
+        raise TypeError(
+            f"{name} must be a str, an os.PathLike or a binary file object, got {type(value).__name__} "
+            f"{shown(value, 80)}"
+        )
+    if getattr(value, "closed", False):
+        raise ValueError(f"{name} is a closed file")
+    able = getattr(value, "readable" if mode == "r" else "writable", None)
+    if callable(able) and not able():
+        raise ValueError(f"{name} is a file object not open for {'reading' if mode == 'r' else 'writing'}")
+    return value  # type: ignore[no-any-return]
+
+
+def _kind_of(mode: int) -> str | None:
+    return next((kind for test, kind in _KINDS if test(mode)), None)
+
+
+def _refuse_special(path: pathlib.Path, mode: int) -> None:
+    if stat.S_ISDIR(mode):
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
+    if not stat.S_ISREG(mode):
+        resolved = os.path.realpath(path)
+        target = f" (a link to {resolved})" if resolved != os.path.abspath(path) else ""
+        raise ValueError(
+            f"{path}{target} is a {_kind_of(mode) or 'special file'}, not a regular file: refused before "
+            "reading anything from it"
+        )
+
+
+def open_regular_file(path: pathlib.Path) -> BinaryIO:
+    """Open ``path`` for reading in binary mode, if it is a regular file (symlinks followed).
+
+    :param path: the path
+    :return: the open file
+    :raises IsADirectoryError: for a folder
+    :raises ValueError: for a FIFO, a device or a socket, naming the path
+    """
+    _refuse_special(path, os.stat(path).st_mode)
+    # O_NONBLOCK: if a FIFO took the file's place since the stat, opening it does not wait.
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    descriptor = os.open(path, flags)
+    try:
+        _refuse_special(path, os.fstat(descriptor).st_mode)
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(descriptor, True)
+        return os.fdopen(descriptor, "rb")
+    except BaseException:
+        os.close(descriptor)
+        raise
+
+
+# ------------------------------------------------------------------------------ writing
+def _check_location(path: pathlib.Path) -> None:
+    """Refuse a target that is a folder, or that lies below a file, before anything is written."""
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "cannot save over a folder", str(path))
+    for ancestor in path.parents:
+        if ancestor.exists() or ancestor.is_symlink():
+            if not ancestor.is_dir():
+                raise NotADirectoryError(
+                    errno.ENOTDIR, f"cannot save there: {ancestor} is a file, not a folder", str(path)
+                )
+            return
+
+
+def _naming(error: OSError, path: pathlib.Path) -> OSError:
+    """The same OS error, naming the target rather than a folder or the temporary file."""
+    return type(error)(error.errno, f"cannot save to {path}: {error.strerror}", str(path))
+
+
+def _writer_alive(pid: int) -> bool:
+    if pid <= 0 or pid == os.getpid():
+        return True  # our own temporaries belong to saves still running in other threads
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (OSError, OverflowError):
+        return True  # another user's process, or no way to tell: leave its file alone
+    return True
+
+
+def remove_stale_temporaries(path: pathlib.Path) -> list[pathlib.Path]:
+    """Remove the temporary files of ``path`` that earlier writers left behind when they died.
+
+    Only files named as :func:`write_atomically` names them, for this target, whose writer PID is
+    no longer running. Nothing is removed on Windows, where probing a PID is not possible safely.
+
+    :param path: the target file
+    :return: the files removed
+    """
+    if sys.platform == "win32":
+        return []
+    prefix, removed = f".{path.name}.", []
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return []
+    for entry in entries:
+        if not (entry.name.startswith(prefix) and entry.name.endswith(".tmp")):
+            continue
+        pid, _, token = entry.name[len(prefix) : -len(".tmp")].partition(".")
+        if not (pid.isdigit() and _TOKEN.fullmatch(token)) or _writer_alive(int(pid)):
+            continue
+        with contextlib.suppress(OSError):  # another save may have removed it first
+            if entry.is_file(follow_symlinks=False):
+                os.unlink(entry.path)
+                removed.append(pathlib.Path(entry.path))
+    return removed
+
+
+class _Terminated(BaseException):
+    """Raised by the temporary SIGTERM handler, so that the write's cleanup runs."""
+
+
+@contextlib.contextmanager
+def _cleanup_on_sigterm() -> Iterator[None]:
+    """Turn a SIGTERM into an exception while writing, then die of it as the default would.
+
+    Only when SIGTERM has its default action and this is the main thread (where Python runs signal
+    handlers); a program's own SIGTERM handler is left in charge.
+    """
+    if threading.current_thread() is not threading.main_thread() or (
+        signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    ):
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise _Terminated
+
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    except _Terminated:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise SystemExit(128 + signal.SIGTERM) from None  # if the signal is blocked
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def write_atomically(path: pathlib.Path, write: Callable[[BinaryIO], None]) -> None:
+    """Write a file through ``write`` to a temporary file beside ``path``, then rename it over ``path``.
+
+    The location is checked first (not a folder, not below a file); missing folders are created,
+    as SB3 does. If anything fails, the previous file stays as it was and the temporary is removed.
+
+    :param path: the target
+    :param write: writes the whole content to the binary file it is given
+    :raises OSError: (its subclass) naming ``path`` if the location cannot be written
+    """
+    _check_location(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise _naming(error, path) from None
+    remove_stale_temporaries(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    with _cleanup_on_sigterm():
+        try:
+            # Mode 0o666 lets the umask decide, as for a plain open(); mkstemp would force 0o600.
+            flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+            descriptor = os.open(temporary, flags, 0o666)
+        except OSError as error:
+            raise _naming(error, path) from None
+        try:
+            with os.fdopen(descriptor, "wb") as file:
+                write(file)
+                file.flush()
+                os.fsync(file.fileno())
+            os.replace(temporary, path)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(temporary)
+            raise
