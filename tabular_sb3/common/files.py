@@ -5,9 +5,10 @@
 - :func:`open_regular_file` opens a path for reading only if it is a regular file (after following
   symlinks): a FIFO would block, and a device such as ``/dev/zero`` never ends.
 - :func:`write_atomically` writes beside the target and renames over it. The temporary file's name
-  holds the writer's PID (``.NAME.PID.HEX.tmp``), so that the next save of the same target can
-  remove the temporary files of writers that are gone (killed with SIGKILL, say) without touching
-  those of a slow save still running. A SIGTERM during the write removes the temporary file first.
+  holds the writer's PID and a hash of its host name (``.NAME.PID.HOSTRANDOM.tmp``), so that the
+  next save of the same target on the same machine can remove the temporary files of writers that
+  are gone (killed with SIGKILL, say) without touching those of a slow save still running, here or
+  on another machine sharing the folder. A SIGTERM during the write removes the temporary file.
 
 This module depends on the standard library only.
 """
@@ -16,12 +17,14 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import io
 import os
 import pathlib
 import re
 import secrets
 import signal
+import socket
 import stat
 import sys
 import threading
@@ -32,7 +35,9 @@ from tabular_sb3.common.checks import shown
 
 __all__ = ["open_regular_file", "path_or_file", "remove_stale_temporaries", "write_atomically"]
 
-_TOKEN = re.compile(r"[0-9a-f]{8}")
+# The temporary file's token: 8 hex digits of the host, 8 random ones.
+_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+_TOKEN = re.compile(r"[0-9a-f]{16}")
 _KINDS = (
     (stat.S_ISFIFO, "FIFO (named pipe)"),
     (stat.S_ISCHR, "character device"),
@@ -144,8 +149,9 @@ def _writer_alive(pid: int) -> bool:
 def remove_stale_temporaries(path: pathlib.Path) -> list[pathlib.Path]:
     """Remove the temporary files of ``path`` that earlier writers left behind when they died.
 
-    Only files named as :func:`write_atomically` names them, for this target, whose writer PID is
-    no longer running. Nothing is removed on Windows, where probing a PID is not possible safely.
+    Only files named as :func:`write_atomically` names them, for this target and by a writer on
+    this host whose PID no longer runs. Nothing is removed on Windows, where probing a PID is not
+    possible safely.
 
     :param path: the target file
     :return: the files removed
@@ -161,7 +167,9 @@ def remove_stale_temporaries(path: pathlib.Path) -> list[pathlib.Path]:
         if not (entry.name.startswith(prefix) and entry.name.endswith(".tmp")):
             continue
         pid, _, token = entry.name[len(prefix) : -len(".tmp")].partition(".")
-        if not (pid.isdigit() and _TOKEN.fullmatch(token)) or _writer_alive(int(pid)):
+        if not (pid.isdigit() and _TOKEN.fullmatch(token) and token.startswith(_HOST)):
+            continue
+        if _writer_alive(int(pid)):
             continue
         with contextlib.suppress(OSError):  # another save may have removed it first
             if entry.is_file(follow_symlinks=False):
@@ -217,7 +225,7 @@ def write_atomically(path: pathlib.Path, write: Callable[[BinaryIO], None]) -> N
     except OSError as error:
         raise _naming(error, path) from None
     remove_stale_temporaries(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{_HOST}{secrets.token_hex(4)}.tmp")
     with _cleanup_on_sigterm():
         try:
             # Mode 0o666 lets the umask decide, as for a plain open(); mkstemp would force 0o600.
