@@ -492,7 +492,7 @@ def check_env_id(env_id: Any, allow_import: bool = False) -> str:
     """
     check_str("env_id", env_id)
     if allow_import:
-        return env_id  # type: ignore[no-any-return]
+        return env_id
     if ":" in env_id:
         raise ValueError(
             f"env_id {shown(env_id)} names a module that Gymnasium would import to make it; an env id from "
@@ -504,7 +504,7 @@ def check_env_id(env_id: Any, allow_import: bool = False) -> str:
             f"env_id {shown(env_id)} is not registered with Gymnasium: import the package that registers it "
             "first, or pass allow_import=True if you trust the file"
         )
-    return env_id  # type: ignore[no-any-return]
+    return env_id
 
 
 def _registered(env_id: str) -> bool:
@@ -831,7 +831,7 @@ def _from_file(check: Callable[..., Any], name: str, value: Any, *args: Any) -> 
 def _int(name: str, value: Any, low: int = _INT64_MIN, high: int = _INT64_MAX) -> int:
     # One bound at a time, so that the message says which one is crossed (">= low" or "<= high").
     number = _from_file(check_int, name, value, low)
-    return _from_file(check_int, name, number, None, high)  # type: ignore[no-any-return]
+    return _from_file(check_int, name, number, None, high)
 
 
 def _seed(name: str, value: Any) -> int | None:
@@ -840,7 +840,7 @@ def _seed(name: str, value: Any) -> int | None:
 
 
 def _str(name: str, value: Any) -> str:
-    return _from_file(check_str, name, value)  # type: ignore[no-any-return]
+    return _from_file(check_str, name, value)
 
 
 def _optional_str(name: str, value: Any) -> str | None:
@@ -848,16 +848,16 @@ def _optional_str(name: str, value: Any) -> str | None:
 
 
 def _finite_float(name: str, value: Any) -> float:
-    return _from_file(check_finite, name, value)  # type: ignore[no-any-return]
+    return _from_file(check_finite, name, value)
 
 
 def _unit_float(name: str, value: Any) -> float:
-    return _from_file(check_unit_interval, name, value)  # type: ignore[no-any-return]
+    return _from_file(check_unit_interval, name, value)
 
 
 def _progress(name: str, value: Any) -> float:
     # 1 - num_timesteps / total: never above 1; below 0 when the last step of several envs overshoots.
-    return _from_file(check_range, name, value, -math.inf, 1.0)  # type: ignore[no-any-return]
+    return _from_file(check_range, name, value, -math.inf, 1.0)
 
 
 def _int_list(name: str, value: Any, low: int = _INT64_MIN) -> list[int]:

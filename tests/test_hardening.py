@@ -245,7 +245,7 @@ def test_a_duplicate_nested_key_is_refused(tmp_path):
 @pytest.mark.parametrize("inc", [0, 2, 2**127])
 def test_an_even_pcg64_increment_is_refused(inc, tmp_path):
     path = with_data(tmp_path, setter("rng_state", "state", "inc", value=inc))
-    with pytest.raises(InvalidModelFile, match="rng_state.state.inc must be odd"):
+    with pytest.raises(InvalidModelFile, match=r"rng_state\.state\.inc must be odd"):
         TabularQ.load(path)
 
 
@@ -287,13 +287,16 @@ def test_a_huge_integer_in_a_field_is_refused_naming_it(field, sign, tmp_path):
 
 # --------------------------------------------------------------------------- 7. bad paths
 BAD_PATHS = [None, 123, 1.5, b"model.zip", ["model.zip"], object()]
-LOADERS: dict[str, Callable[[Any], Any]] = {"TabularQ.load": TabularQ.load, "TabularPolicy.load": TabularPolicy.load}
+LOADERS: dict[str, Callable[[Any], Any]] = {
+    "TabularQ.load": TabularQ.load,
+    "TabularPolicy.load": TabularPolicy.load,
+}
 
 
 @pytest.mark.parametrize("path", BAD_PATHS, ids=lambda value: type(value).__name__)
 @pytest.mark.parametrize("loader", list(LOADERS))
 def test_load_refuses_a_path_of_the_wrong_type(loader, path):
-    with pytest.raises(TypeError, match="path must be a str, an os.PathLike or a binary file object"):
+    with pytest.raises(TypeError, match=r"path must be a str, an os\.PathLike or a binary file object"):
         LOADERS[loader](path)
 
 
@@ -302,7 +305,7 @@ def test_load_refuses_a_path_of_the_wrong_type(loader, path):
 def test_save_refuses_a_path_of_the_wrong_type(saver, path, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     model = TabularQ(frozen_lake())
-    with pytest.raises(TypeError, match="path must be a str, an os.PathLike or a binary file object"):
+    with pytest.raises(TypeError, match=r"path must be a str, an os\.PathLike or a binary file object"):
         (model if saver == "model" else model.policy).save(path)
     assert list(tmp_path.iterdir()) == []
 
@@ -335,7 +338,7 @@ def test_a_folder_that_refuses_the_temporary_file_names_the_target(tmp_path, mon
         return original(path, flags, *args)
 
     monkeypatch.setattr(os, "open", refuse)
-    with pytest.raises(PermissionError, match="cannot save to .*model.zip: Permission denied") as info:
+    with pytest.raises(PermissionError, match=r"cannot save to .*model\.zip: Permission denied") as info:
         TabularQ(frozen_lake()).save(tmp_path / "model.zip")
     assert info.value.filename == str(tmp_path / "model.zip")
     assert list(tmp_path.iterdir()) == []
@@ -352,9 +355,15 @@ def test_an_empty_path_is_refused(tmp_path, monkeypatch):
 def test_file_objects_in_the_wrong_mode_are_refused(tmp_path):
     model = TabularQ(frozen_lake())
     model.save(tmp_path / "model.zip")
-    with open(tmp_path / "model.zip", encoding="latin-1") as text, pytest.raises(TypeError, match="text file"):
+    with (
+        open(tmp_path / "model.zip", encoding="latin-1") as text,
+        pytest.raises(TypeError, match="text file"),
+    ):
         TabularQ.load(text)
-    with open(tmp_path / "model.zip", "rb") as readable, pytest.raises(ValueError, match="not open for writing"):
+    with (
+        open(tmp_path / "model.zip", "rb") as readable,
+        pytest.raises(ValueError, match="not open for writing"),
+    ):
         model.save(readable)
     closed = io.BytesIO()
     closed.close()
@@ -417,7 +426,8 @@ def test_a_step_size_schedule_that_reaches_0_saves_and_loads(schedule, tmp_path)
 
 
 @pytest.mark.xfail(
-    strict=True, reason="TabularQ's constructor (tabular_q.py) still refuses a constant 0; item 8's other half"
+    strict=True,
+    reason="TabularQ's constructor (tabular_q.py) still refuses a constant 0; item 8's other half",
 )
 def test_a_constant_step_size_of_0_in_a_file_loads(tmp_path):
     assert TabularQ.load(with_data(tmp_path, setter("learning_rate", value=0.0))).learning_rate == 0.0
@@ -608,7 +618,11 @@ MOUNTAIN_CAR = "MountainCar-v0"
         ({"tiles": [8, 8, 8], "n_tilings": 8}, ValueError, r"one positive int per dimension \(2\)"),
         ({"tiles": 8, "n_tilings": 2.0}, TypeError, "n_tilings must be a positive int"),
         ({"tiles": 8, "n_tilings": 0}, ValueError, "n_tilings must be a positive int"),
-        ({"tiles": 8, "n_tilings": 10**7}, ValueError, r"tiles=\[8, 8\] and n_tilings=10000000 .*max_table_bytes"),
+        (
+            {"tiles": 8, "n_tilings": 10**7},
+            ValueError,
+            r"tiles=\[8, 8\] and n_tilings=10000000 .*max_table_bytes",
+        ),
         ({"tiles": 10**6, "n_tilings": 8}, ValueError, r"tiles=\[1000000, 1000000\] .*over the limit"),
         ({"tiles": 8, "n_tilings": HUGE}, ValueError, "n_tilings=<an int of about 401 digits>"),
         ({"tiles": 8, "n_tilings": 8, "max_table_bytes": 0}, ValueError, "max_table_bytes must be >= 1"),

@@ -74,7 +74,7 @@ def path_or_file(name: str, value: Any, mode: str) -> pathlib.Path | BinaryIO:
     able = getattr(value, "readable" if mode == "r" else "writable", None)
     if callable(able) and not able():
         raise ValueError(f"{name} is a file object not open for {'reading' if mode == 'r' else 'writing'}")
-    return value  # type: ignore[no-any-return]
+    return value
 
 
 def _kind_of(mode: int) -> str | None:
