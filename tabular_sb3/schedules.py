@@ -362,7 +362,7 @@ def check_step_size(name: str, value: Any, warn_above_one: bool = False) -> None
         if high > 1.0:
             warnings.warn(
                 f"{name} reaches {high}, above 1: a step size above 1 overshoots the target at every "
-                "update. It is kept as saved; pass learning_rate= to load() to choose another",
+                f"update. It is kept as saved; load(..., custom_objects={{{name!r}: ...}}) replaces it",
                 UserWarning,
                 stacklevel=2,
             )

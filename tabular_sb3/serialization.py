@@ -955,7 +955,8 @@ def _from_config(name: str, value: Any, build: Callable[[Any], Any]) -> Any:
         return None
     try:
         return build(value)
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError, OverflowError) as error:
+        # OverflowError: a config checker outside this module may turn 10**400 into a float.
         raise InvalidModelFile(f"{name} is invalid: {error}") from None
 
 

@@ -285,6 +285,49 @@ def test_a_huge_integer_in_a_field_is_refused_naming_it(field, sign, tmp_path):
     assert len(str(info.value)) < 600
 
 
+def _number_paths(node: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """The path of every number in ``data`` (the first three items of each list)."""
+    if isinstance(node, dict):
+        return [found for key, value in node.items() for found in _number_paths(value, (*path, key))]
+    if isinstance(node, list):
+        return [found for i, value in enumerate(node[:3]) for found in _number_paths(value, (*path, i))]
+    return [path] if isinstance(node, (int, float)) and not isinstance(node, bool) else []
+
+
+@pytest.mark.parametrize(
+    ("env_id", "preset"),
+    [("FrozenLake-v1", "default"), ("CartPole-v0", "lab"), ("MountainCar-v0", "default")],
+    ids=["FrozenLake (success threshold)", "CartPole lab (penalty, grid)", "MountainCar (tile coding)"],
+)
+def test_a_huge_integer_in_any_numeric_field_is_refused_as_invalid(env_id, preset, tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # CartPole-v0 is an old version
+        members = members_of(saved(TabularQ(env_id, preset=preset, seed=0)))
+    data = json.loads(members["data"])
+    paths = [path for path in _number_paths(data) if path[0] != "checksums"]
+    assert len(paths) > 25
+    failures = []
+    for path in paths:
+        for value in (HUGE, -HUGE):
+            edited = json.loads(members["data"])
+            setter(*path, value=value)(edited)
+            archive = tmp_path / "edited.zip"
+            with zipfile.ZipFile(archive, "w") as out:
+                for name, content in {**members, "data": json.dumps(edited).encode()}.items():
+                    out.writestr(name, content)
+            try:
+                TabularQ.load(archive)
+            except InvalidModelFile:
+                continue
+            except Exception as error:
+                failures.append(
+                    f"{path} = {'-' if value < 0 else ''}10**400: {type(error).__name__}: {error}"
+                )
+                continue
+            failures.append(f"{path} = {'-' if value < 0 else ''}10**400 was loaded")
+    assert failures == []
+
+
 # --------------------------------------------------------------------------- 7. bad paths
 BAD_PATHS = [None, 123, 1.5, b"model.zip", ["model.zip"], object()]
 LOADERS: dict[str, Callable[[Any], Any]] = {
