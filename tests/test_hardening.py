@@ -176,37 +176,47 @@ def _load_in_thread(path: pathlib.Path) -> BaseException | None:
     return outcome[0]
 
 
-def _fifo(tmp_path: pathlib.Path) -> pathlib.Path:
+def _fifo(tmp_path: pathlib.Path, opened: list[socket.socket]) -> pathlib.Path:
     os.mkfifo(tmp_path / "fifo")
     return tmp_path / "fifo"
 
 
-def _link_to_dev_zero(tmp_path: pathlib.Path) -> pathlib.Path:
+def _link_to_dev_zero(tmp_path: pathlib.Path, opened: list[socket.socket]) -> pathlib.Path:
     (tmp_path / "model.zip").symlink_to("/dev/zero")
     return tmp_path / "model.zip"
 
 
-def _socket(tmp_path: pathlib.Path) -> pathlib.Path:
+def _socket(tmp_path: pathlib.Path, opened: list[socket.socket]) -> pathlib.Path:
     server = socket.socket(socket.AF_UNIX)
-    server.bind(str(tmp_path / "sock"))
-    _SOCKETS.append(server)
+    opened.append(server)
+    try:
+        server.bind(str(tmp_path / "sock"))
+    except OSError as error:  # a temporary folder too long for a socket's address
+        pytest.skip(f"cannot bind a socket there: {error}")
     return tmp_path / "sock"
 
 
-_SOCKETS: list[socket.socket] = []
+@pytest.fixture
+def opened_sockets() -> Any:
+    opened: list[socket.socket] = []
+    yield opened
+    for server in opened:
+        server.close()
+
+
 SPECIAL_FILES = {
     "a FIFO": (_fifo, "FIFO"),
     "a symlink to /dev/zero": (_link_to_dev_zero, r"a link to /dev/zero\) is a character device"),
-    "/dev/null": (lambda tmp_path: pathlib.Path("/dev/null"), "character device"),
+    "/dev/null": (lambda tmp_path, opened: pathlib.Path("/dev/null"), "character device"),
     "a socket": (_socket, "socket"),
 }
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo") or not os.path.exists("/dev/zero"), reason="POSIX only")
 @pytest.mark.parametrize("kind", list(SPECIAL_FILES))
-def test_a_path_that_is_not_a_regular_file_is_refused_before_reading(kind, tmp_path):
+def test_a_path_that_is_not_a_regular_file_is_refused_before_reading(kind, tmp_path, opened_sockets):
     build, message = SPECIAL_FILES[kind]
-    path = build(tmp_path)
+    path = build(tmp_path, opened_sockets)
     error = _load_in_thread(path)
     assert isinstance(error, ValueError), repr(error)
     assert not isinstance(error, InvalidModelFile)
