@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
-from tabular_sb3.common.checks import check_int, check_range, shown
+from tabular_sb3.common.checks import check_finite, check_int, check_range, shown
 
 __all__ = [
     "CountdownSchedule",
@@ -357,6 +357,8 @@ def check_step_size(name: str, value: Any, warn_above_one: bool = False) -> None
     :param warn_above_one: warn instead of refusing values above 1 (negative ones stay refused)
     :raises ValueError: if a value lies below 0, or above 1 without ``warn_above_one``
     """
+    if not callable(value):
+        check_finite(name, value)
     low, high = schedule_bounds(value)
     if low >= 0.0 and (high <= 1.0 or warn_above_one):
         if high > 1.0:

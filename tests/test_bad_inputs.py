@@ -176,11 +176,15 @@ def test_a_non_finite_td_update_stops_learning_before_the_table_changes(
 
 
 def test_a_float64_overflow_from_finite_numbers_is_caught_too():
-    # SB3's VecEnv stores rewards as float32, so a float64 overflow needs a large step size.
-    model = TabularQ(ConstantReward(1e10), learning_rate=1e300, seed=0)
-    with pytest.raises(ValueError, match=r"non-finite TD update at timestep 1 .*reward=10000000000\.0"):
-        model.learn(10)
-    np.testing.assert_array_equal(model.q_table, [[0.0]])
+    # A step size lies in [0, 1], so a float64 TD error overflows only between extreme values:
+    # the greedy value 1.7e308 against a taken action's -1.7e308.
+    env = ConstantReward(0.0)
+    env.action_space = spaces.Discrete(2)
+    model = TabularQ(env, learning_rate=1.0, gamma=1.0, exploration_initial_eps=1.0, seed=0)
+    model.policy.set_q_table(np.array([[1.7e308, -1.7e308]]))
+    with pytest.raises(ValueError, match=r"non-finite TD update at timestep \d+ .*TD error=inf"):
+        model.learn(100)
+    np.testing.assert_array_equal(model.q_table, [[1.7e308, -1.7e308]])
     assert model.q_table.flags.writeable
 
 

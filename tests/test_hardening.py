@@ -478,10 +478,6 @@ def test_a_step_size_schedule_that_reaches_0_saves_and_loads(schedule, tmp_path)
     assert schedule_bounds(loaded.learning_rate) == (0.0, 0.5)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="TabularQ's constructor (tabular_q.py) still refuses a constant 0; item 8's other half",
-)
 def test_a_constant_step_size_of_0_in_a_file_loads(tmp_path):
     assert TabularQ.load(with_data(tmp_path, setter("learning_rate", value=0.0))).learning_rate == 0.0
 
@@ -809,3 +805,25 @@ def test_this_file_passes_under_python_O():
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert " passed" in result.stdout
     assert "python -O" in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"learning_rate": 1.5}, r"learning_rate must lie in \[0, 1\], got 1.5"),
+        ({"learning_rate": 1e9}, r"learning_rate must lie in \[0, 1\]"),
+        ({"learning_rate": -0.1}, r"learning_rate must lie in \[0, 1\]"),
+        ({"gamma": 10**400}, "gamma"),
+        ({"exploration_fraction": 10**400}, "exploration_fraction"),
+    ],
+)
+def test_the_constructor_refuses_step_sizes_above_1_and_huge_numbers(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        TabularQ(frozen_lake(), **kwargs)
+
+
+@pytest.mark.parametrize("learning_rate", [0.0, 1.0, LinearSchedule(0.5, 0.0, 1.0)])
+def test_the_constructor_takes_step_sizes_from_0_to_1(learning_rate, tmp_path):
+    model = TabularQ(frozen_lake(), learning_rate=learning_rate, seed=0).learn(200)
+    model.save(tmp_path / "model")
+    assert TabularQ.load(tmp_path / "model").num_timesteps == 200

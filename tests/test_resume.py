@@ -226,3 +226,13 @@ def test_an_exception_in_a_callback_leaves_the_model_as_a_stop_does(make_model, 
     raised.learn(1_000, reset_num_timesteps=False)
     stopped.learn(1_000, reset_num_timesteps=False)
     assert_same_state(raised, stopped)
+
+
+def test_loading_leaves_the_global_generators_alone(tmp_path):
+    model_for("Taxi-v4", **CONSTANT).learn(500).save(tmp_path / "model")
+    np.random.seed(1)
+    random.seed(1)
+    torch.manual_seed(1)
+    before = global_generators()
+    TabularQ.load(tmp_path / "model")
+    assert global_generators() == before

@@ -73,7 +73,7 @@ def test_conflicting_or_foreign_arguments_raise_type_error(args, kwargs, message
     [
         ({"gamma": 1.5}, "gamma must lie in"),
         ({"gamma": -0.1}, "gamma must lie in"),
-        ({"learning_rate": 0.0}, "learning_rate must lie in"),
+        ({"learning_rate": 1.5}, "learning_rate must lie in"),  # 0 is allowed: a schedule may end there
         ({"learning_rate": -1.0}, "learning_rate must lie in"),
         ({"exploration_initial_eps": 1.1}, "exploration_initial_eps"),
         ({"exploration_final_eps": -0.1}, "exploration_final_eps"),

@@ -29,8 +29,9 @@ from stable_baselines3.common.utils import (
 from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import serialization
+from tabular_sb3.common.checks import check_int, check_range
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
-from tabular_sb3.schedules import check_schedule, step_size_parts
+from tabular_sb3.schedules import check_schedule, check_step_size, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
@@ -188,15 +189,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     ) -> None:
         _refuse_extra_arguments(kwargs)
         policy, env = self._split_policy_and_env(policy, env)
-        _check_int("verbose", verbose, low=0)
+        check_int("verbose", verbose, low=0)
         if seed is not None:
             # SB3's set_random_seed seeds numpy's legacy generator, which takes 32-bit seeds.
-            _check_int("seed", seed, low=0, high=2**32 - 1)
+            check_int("seed", seed, low=0, high=2**32 - 1)
         if tensorboard_log is not None and not isinstance(tensorboard_log, (str, os.PathLike)):
             raise TypeError(f"tensorboard_log must be a folder path or None, got {tensorboard_log!r}")
         if policy_kwargs is not None and not isinstance(policy_kwargs, dict):
             raise TypeError(f"policy_kwargs must be a dict or None, got {policy_kwargs!r}")
-        _check_int("stats_window_size", stats_window_size, low=1)
+        check_int("stats_window_size", stats_window_size, low=1)
         env, self.env_spec, preset_values = self._resolve_env(env, preset, verbose)
         if env is None and _init_setup_model:
             raise TypeError("TabularQ needs an env to size its table: TabularQ(env), or TabularQ.load(path)")
@@ -211,16 +212,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         }
         values = {**_DEFAULTS, **preset_values, **{k: v for k, v in given.items() if v is not None}}
         check_schedule("learning_rate", values["learning_rate"])
-        if isinstance(values["learning_rate"], (int, float)):
-            _check_range("learning_rate", values["learning_rate"], 0.0, None, low_open=True)
-        _check_range("gamma", values["gamma"], 0.0, 1.0)
+        check_step_size("learning_rate", values["learning_rate"])
+        check_range("gamma", values["gamma"], 0.0, 1.0)
         for name in (
             "exploration_fraction",
             "exploration_initial_eps",
             "exploration_final_eps",
             "trace_lambda",
         ):
-            _check_range(name, values[name], 0.0, 1.0)
+            check_range(name, values[name], 0.0, 1.0)
         self.q_init = _check_q_init(values["q_init"])
 
         super().__init__(
@@ -324,9 +324,14 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         # SB3 would put a Gymnasium vector env in a Monitor and a DummyVecEnv, as if it were one env.
         return BaseAlgorithm._wrap_env(vector.vector_env_for_table(env), verbose, monitor_wrapper)
 
-    def make_env(self, **make_kwargs: Any) -> gym.Env:
+    def make_env(self, allow_import: bool = False, **make_kwargs: Any) -> gym.Env:
         """Build a new env like the one this model was trained on (preset, discretizer and all).
 
+        For a loaded model the env id comes from the file, so it is made only if Gymnasium's
+        registry has it and it names no module (``"module:Env"`` would import ``module``).
+
+        :param allow_import: for a loaded model, make an id that names a module or is not
+            registered (only for a file you trust)
         :param make_kwargs: extra ``gym.make`` arguments, e.g. ``render_mode="rgb_array"``
         :return: the env (not vectorized)
         """
@@ -335,6 +340,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
                 "this model was built from an env object, not an env id, so it cannot rebuild its env; "
                 "build it yourself, with the same DiscretizeObservation"
             )
+        if isinstance(self.env_spec, serialization.LoadedEnvSpec):
+            return self.env_spec.make_env(allow_import=allow_import, **make_kwargs)
         return self.env_spec.make_env(**make_kwargs)
 
     @property
@@ -496,9 +503,9 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         :param progress_bar: display a progress bar (tqdm and rich)
         :return: the model itself
         """
-        _check_int("total_timesteps", total_timesteps, low=1)
+        check_int("total_timesteps", total_timesteps, low=1)
         if log_interval is not None:
-            _check_int("log_interval", log_interval, low=1)
+            check_int("log_interval", log_interval, low=1)
         if self.env is None:
             raise ValueError(
                 "learn() needs an environment: pass one to TabularQ(env) or TabularQ.load(path, env=env), "
@@ -822,17 +829,27 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         stored_kwargs = state.constructor_arguments["policy_kwargs"]
         if "policy_kwargs" in kwargs and kwargs.pop("policy_kwargs") != stored_kwargs:
             raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
+        arguments = {**state.constructor_arguments, **kwargs}
+        learning_rate = arguments.pop("learning_rate")
+        # A file's step size was checked as stored (one above 1 from an older version loads with a
+        # warning); one given here is checked by the constructor.
         model = cls(
             policy=TabularPolicy,
             env=None,
             device=device,
             _init_setup_model=False,
-            **{**state.constructor_arguments, **kwargs},
+            learning_rate=learning_rate if "learning_rate" in kwargs else 0.0,
+            **arguments,
         )
+        model.learning_rate = learning_rate
         model.observation_space = state.observation_space
         model.action_space = state.action_space
         model.n_envs = state.n_envs
+        # No seed while the model is built: loading leaves the global generators alone, and the
+        # model's own generator comes back from the file.
+        seed, model.seed = model.seed, None
         model._setup_model()
+        model.seed = seed
         model.policy.set_arrays(arrays)
         rebuilt_schedule = model.exploration_schedule
         state.apply(model)
@@ -868,35 +885,15 @@ def _refuse_extra_arguments(kwargs: dict[str, Any]) -> None:
     raise TypeError(f"TabularQ got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
 
 
-def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int, got {value!r}")
-    if value < low or (high is not None and value > high):
-        bound = f"between {low} and {high}" if high is not None else f">= {low}"
-        raise ValueError(f"{name} must be {bound}, got {value}")
-
-
-def _check_range(name: str, value: Any, low: float, high: float | None, low_open: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    too_low = value <= low if low_open else value < low
-    if too_low or (high is not None and value > high):
-        opening = "(" if low_open else "["
-        closing = f"{high}]" if high is not None else "inf)"
-        raise ValueError(f"{name} must lie in {opening}{low}, {closing}, got {value}")
-
-
 def _check_q_init(q_init: Any) -> float | tuple[float, float]:
     if isinstance(q_init, (tuple, list)):
         if len(q_init) != 2:
             raise ValueError(f"q_init must be a number or a (low, high) pair, got {q_init!r}")
         low, high = q_init
-        _check_range("q_init low", low, -np.inf, None)
-        _check_range("q_init high", high, -np.inf, None)
+        check_range("q_init low", low, -np.inf, None)
+        check_range("q_init high", high, -np.inf, None)
         if low > high:
             raise ValueError(f"q_init must have low <= high, got ({low}, {high})")
         return float(low), float(high)
-    _check_range("q_init", q_init, -np.inf, None)
+    check_range("q_init", q_init, -np.inf, None)
     return float(q_init)
