@@ -284,16 +284,25 @@ def add_tune_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
         "tune",
         help="search TabularQ's representation and hyperparameters with Optuna; workers may share a study",
         description=(
-            "Add --trials Optuna trials to a study of TabularQ on ENV_ID: each trains one TabularQ, reports "
-            "the mean greedy return of every evaluation to the pruner, and scores the last one. The search "
+            "Add --n-trials Optuna trials to a study of TabularQ on ENV_ID: each trains one TabularQ, "
+            "reports the mean greedy return of every evaluation to the pruner, and scores the last one. The "
+            "flags are rl-zoo's (--n-trials, --n-startup-trials, -n/--n-timesteps). The search "
             "covers the grid or tile coding of Box observations, the learning rate, gamma, lambda and the "
             "epsilon schedule. Workers started at once, here or on other machines, share the study in "
             "--storage. The best trial is printed and written as JSON to OUT/STUDY_NAME.best.json."
         ),
     )
     parser.add_argument("env_id", metavar="ENV_ID", help="a Gymnasium env id, e.g. MountainCar-v0")
+    # rl-zoo's names first (its train.py has --n-trials, --n-startup-trials, -n/--n-timesteps); the
+    # earlier names stay as aliases, so existing scripts keep working.
     parser.add_argument(
-        "--trials", type=int, default=20, help="trials this worker adds to the study (default 20)"
+        "--n-trials",
+        "--trials",
+        dest="trials",
+        metavar="N",
+        type=int,
+        default=20,
+        help="trials this worker adds to the study (default 20; --trials is an alias)",
     )
     parser.add_argument(
         "--storage",
@@ -303,10 +312,20 @@ def add_tune_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--study-name", default=None, help="the study's name (default: tabular_q-ENV_ID)")
     parser.add_argument(
-        "--timesteps", type=int, default=50_000, help="training steps per trial (default 50000)"
+        "-n",
+        "--n-timesteps",
+        "--timesteps",
+        dest="timesteps",
+        metavar="N",
+        type=int,
+        default=50_000,
+        help="training steps per trial (default 50000; --timesteps is an alias)",
     )
     parser.add_argument(
-        "--eval-freq", type=int, default=None, help="evaluate every N steps (default: a tenth of --timesteps)"
+        "--eval-freq",
+        type=int,
+        default=None,
+        help="evaluate every N steps (default: a tenth of --n-timesteps)",
     )
     parser.add_argument(
         "--n-eval-episodes", type=int, default=10, help="greedy episodes per evaluation (default 10)"
@@ -321,10 +340,14 @@ def add_tune_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--sampler", default="tpe", help="tpe (default) or random")
     parser.add_argument("--pruner", default="median", help="median (default: Optuna's MedianPruner) or none")
     parser.add_argument(
+        "--n-startup-trials",
         "--startup-trials",
+        dest="startup_trials",
+        metavar="N",
         type=int,
         default=5,
-        help="trials sampled at random, and never pruned, before TPE and the pruner start (default 5)",
+        help="trials sampled at random, and never pruned, before TPE and the pruner start (default 5; "
+        "--startup-trials is an alias)",
     )
     parser.add_argument(
         "--out", default=None, help="folder of the best-trial JSON (default: runs/tune/ENV_ID)"

@@ -19,7 +19,7 @@ The env is built as the id's ``default`` preset builds it (its time limit includ
 CliffWalking's), with the trial's representation in place of the preset's.
 
 Trials live in an Optuna storage, so several workers, on one machine or many, can run one study:
-each ``tabular-sb3 tune`` process is a worker that adds ``--trials`` trials to the study named
+each ``tabular-sb3 tune`` process is a worker that adds ``--n-trials`` trials to the study named
 ``--study-name`` in ``--storage``. The default storage is a journal file, which Optuna recommends
 for several processes on one machine (or on a shared NFS); any Optuna RDB URL works too (SQLite for
 one machine, PostgreSQL or MySQL for many). Needs the ``tune`` extra (Optuna).
@@ -162,10 +162,10 @@ class TuneConfig:
         :raises ValueError: naming the option at fault
         """
         for name, value, low in (
-            ("--trials", trials, 1),
-            ("--timesteps", timesteps, 1),
+            ("--n-trials", trials, 1),
+            ("--n-timesteps", timesteps, 1),
             ("--n-eval-episodes", n_eval_episodes, 1),
-            ("--startup-trials", startup_trials, 0),
+            ("--n-startup-trials", startup_trials, 0),
         ):
             _check_int(name, value, low)
         if eval_freq is None:
@@ -173,7 +173,7 @@ class TuneConfig:
         _check_int("--eval-freq", eval_freq, 1)
         if eval_freq > timesteps:
             raise ValueError(
-                f"--eval-freq {eval_freq} exceeds --timesteps {timesteps}: no trial would be scored"
+                f"--eval-freq {eval_freq} exceeds --n-timesteps {timesteps}: no trial would be scored"
             )
         if seed is not None:
             _check_int("--seed", seed, 0)

@@ -26,7 +26,7 @@ ENV_ID = "FrozenLake-v1"
 TIMESTEPS = 1_000
 EVAL_FREQ = 250
 EVAL_STEPS = [250, 500, 750, 1000]
-TINY = ["--timesteps", str(TIMESTEPS), "--eval-freq", str(EVAL_FREQ), "--n-eval-episodes", "3"]
+TINY = ["--n-timesteps", str(TIMESTEPS), "--eval-freq", str(EVAL_FREQ), "--n-eval-episodes", "3"]
 
 
 def optuna():
@@ -82,7 +82,7 @@ def test_the_tune_extra_is_installed():
 
 
 def test_three_trials_against_the_default_journal_file(tmp_path, capsys):
-    assert tune_cli("--trials", "3", "--seed", "0", "--out", str(tmp_path)) == 0
+    assert tune_cli("--n-trials", "3", "--seed", "0", "--out", str(tmp_path)) == 0
     path = tmp_path / "journal.log"
     assert path.is_file()
     study = optuna().load_study(study_name=f"tabular_q-{ENV_ID}", storage=journal(path))
@@ -133,7 +133,7 @@ def test_two_workers_started_at_once_share_one_study(tmp_path):
         "tabular_sb3",
         "tune",
         ENV_ID,
-        "--trials",
+        "--n-trials",
         "2",
         "--storage",
         str(storage),
@@ -283,8 +283,11 @@ def test_envs_tabularq_cannot_learn_are_refused():
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--trials", "0"], "--trials must be >= 1"),
-        (["--timesteps", "100", "--eval-freq", "500"], "--eval-freq 500 exceeds --timesteps 100"),
+        (["--n-trials", "0"], "--n-trials must be >= 1"),
+        (["--trials", "0"], "--n-trials must be >= 1"),
+        (["-n", "0"], "--n-timesteps must be >= 1"),
+        (["--n-startup-trials", "-1"], "--n-startup-trials must be >= 0"),
+        (["-n", "100", "--eval-freq", "500"], "--eval-freq 500 exceeds --n-timesteps 100"),
         (["--n-eval-episodes", "0"], "--n-eval-episodes must be >= 1"),
         (["--sampler", "cmaes"], "--sampler: unknown 'cmaes'"),
         (["--pruner", "hyperband"], "--pruner: unknown 'hyperband'"),
@@ -333,3 +336,43 @@ def test_reports_never_show_a_storage_password():
 
 def test_non_finite_values_are_written_as_null():
     assert tune._plain({"a": [math.inf, 1.0], "b": (2,)}) == {"a": [None, 1.0], "b": [2]}
+
+
+def tune_args(*args: str) -> tune.TuneConfig:
+    """The configuration ``tabular-sb3 tune ENV_ID ARGS`` would run."""
+    return cli.tune_config(cli.build_parser().parse_args(["tune", ENV_ID, *args]))
+
+
+@pytest.mark.parametrize(
+    ("args", "field", "value"),
+    [
+        (["--n-trials", "7"], "trials", 7),
+        (["--trials", "7"], "trials", 7),
+        (["-n", "3000"], "timesteps", 3_000),
+        (["--n-timesteps", "3000"], "timesteps", 3_000),
+        (["--timesteps", "3000"], "timesteps", 3_000),
+        (["--n-startup-trials", "2"], "startup_trials", 2),
+        (["--startup-trials", "2"], "startup_trials", 2),
+    ],
+)
+def test_rl_zoos_flag_names_and_the_earlier_ones_set_the_same_option(args, field, value):
+    config = tune_args(*args)
+    assert getattr(config, field) == value
+    defaults = tune_args()
+    others = {name for name in ("trials", "timesteps", "startup_trials") if name != field}
+    assert {name: getattr(config, name) for name in others} == {
+        name: getattr(defaults, name) for name in others
+    }
+
+
+def test_the_eval_freq_default_follows_n_timesteps():
+    assert tune_args("-n", "3000").eval_freq == 300
+
+
+def test_tune_help_names_rl_zoos_flags_and_the_aliases(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["tune", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for flags in ("--n-trials N, --trials N", "-n N, --n-timesteps N, --timesteps N"):
+        assert flags in text
+    assert "--n-startup-trials N, --startup-trials N" in text
