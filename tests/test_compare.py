@@ -8,6 +8,7 @@ outputs agree with each other and with what the callbacks recorded.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import pathlib
 import shutil
@@ -133,7 +134,9 @@ def test_summary_final_return_is_the_iqm_of_the_final_evaluations(summary, resul
         values = list(per_seed.values())
         assert min(values) <= final["iqm"] <= max(values)
         assert final["iqm"] == pytest.approx(np.mean(values))  # 2 seeds: the IQM cuts nothing
-        assert final["ci_low"] <= final["iqm"] <= final["ci_high"]
+        # Below 5 seeds there is no confidence interval: the seeds' range is given, as a range.
+        assert (final["interval"], final["ci_low"], final["ci_high"]) == ("range", None, None)
+        assert (final["min"], final["max"]) == (min(values), max(values))
         assert final["n"] == QUICK["seeds"]
         for seed in range(QUICK["seeds"]):
             assert len(results[(algo, seed)]["final"]["episode_rewards"]) == 5
@@ -156,7 +159,8 @@ def test_summary_threshold_metrics_follow_the_first_evaluation_reaching_it(tiny,
         assert steps["reached"] == len(reached)
         if len(reached) == QUICK["seeds"]:
             assert steps["median"] == pytest.approx(np.median(reached))
-            assert steps["ci_low"] <= steps["median"] <= steps["ci_high"]
+            assert (steps["min"], steps["max"]) == (min(reached), max(reached))
+            assert steps["interval"] == "range"
         else:  # an unreached seed is +inf: the median of 2 seeds is then +inf, written null
             assert steps["median"] is None
 
@@ -196,6 +200,8 @@ def test_summary_records_protocol_settings_machine_and_versions(summary):
     assert "PeriodicEvalCallback" in protocol["text"]
     assert "deterministic=True" in protocol["text"]
     assert summary["quick"] is True
+    assert summary["notice"].startswith("Quick check, not a comparison")
+    assert summary["statistics"]["min_seeds_for_ci"] == 5
     assert summary["machine"]["cpu_count"] >= 1
     assert summary["machine"]["platform"]
     assert summary["versions"]["stable-baselines3"]
@@ -232,6 +238,16 @@ def test_summary_md_states_the_protocol_and_the_per_seed_values(tiny, summary):
     assert f"Seeds reaching {THRESHOLD:g}" in text
 
 
+def test_a_quick_summary_says_so_at_the_top_and_shows_ranges(tiny, summary):
+    lines = (tiny / "summary.md").read_text().splitlines()
+    assert lines[0] == "# TabularQ vs DQN on CartPole-v1: quick check, not a comparison"
+    assert lines[2] == f"> **{summary['notice']}**"
+    results = "\n".join(lines[lines.index("## Results") : lines.index("## Per seed")])
+    assert "95% CI" not in results  # two seeds give no confidence interval
+    final = summary["algorithms"]["tabular_q"]["final_return"]
+    assert f"{final['iqm']:.1f} (range {final['min']:.1f} to {final['max']:.1f})" in results
+
+
 def test_figures_are_png_images(tiny):
     from matplotlib import image
 
@@ -244,18 +260,66 @@ def test_figures_are_png_images(tiny):
         assert height > 300
 
 
-def test_tensorboard_runs_sit_side_by_side_with_dqns_keys(tiny):
-    runs = sorted(path.relative_to(tiny / "tb").as_posix() for path in (tiny / "tb").glob("*/*"))
-    assert runs == ["dqn_0/dqn_1", "dqn_1/dqn_1", "tabular_q_0/tabular_q_1", "tabular_q_1/tabular_q_1"]
-    for run in runs:
+TB_RUNS = {"DQN_seed0_1": ("dqn", 0), "DQN_seed1_1": ("dqn", 1), "TabularQ_seed0_1": ("tabular_q", 0)}
+TB_RUNS["TabularQ_seed1_1"] = ("tabular_q", 1)
+
+
+def test_tensorboard_runs_are_named_by_algorithm_and_seed_with_dqns_keys(tiny, results):
+    runs = sorted(path.relative_to(tiny / "tb").as_posix() for path in (tiny / "tb").iterdir())
+    assert runs == sorted(TB_RUNS)
+    for run, (algo, seed) in TB_RUNS.items():
         assert list((tiny / "tb" / run).glob("events.out.tfevents.*"))
+        assert results[(algo, seed)]["tensorboard"] == [str(tiny / "tb" / run)]
         accumulator = EventAccumulator(str(tiny / "tb" / run))
         accumulator.Reload()
         tags = set(accumulator.Tags()["scalars"])
         assert tags >= DQN_KEYS, (run, DQN_KEYS - tags)
-        algo = run.split("/")[0].rsplit("_", 1)[0]
         steps = [event.step for event in accumulator.Scalars("eval/mean_reward")]
         assert steps == list(range(EVAL_FREQ, TIMESTEPS[algo] + 1, EVAL_FREQ))
+
+
+def test_drawing_the_pictures_counts_in_no_time_of_the_protocol(tiny, results):
+    for (algo, seed), result in results.items():
+        if algo == "dqn":
+            assert result["figure_seconds"] == 0.0
+            continue
+        assert result["figure_seconds"] > 0.0
+        # The callback's own evaluations.csv holds the drawing in wall_time; the result does not.
+        own = read_csv(tiny / "runs" / result["run_id"] / "evaluations.csv")
+        drawn = float(own[-1]["wall_time"]) - result["history"][-1]["wall_time"]
+        assert drawn == pytest.approx(result["figure_seconds"], rel=1e-6), (algo, seed)
+        assert float(own[-1]["train_time"]) == pytest.approx(result["history"][-1]["train_time"])
+        assert result["wall_seconds"] == pytest.approx(result["train_seconds"] + result["eval_seconds"])
+
+
+@pytest.mark.parametrize("run", sorted(TB_RUNS))
+def test_tensorboard_has_the_final_evaluation_at_the_last_step(tiny, results, run):
+    result = results[TB_RUNS[run]]
+    accumulator = EventAccumulator(str(tiny / "tb" / run))
+    accumulator.Reload()
+    for tag, field in (("eval/final_mean_reward", "mean_reward"), ("eval/final_std_reward", "std_reward")):
+        (event,) = accumulator.Scalars(tag)
+        assert event.step == result["timesteps"]
+        assert event.value == pytest.approx(result["final"][field], rel=1e-6)  # float32 in TensorBoard
+
+
+@pytest.mark.parametrize("run", sorted(TB_RUNS))
+def test_tensorboard_shows_tabularqs_table_at_each_evaluation(tiny, run):
+    from matplotlib import image
+
+    algo, _ = TB_RUNS[run]
+    accumulator = EventAccumulator(str(tiny / "tb" / run), size_guidance={"images": 0})
+    accumulator.Reload()
+    if algo == "dqn":  # no table to draw
+        assert accumulator.Tags()["images"] == []
+        return
+    # CartPole's preset grid is 4-D (its cart dimensions have one bin): the visits over the pole's.
+    assert accumulator.Tags()["images"] == ["tabular/visits"]
+    events = accumulator.Images("tabular/visits")
+    assert [event.step for event in events] == list(range(EVAL_FREQ, TIMESTEPS[algo] + 1, EVAL_FREQ))
+    picture = image.imread(io.BytesIO(events[-1].encoded_image_string), format="png")
+    assert picture.shape[0] > 200 and picture.shape[1] > 300  # noqa: PT018
+    assert len(np.unique(picture.reshape(-1, picture.shape[-1]), axis=0)) > 10  # drawn, not blank
 
 
 # ------------------------------------------------------------------------------------ resuming

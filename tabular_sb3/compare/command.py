@@ -9,14 +9,14 @@ from typing import Any
 
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tabular_sb3.compare.config import LABELS, CompareConfig, RunSpec
 from tabular_sb3.compare.extras import check_extra
 from tabular_sb3.compare.report import results_table, write_report
 from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, write_result
 
-__all__ = ["CompareRun", "run_compare"]
+__all__ = ["CompareRun", "StepProgress", "run_compare"]
 
 
 @dataclasses.dataclass
@@ -57,16 +57,65 @@ def _describe(outcome: RunOutcome) -> str:
     )
 
 
+class StepProgress:
+    """The steps done over the steps planned, across runs: what the progress bar shows.
+
+    A run counts its reported steps, at most its budget (DQN may pass it by a rollout), and its
+    whole budget once it has ended, finished or failed; reports that come after are ignored.
+
+    :param specs: the runs to execute
+    """
+
+    def __init__(self, specs: Sequence[RunSpec]) -> None:
+        self.planned = {spec.run_id: spec.timesteps for spec in specs}
+        self.steps = dict.fromkeys(self.planned, 0)
+        self.ended: set[str] = set()
+
+    @property
+    def total(self) -> int:
+        return sum(self.planned.values())
+
+    @property
+    def completed(self) -> int:
+        return sum(self.steps.values())
+
+    def report(self, run_id: str, steps: int) -> None:
+        """:param run_id: the run
+        :param steps: the steps it has taken so far
+        """
+        if run_id in self.ended or run_id not in self.planned:
+            return
+        self.steps[run_id] = max(self.steps[run_id], min(int(steps), self.planned[run_id]))
+
+    def end(self, run_id: str) -> None:
+        """:param run_id: a run that finished or failed"""
+        self.ended.add(run_id)
+        self.steps[run_id] = self.planned[run_id]
+
+    def runs_text(self) -> str:
+        return f"{len(self.ended)}/{len(self.planned)} runs"
+
+
 def _execute(backend: Backend, specs: Sequence[RunSpec], console: Console) -> list[RunOutcome]:
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("runs"),
+        TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
+        TextColumn("{task.fields[runs]}"),
         TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
     )
+    steps = StepProgress(specs)
     with Progress(*columns, console=console, transient=False) as progress:
-        task = progress.add_task("training", total=len(specs))
+        task = progress.add_task("training", total=steps.total, runs=steps.runs_text())
+
+        def show() -> None:
+            progress.update(task, completed=steps.completed, runs=steps.runs_text())
+
+        def on_progress(run_id: str, taken: int) -> None:
+            steps.report(run_id, taken)
+            show()
 
         def on_outcome(outcome: RunOutcome) -> None:
             # A backend whose workers could not write locally returns the result: store it here.
@@ -74,9 +123,10 @@ def _execute(backend: Backend, specs: Sequence[RunSpec], console: Console) -> li
                 outcome.spec.run_dir.mkdir(parents=True, exist_ok=True)
                 write_result(outcome.spec.run_dir, outcome.result)
             progress.console.print(_describe(outcome), soft_wrap=True)
-            progress.advance(task)
+            steps.end(outcome.spec.run_id)
+            show()
 
-        return backend.run(specs, on_outcome)
+        return backend.run(specs, on_outcome, on_progress)
 
 
 def run_compare(config: CompareConfig, command: str = "", console: Console | None = None) -> CompareRun:
@@ -108,6 +158,8 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
     results.update({o.spec.run_id: o.result for o in outcomes if o.status == "finished" and o.result})
     failures = [outcome for outcome in outcomes if outcome.status != "finished"]
     summary = write_report(config, specs, results, failures, command)
+    if summary["notice"]:
+        console.print(f"[bold red]{escape(summary['notice'])}[/]", soft_wrap=True)
     console.print(results_table(summary), markup=False, highlight=False, soft_wrap=True)
     console.print(f"Report: {config.out / 'summary.md'}")
     if failures:

@@ -65,8 +65,9 @@ QUICK = {"seeds": 2, "timesteps": 10_000, "eval_freq": 2_000, "n_eval_episodes":
 # the training env's seed.
 EVAL_SEED_OFFSET = 1_000_000
 FINAL_EVAL_SEED_OFFSET = 2_000_000
-# Bump when the runner changes what a run measures: finished runs are then run again.
-PROTOCOL_VERSION = 1
+# Bump when the runner changes what a run measures or writes: finished runs are then run again.
+# 2: TensorBoard runs named ALGO_seedK_1 under tb/, with TabularQ's maps and the final evaluation.
+PROTOCOL_VERSION = 2
 
 
 # ------------------------------------------------------------------------ rl-zoo hyperparameters
@@ -300,9 +301,20 @@ class RunSpec:
         return pathlib.Path(self.out) / "runs" / self.run_id
 
     @property
+    def tb_log_name(self) -> str:
+        """The run's name in TensorBoard, algorithm and seed: ``TabularQ_seed0``, ``DQN_seed0``."""
+        return f"{LABELS[self.algo]}_seed{self.seed}"
+
+    @property
+    def tensorboard_root(self) -> pathlib.Path:
+        """``out/tb``, every run's ``tensorboard_log``: ``tensorboard --logdir out/tb`` lists them."""
+        return pathlib.Path(self.out) / "tb"
+
+    @property
     def tensorboard_dir(self) -> pathlib.Path:
-        """``out/tb/ALGO_SEED``: one folder per run, side by side under ``out/tb``."""
-        return pathlib.Path(self.out) / "tb" / f"{self.algo}_{self.seed}"
+        """``out/tb/TB_LOG_NAME_1``: the folder SB3 makes for the run (it appends ``_1`` to
+        :attr:`tb_log_name` where no earlier attempt's folder is left; the runner removes those)."""
+        return self.tensorboard_root / f"{self.tb_log_name}_1"
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -22,6 +22,7 @@ from tabular_sb3.compare.config import RunSpec, package_versions
 from tabular_sb3.compare.runner import (
     RESULT_FILE,
     TRACEBACK_FILE,
+    OnSteps,
     RunOutcome,
     execute_run,
     relocate_result,
@@ -65,10 +66,11 @@ def _collect(spec: RunSpec) -> Files:
     return files
 
 
-def execute_in_scratch(spec: RunSpec) -> tuple[RunOutcome, Files]:
+def execute_in_scratch(spec: RunSpec, progress: OnSteps | None = None) -> tuple[RunOutcome, Files]:
     """Execute a run in a temporary folder on this machine; return its outcome and files.
 
     :param spec: the run, with the caller's output folder
+    :param progress: passed to :func:`~tabular_sb3.compare.runner.execute_run`
     :return: the outcome (its paths in the scratch folder, which is gone) and the run's files
     :raises RuntimeError: if this machine's packages differ from the caller's (:func:`check_versions`)
     """
@@ -76,7 +78,7 @@ def execute_in_scratch(spec: RunSpec) -> tuple[RunOutcome, Files]:
     with tempfile.TemporaryDirectory(prefix="tabular-sb3-run-") as scratch:
         # The key does not depend on the folder, so the run id and its subfolders are the same.
         local = dataclasses.replace(spec, out=scratch)
-        outcome = execute_run(local)
+        outcome = execute_run(local, progress)
         files = _collect(local)
     return outcome, files
 

@@ -19,7 +19,14 @@ from typing import Any
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.extras import require
 from tabular_sb3.compare.gather import Files, execute_in_scratch, store_gathered
-from tabular_sb3.compare.runner import BACKENDS, OnOutcome, RunOutcome, failure_outcome
+from tabular_sb3.compare.runner import (
+    BACKENDS,
+    PROGRESS_POLL_SECONDS,
+    OnOutcome,
+    OnProgress,
+    RunOutcome,
+    failure_outcome,
+)
 
 __all__ = ["LOCAL_OBJECT_STORE_BYTES", "RayBackend", "run_task"]
 
@@ -29,13 +36,17 @@ LOCAL_OBJECT_STORE_BYTES = 256 * 2**20
 CANCEL_GRACE_SECONDS = 10.0
 
 
-def run_task(spec: dict[str, Any]) -> tuple[RunOutcome, Files]:
+def run_task(spec: dict[str, Any], reports: Any = None) -> tuple[RunOutcome, Files]:
     """The Ray task of one run (executed on a worker node).
 
     :param spec: the run, as :meth:`~tabular_sb3.compare.config.RunSpec.to_json`
+    :param reports: a ``ray.util.queue.Queue`` for the run's progress reports, or None
     :return: its outcome and files, from :func:`~tabular_sb3.compare.gather.execute_in_scratch`
     """
-    return execute_in_scratch(RunSpec.from_json(spec))
+    run = RunSpec.from_json(spec)
+    if reports is None:
+        return execute_in_scratch(run)
+    return execute_in_scratch(run, progress=lambda steps: reports.put_nowait((run.run_id, steps)))
 
 
 class RayBackend:
@@ -82,21 +93,39 @@ class RayBackend:
             self.ray.init(address=self.address, logging_level=logging.WARNING)
         return True
 
-    def run(self, specs: Sequence[RunSpec], on_outcome: OnOutcome) -> list[RunOutcome]:
+    def run(
+        self, specs: Sequence[RunSpec], on_outcome: OnOutcome, on_progress: OnProgress | None = None
+    ) -> list[RunOutcome]:
         """:param specs: the runs
         :param on_outcome: called with each outcome as its run ends, after its files are stored
+        :param on_progress: called with ``(run_id, steps)`` as the tasks report their steps
         :return: the outcomes, in the specs' order
         """
         if not specs:
             return []
         owned = self._connect()
+        reports = None
         try:
-            return self._run(specs, on_outcome)
+            if on_progress is not None:
+                # An actor that holds no CPU, so that it never takes a run's place.
+                reports = require("ray.util.queue", "ray").Queue(actor_options={"num_cpus": 0})
+            return self._run(specs, on_outcome, on_progress, reports)
         finally:
+            if reports is not None:
+                reports.shutdown()
             if owned:
                 self.ray.shutdown()
 
-    def _run(self, specs: Sequence[RunSpec], on_outcome: OnOutcome) -> list[RunOutcome]:
+    def _drain(self, reports: Any, on_progress: OnProgress | None) -> None:
+        if reports is None or on_progress is None:
+            return
+        size = reports.qsize()
+        for run_id, steps in reports.get_nowait_batch(size) if size else ():
+            on_progress(run_id, steps)
+
+    def _run(
+        self, specs: Sequence[RunSpec], on_outcome: OnOutcome, on_progress: OnProgress | None, reports: Any
+    ) -> list[RunOutcome]:
         # One CPU per run, as a local worker has. No retries: a run that kills its worker is
         # reported as failed, as it is locally, rather than run again behind the caller's back.
         task = self.ray.remote(num_cpus=1, max_retries=0)(run_task)
@@ -106,14 +135,18 @@ class RayBackend:
         def submit() -> None:
             index = next(waiting, None)
             if index is not None:
-                pending[task.remote(specs[index].to_json())] = index
+                pending[task.remote(specs[index].to_json(), reports)] = index
 
         outcomes: dict[int, RunOutcome] = {}
         try:
             for _ in range(self.jobs):
                 submit()
             while pending:
-                (ref,), _ = self.ray.wait(list(pending), num_returns=1)
+                ready, _ = self.ray.wait(list(pending), num_returns=1, timeout=PROGRESS_POLL_SECONDS)
+                self._drain(reports, on_progress)
+                if not ready:
+                    continue
+                (ref,) = ready
                 index = pending.pop(ref)
                 submit()
                 outcomes[index] = self._gather(specs[index], ref)

@@ -30,9 +30,11 @@ from tabular_sb3.compare.runner import RunOutcome
 
 __all__ = [
     "CSV_FIELDS",
+    "QUICK_NOTICE",
     "build_summary",
     "machine_info",
     "protocol_text",
+    "quick_notice",
     "render_markdown",
     "write_report",
     "write_results_csv",
@@ -83,11 +85,33 @@ def statistics_text() -> str:
         "medians, a seed that never reached the threshold counting as +inf (written null in "
         "summary.json): the median is finite while at least half the seeds reach it, and an "
         "interval bound may be infinite. Intervals are 95% percentile bootstrap intervals over "
-        f"seeds (scipy.stats.bootstrap, {stats.N_RESAMPLES} resamples, fixed generator); there is no "
-        "interval with one seed. Ratios are TabularQ / DQN of those numbers (final return: the "
-        "difference of the IQMs); a ratio is null when either side is missing or infinite. Figures: "
-        f"mean over seeds; {BAND}."
+        f"seeds (scipy.stats.bootstrap, {stats.N_RESAMPLES} resamples, fixed generator) from "
+        f"{stats.MIN_CI_SEEDS} finished seeds on; with 2 to {stats.MIN_CI_SEEDS - 1} seeds a bootstrap "
+        "only restates the few values, so the range (lowest to highest seed) is given instead, and "
+        "called a range; there is no interval with one seed. Ratios are TabularQ / DQN of those "
+        "numbers (final return: the difference of the IQMs); a ratio is null when either side is "
+        f"missing or infinite. Figures: mean over seeds; {BAND}."
     )
+
+
+QUICK_NOTICE = (
+    "Quick check, not a comparison: --quick trains {budget} over {seeds} seeds, a smoke test of the "
+    "setup. Its budget squeezes DQN's rl-zoo schedule (its exploration and learning start) into a "
+    "few thousand steps, where it may not learn at all, and {seeds} seeds give ranges, not "
+    "confidence intervals. Run the command without --quick for the comparison."
+)
+
+
+def quick_notice(config: CompareConfig) -> str | None:
+    """What heads a ``--quick`` report (None otherwise): that it is a smoke test, and why.
+
+    :param config: the comparison
+    """
+    if not config.quick:
+        return None
+    budgets = sorted(set(config.timesteps.values()))
+    budget = " / ".join(f"{steps:,}" for steps in budgets) + " steps"
+    return QUICK_NOTICE.format(budget=budget, seeds=config.seeds)
 
 
 def machine_info() -> dict[str, Any]:
@@ -240,6 +264,7 @@ def build_summary(
         "jobs": config.jobs,
         "backend": config.backend,
         "quick": config.quick,
+        "notice": quick_notice(config),
         "protocol": {
             "text": protocol_text(config),
             "eval_freq": config.eval_freq,
@@ -252,6 +277,7 @@ def build_summary(
         "statistics": {
             "text": statistics_text(),
             "confidence_level": stats.CONFIDENCE_LEVEL,
+            "min_seeds_for_ci": stats.MIN_CI_SEEDS,
             "n_resamples": stats.N_RESAMPLES,
             "method": stats.METHOD,
             "null_means": "in steps/seconds to threshold: not reached (+inf)",
@@ -282,14 +308,40 @@ def _number(value: float | None, digits: int = 1) -> str:
     return f"{value:.{digits}f}"
 
 
+def _bound(value: float, digits: int) -> str:
+    return "not reached" if math.isinf(value) and value > 0 else _number(value, digits)
+
+
 def _with_interval(metric: dict[str, Any] | None, key: str, digits: int = 1, unit: str = "") -> str:
+    """A centre and its interval: ``12.3 [10.1, 14.2]`` for a 95% CI, ``12.3 (range 9.0 to 15.1)``
+    for the range of fewer seeds; an unreached median says how many seeds reached the threshold."""
     if metric is None or metric[key] is None:
         return "n/a"
     centre = metric[key]
-    text = "not reached" if math.isinf(centre) else f"{_number(centre, digits)}{unit}"
-    if metric["ci_low"] is not None:
-        text += f" [{_number(metric['ci_low'], digits)}, {_number(metric['ci_high'], digits)}]"
+    if math.isinf(centre):
+        reached, n = metric.get("reached"), metric["n"]
+        if reached is None:
+            return "not reached"
+        if reached == 0:
+            return f"not reached (0 of {n} seeds)"
+        return f"median not reached ({reached} of {n} seeds reached it)"
+    text = f"{_number(centre, digits)}{unit}"
+    kind = metric.get("interval")
+    if kind == stats.CI:
+        text += f" [{_bound(metric['ci_low'], digits)}, {_bound(metric['ci_high'], digits)}]"
+    elif kind == stats.RANGE:
+        text += f" (range {_bound(metric['min'], digits)} to {_bound(metric['max'], digits)})"
     return text
+
+
+def _interval_label(metrics: Sequence[dict[str, Any] | None]) -> str:
+    """The row label's bracket: ``[95% CI]`` when every interval shown is one; a range says so."""
+    kinds = {metric.get("interval") for metric in metrics if metric is not None} - {None}
+    if kinds == {stats.CI}:
+        return " [95% CI]"
+    if stats.CI in kinds:
+        return f" [95% CI; a range below {stats.MIN_CI_SEEDS} seeds]"
+    return ""
 
 
 def _times(value: float | None, suffix: str = "x") -> str:
@@ -310,9 +362,14 @@ def results_table(summary: dict[str, Any]) -> str:
         rows.append([name, *cells, *([comparison] if with_ratio else [])])
 
     final_episodes = summary["protocol"]["final_eval_episodes"]
+    entries = list(algorithms.values())
+
+    def bracket(name: str) -> str:
+        return _interval_label([entry[name] for entry in entries])
+
     row(
-        f"Final return, IQM [95% CI] ({final_episodes} episodes)",
-        [_with_interval(entry["final_return"], "iqm") for entry in algorithms.values()],
+        f"Final return, IQM{bracket('final_return')} ({final_episodes} episodes)",
+        [_with_interval(entry["final_return"], "iqm") for entry in entries],
         "n/a"
         if not with_ratio or ratios["final_return_difference"] is None
         else f"{ratios['final_return_difference']:+.1f} (difference)",
@@ -326,12 +383,12 @@ def results_table(summary: dict[str, Any]) -> str:
             ],
         )
         row(
-            f"Steps to {threshold:g}, median [95% CI]",
+            f"Steps to {threshold:g}, median{bracket('steps_to_threshold')}",
             [_with_interval(entry["steps_to_threshold"], "median", 0) for entry in algorithms.values()],
             _times(ratios.get("steps_to_threshold")),
         )
         row(
-            f"Training time to {threshold:g}, median [95% CI]",
+            f"Training time to {threshold:g}, median{bracket('train_seconds_to_threshold')}",
             [
                 _with_interval(entry["train_seconds_to_threshold"], "median", 1, " s")
                 for entry in algorithms.values()
@@ -339,7 +396,7 @@ def results_table(summary: dict[str, Any]) -> str:
             _times(ratios.get("train_seconds_to_threshold")),
         )
     row(
-        "Training steps/s, IQM [95% CI]",
+        f"Training steps/s, IQM{bracket('steps_per_second')}",
         [_with_interval(entry["steps_per_second"], "iqm", 0) for entry in algorithms.values()],
         _times(ratios.get("steps_per_second")),
     )
@@ -417,9 +474,11 @@ def render_markdown(summary: dict[str, Any]) -> str:
     """``summary.md``: the tables, the protocol, the statistics, the setup and any failures."""
     machine = summary["machine"]
     versions = ", ".join(f"{name} {version}" for name, version in summary["versions"].items() if version)
+    notice = summary.get("notice")
     lines = [
-        f"# TabularQ vs DQN on {summary['env_id']}",
+        f"# TabularQ vs DQN on {summary['env_id']}" + (": quick check, not a comparison" if notice else ""),
         "",
+        *([f"> **{notice}**", ""] if notice else []),
         f"Report written {summary['created']}; "
         + (
             f"runs from {summary['runs_started']} to {summary['runs_finished']}"
@@ -532,5 +591,5 @@ def write_report(
         ]
         for algo in config.algos
     }
-    plot_learning_curves(histories, out, config.env_id, config.threshold)
+    plot_learning_curves(histories, out, config.env_id, config.threshold, quick=config.quick)
     return summary

@@ -17,12 +17,12 @@ import json
 import multiprocessing
 import os
 import pathlib
-import shutil
+import queue
 import signal
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 import numpy as np
@@ -33,6 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.callbacks import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, CompareConfig, RunSpec
+from tabular_sb3.compare.tb_logging import EvalFigures, log_final_evaluation, remove_earlier_attempts
 from tabular_sb3.schedules import schedule_from_json, schedule_to_json
 from tabular_sb3.tabular_q import TabularQ
 
@@ -103,16 +104,28 @@ class RunOutcome:
 
 
 # ------------------------------------------------------------------------------- one run
+OnSteps = Callable[[int], None]
+# A run reports its steps this many times (and once more at its end): often enough for the
+# progress bar, rarely enough to cost nothing next to the steps.
+PROGRESS_REPORTS = 100
+
+
 class _Clock(BaseCallback):
-    """Seeds the eval env once the evaluation callback has built it, and times training.
+    """Seeds the eval env once the evaluation callback has built it, times training, and reports
+    the steps taken to ``progress`` every ``spec.timesteps / PROGRESS_REPORTS`` steps.
 
     Listed after the :class:`PeriodicEvalCallback`, so its start is the evaluation's start too.
     """
 
-    def __init__(self, evaluation: PeriodicEvalCallback, eval_seed: int) -> None:
+    def __init__(
+        self, evaluation: PeriodicEvalCallback, eval_seed: int, progress: OnSteps | None, every: int
+    ) -> None:
         super().__init__()
         self.evaluation = evaluation
         self.eval_seed = eval_seed
+        self.progress = progress
+        self.every = max(1, every)
+        self.next_report = self.every
         self.started = 0.0
         self.seconds = 0.0
 
@@ -121,10 +134,21 @@ class _Clock(BaseCallback):
         self.started = time.perf_counter()
 
     def _on_step(self) -> bool:
+        if self.progress is not None and self.num_timesteps >= self.next_report:
+            self._report()
+            self.next_report = (self.num_timesteps // self.every + 1) * self.every
         return True
 
     def _on_training_end(self) -> None:
         self.seconds = time.perf_counter() - self.started
+        if self.progress is not None:
+            self._report()
+
+    def _report(self) -> None:
+        try:
+            self.progress(self.num_timesteps)  # type: ignore[misc]
+        except Exception:  # a display that went away (a closed queue) must not fail the run
+            self.progress = None
 
 
 def build_model(spec: RunSpec) -> BaseAlgorithm:
@@ -134,12 +158,12 @@ def build_model(spec: RunSpec) -> BaseAlgorithm:
     ``TabularQ(env_id)``; DQN: ``DQN(policy, env_id, **rl-zoo hyperparameters)``.
 
     :param spec: the run
-    :return: the model, logging to ``spec.tensorboard_dir``
+    :return: the model, logging under ``spec.tensorboard_root`` (``learn`` names its folder)
     """
     common: dict[str, Any] = {
         "seed": spec.seed,
         "verbose": 0,
-        "tensorboard_log": str(spec.tensorboard_dir),
+        "tensorboard_log": str(spec.tensorboard_root),
     }
     hyperparameters = dict(spec.settings["hyperparameters"])
     if spec.algo == "tabular_q":
@@ -183,35 +207,56 @@ def _record(record: dict[str, Any]) -> dict[str, Any]:
     return {name: _jsonable(record[name]) for name in _RECORD_FIELDS}
 
 
+def _without_drawing(record: dict[str, Any], drawn: Sequence[float], index: int) -> dict[str, Any]:
+    """An evaluation's record with the TensorBoard pictures' drawing taken out of its wall_time.
+
+    The callback counts the drawing (it runs after each evaluation, inside it) as evaluation time,
+    never as training time; without this, TabularQ's wall_time would also hold it and DQN's not.
+    """
+    if index >= len(drawn):
+        return record
+    return {**record, "wall_time": record["wall_time"] - drawn[index]}
+
+
 def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
-def _train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
+def _train_and_evaluate(spec: RunSpec, progress: OnSteps | None = None) -> dict[str, Any]:
     # One thread per worker: runs are parallel over processes, and torch's own threads would fight
     # over the same cores (and distort every steps/s figure). Set before the model is built.
     torch.set_num_threads(1)
     started_at = _now()
     # A run that is executed replaces the logs of any earlier attempt of its (algo, seed).
-    shutil.rmtree(spec.tensorboard_dir, ignore_errors=True)
+    remove_earlier_attempts(spec.tensorboard_root, spec.tb_log_name)
     model = build_model(spec)
+    # TabularQ's table as pictures at each evaluation (DQN has no table to draw).
+    figures = EvalFigures() if spec.algo == "tabular_q" else None
     evaluation = PeriodicEvalCallback(
         spec.env_id,
+        callback_after_eval=figures,
         eval_freq=spec.eval_freq,
         n_eval_episodes=spec.n_eval_episodes,
         deterministic=True,
         log_path=str(spec.run_dir),
         verbose=0,
     )
-    clock = _Clock(evaluation, spec.seed + EVAL_SEED_OFFSET)
-    model.learn(spec.timesteps, callback=[evaluation, clock], tb_log_name=spec.algo)
-    history = [_record(record) for record in evaluation.history]
+    every = spec.timesteps // PROGRESS_REPORTS
+    clock = _Clock(evaluation, spec.seed + EVAL_SEED_OFFSET, progress, every)
+    model.learn(spec.timesteps, callback=[evaluation, clock], tb_log_name=spec.tb_log_name)
+    drawn = figures.seconds_after if figures is not None else []
+    history = [
+        _without_drawing(_record(record), drawn, index) for index, record in enumerate(evaluation.history)
+    ]
+    figure_seconds = drawn[-1] if drawn else 0.0
+    wall_seconds = clock.seconds - figure_seconds
     eval_seconds = history[-1]["wall_time"] - history[-1]["train_time"] if history else 0.0
-    train_seconds = clock.seconds - eval_seconds
+    train_seconds = wall_seconds - eval_seconds
     # The final evaluation: same callback, same rule, from the same start states for every algorithm.
     evaluation.eval_env.seed(spec.seed + FINAL_EVAL_SEED_OFFSET)
     final = evaluation.evaluate_once(spec.final_eval_episodes)
-    tensorboard_runs = sorted(path.name for path in spec.tensorboard_dir.iterdir() if path.is_dir())
+    tensorboard_run = pathlib.Path(model.logger.get_dir() or spec.tensorboard_dir)
+    log_final_evaluation(model, final)
     return {
         "format": RESULT_FORMAT,
         "key": spec.key,
@@ -221,8 +266,9 @@ def _train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
         "finished": _now(),
         "timesteps": int(model.num_timesteps),
         "train_seconds": train_seconds,
-        "wall_seconds": clock.seconds,
+        "wall_seconds": wall_seconds,
         "eval_seconds": eval_seconds,
+        "figure_seconds": figure_seconds,
         "steps_per_second": model.num_timesteps / train_seconds,
         "history": history,
         "final": {
@@ -239,7 +285,7 @@ def _train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
             )
         },
         "effective_hyperparameters": _effective_hyperparameters(spec, model),
-        "tensorboard": [str(spec.tensorboard_dir / name) for name in tensorboard_runs],
+        "tensorboard": [str(tensorboard_run)],
         "worker": {
             "pid": os.getpid(),
             "torch_threads": torch.get_num_threads(),
@@ -272,13 +318,15 @@ def failure_outcome(spec: RunSpec, error: BaseException, text: str | None = None
     return RunOutcome(spec, "failed", error=f"{type(error).__name__}: {error}", traceback_path=path)
 
 
-def execute_run(spec: RunSpec) -> RunOutcome:
+def execute_run(spec: RunSpec, progress: OnSteps | None = None) -> RunOutcome:
     """Train and evaluate one run, and store its result; a failure is returned, not raised.
 
     The run's prints and warnings go to ``run.log`` in its folder, a failure's traceback to
     ``traceback.txt``. This is the function every backend executes.
 
     :param spec: the run
+    :param progress: called with the steps taken so far, about :data:`PROGRESS_REPORTS` times
+        during training and once at its end (for a progress display; it changes nothing in the run)
     :return: its outcome
     """
     spec.run_dir.mkdir(parents=True, exist_ok=True)
@@ -289,7 +337,7 @@ def execute_run(spec: RunSpec) -> RunOutcome:
             contextlib.redirect_stdout(log),
             contextlib.redirect_stderr(log),
         ):
-            result = _train_and_evaluate(spec)
+            result = _train_and_evaluate(spec, progress)
         write_result(spec.run_dir, result)
     except Exception as error:
         return failure_outcome(spec, error)
@@ -327,7 +375,7 @@ def relocate_result(result: dict[str, Any], spec: RunSpec) -> dict[str, Any]:
     return {
         **result,
         "spec": spec.to_json(),
-        "tensorboard": [str(spec.tensorboard_dir / run) for run in runs],
+        "tensorboard": [str(spec.tensorboard_root / run) for run in runs],
     }
 
 
@@ -348,6 +396,10 @@ def load_result(spec: RunSpec) -> dict[str, Any] | None:
 
 # ------------------------------------------------------------------------------------ backends
 OnOutcome = Callable[[RunOutcome], None]
+OnProgress = Callable[[str, int], None]
+"""``on_progress(run_id, steps)``: a run has taken ``steps`` env steps so far."""
+# How often the driver looks at the workers' progress reports while it waits for runs to end.
+PROGRESS_POLL_SECONDS = 0.5
 
 
 class Backend(Protocol):
@@ -356,17 +408,48 @@ class Backend(Protocol):
     ``run`` returns one outcome per spec, in the specs' order, and calls ``on_outcome`` as each
     run ends (for the progress display). A failed run is an outcome, never an exception. A backend
     whose workers cannot write to ``spec.out`` brings their files back and stores them
-    (:mod:`tabular_sb3.compare.gather`), or returns the results and the caller stores them.
+    (:mod:`tabular_sb3.compare.gather`), or returns the results and the caller stores them. A
+    backend that can, passes the steps its workers report (:func:`execute_run`'s ``progress``) to
+    ``on_progress``, in the caller's process; one that cannot ignores it, and the display then
+    moves as runs end.
     """
 
-    def run(self, specs: Sequence[RunSpec], on_outcome: OnOutcome) -> list[RunOutcome]: ...
+    def run(
+        self, specs: Sequence[RunSpec], on_outcome: OnOutcome, on_progress: OnProgress | None = None
+    ) -> list[RunOutcome]: ...
 
 
-def _init_worker() -> None:
+# A worker's queue for its progress reports, set by its initializer (None: nobody listens).
+_PROGRESS_QUEUE: Any = None
+
+
+def _init_worker(progress_queue: Any = None) -> None:
+    global _PROGRESS_QUEUE
     torch.set_num_threads(1)
     # Ctrl-C reaches the whole process group. The driver stops the workers itself: a worker that
     # caught it would only abandon its run and start the next one it already holds.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _PROGRESS_QUEUE = progress_queue
+
+
+def _execute_in_worker(spec: RunSpec) -> RunOutcome:
+    """:func:`execute_run` in a pool worker, its steps sent to the driver's progress queue."""
+    reports = _PROGRESS_QUEUE
+    if reports is None:
+        return execute_run(spec)
+    return execute_run(spec, progress=lambda steps: reports.put((spec.run_id, steps)))
+
+
+def _drain(reports: Any, on_progress: OnProgress | None) -> None:
+    """Pass every progress report waiting in the queue on to ``on_progress``."""
+    if reports is None or on_progress is None:
+        return
+    while True:
+        try:
+            run_id, steps = reports.get_nowait()
+        except queue.Empty:
+            return
+        on_progress(run_id, steps)
 
 
 def _terminate_workers(pool: ProcessPoolExecutor) -> None:
@@ -406,32 +489,47 @@ class LocalBackend:
         """:param config: the comparison; its ``jobs`` is the pool's size"""
         return cls(config.jobs)
 
-    def run(self, specs: Sequence[RunSpec], on_outcome: OnOutcome) -> list[RunOutcome]:
+    def run(
+        self, specs: Sequence[RunSpec], on_outcome: OnOutcome, on_progress: OnProgress | None = None
+    ) -> list[RunOutcome]:
         """:param specs: the runs
         :param on_outcome: called with each outcome as its run ends
+        :param on_progress: called with ``(run_id, steps)`` as the workers report their steps
         :return: the outcomes, in the specs' order
         """
         if not specs:
             return []
         outcomes: dict[int, RunOutcome] = {}
         workers = max(1, min(self.jobs, len(specs)))
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=_context(), initializer=_init_worker)
+        context = _context()
+        reports = context.Queue() if on_progress is not None else None
+        pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(reports,)
+        )
         try:
-            futures = {pool.submit(execute_run, spec): index for index, spec in enumerate(specs)}
-            for future in as_completed(futures):
-                index = futures[future]
-                try:
-                    outcome = future.result()
-                except Exception as error:  # the worker process itself died (BrokenProcessPool)
-                    outcome = failure_outcome(specs[index], error)
-                outcomes[index] = outcome
-                on_outcome(outcome)
+            futures = {pool.submit(_execute_in_worker, spec): index for index, spec in enumerate(specs)}
+            pending: set[Future[RunOutcome]] = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=PROGRESS_POLL_SECONDS, return_when=FIRST_COMPLETED)
+                _drain(reports, on_progress)
+                for future in sorted(done, key=futures.__getitem__):
+                    index = futures[future]
+                    outcomes[index] = self._outcome(specs[index], future)
+                    on_outcome(outcomes[index])
         except BaseException:
             # Ctrl-C: stop the runs under way (they never wrote a result); finished ones are stored.
             _terminate_workers(pool)
             raise
         pool.shutdown(wait=True)
+        _drain(reports, on_progress)  # the last reports, sent before the workers exited
         return [outcomes[index] for index in range(len(specs))]
+
+    @staticmethod
+    def _outcome(spec: RunSpec, future: Future[RunOutcome]) -> RunOutcome:
+        try:
+            return future.result()
+        except Exception as error:  # the worker process itself died (BrokenProcessPool)
+            return failure_outcome(spec, error)
 
 
 BACKENDS: dict[str, Callable[[CompareConfig], Backend]] = {"local": LocalBackend.from_config}

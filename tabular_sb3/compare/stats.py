@@ -10,6 +10,9 @@ confidence intervals (``scipy.stats.bootstrap``), and the first evaluation reach
 - Intervals are 95% percentile bootstrap intervals over seeds, with a fixed generator so that a
   report rebuilt from the same results is the same. The percentile method is used because the
   BCa method fails on degenerate samples (all seeds equal, or infinite values).
+- Below :data:`MIN_CI_SEEDS` seeds there is no confidence interval: a bootstrap over two to four
+  values only restates them. The range of the seeds (lowest to highest) is given instead, and
+  called a range.
 """
 
 from __future__ import annotations
@@ -24,8 +27,12 @@ import numpy as np
 from tabular_sb3.compare.extras import require
 
 __all__ = [
+    "CI",
     "CONFIDENCE_LEVEL",
+    "MIN_CI_SEEDS",
     "N_RESAMPLES",
+    "RANGE",
+    "band",
     "bootstrap_interval",
     "first_reaching",
     "iqm",
@@ -38,6 +45,10 @@ __all__ = [
 CONFIDENCE_LEVEL = 0.95
 N_RESAMPLES = 10_000
 METHOD = "percentile"
+# From this many seeds on, intervals are bootstrap CIs; below it, the seeds' range.
+MIN_CI_SEEDS = 5
+CI = "95% CI"
+RANGE = "range"
 _SEED = 0
 Statistic = Callable[..., Any]
 
@@ -84,17 +95,34 @@ def bootstrap_interval(values: Sequence[float], statistic: Statistic) -> tuple[f
     return low, high
 
 
+def _interval(values: Sequence[float], statistic: Statistic) -> dict[str, Any]:
+    """The bootstrap CI from :data:`MIN_CI_SEEDS` seeds on, else none; the range from 2 seeds on.
+
+    :return: ``{"ci_low", "ci_high", "min", "max", "interval"}``; ``interval`` says which of them
+        the report shows: :data:`CI`, :data:`RANGE`, or None (one seed)
+    """
+    data = np.asarray(values, dtype=np.float64)
+    ci = bootstrap_interval(values, statistic) if data.size >= MIN_CI_SEEDS else None
+    spread = data.size >= 2
+    return {
+        "ci_low": None if ci is None else ci[0],
+        "ci_high": None if ci is None else ci[1],
+        "min": float(data.min()) if spread else None,
+        "max": float(data.max()) if spread else None,
+        "interval": CI if ci is not None else (RANGE if spread else None),
+    }
+
+
 def iqm_summary(values: Sequence[float]) -> dict[str, Any]:
-    """IQM and its interval.
+    """IQM and its interval: a bootstrap CI from :data:`MIN_CI_SEEDS` seeds on, else the range.
 
     :param values: the per-seed values, all finite
-    :return: ``{"iqm", "ci_low", "ci_high", "n"}`` (None bounds with one seed)
+    :return: ``{"iqm", "ci_low", "ci_high", "min", "max", "interval", "n"}`` (None CI bounds below
+        :data:`MIN_CI_SEEDS` seeds, None range with one seed)
     """
-    interval = bootstrap_interval(values, iqm)
     return {
         "iqm": float(iqm(values)) if len(values) else None,
-        "ci_low": None if interval is None else interval[0],
-        "ci_high": None if interval is None else interval[1],
+        **_interval(values, iqm),
         "n": len(values),
     }
 
@@ -103,13 +131,12 @@ def median_summary(values: Sequence[float]) -> dict[str, Any]:
     """Median and interval of values that may be ``inf`` (not reached).
 
     :param values: the per-seed values
-    :return: ``{"median", "ci_low", "ci_high", "reached", "n"}``; a median or bound may be ``inf``
+    :return: ``{"median", "ci_low", "ci_high", "min", "max", "interval", "reached", "n"}``; a
+        median or bound may be ``inf``
     """
-    interval = bootstrap_interval(values, _median)
     return {
         "median": float(np.median(values)) if len(values) else None,
-        "ci_low": None if interval is None else interval[0],
-        "ci_high": None if interval is None else interval[1],
+        **_interval(values, _median),
         "reached": int(np.isfinite(np.asarray(values, dtype=np.float64)).sum()),
         "n": len(values),
     }
@@ -151,6 +178,23 @@ def mean_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         rng=np.random.default_rng(_SEED),
     )
     return mean, np.asarray(result.confidence_interval.low), np.asarray(result.confidence_interval.high)
+
+
+def band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | None]:
+    """The mean over seeds at each evaluation and its band: :func:`mean_band` from
+    :data:`MIN_CI_SEEDS` seeds on, else the seeds' range at each evaluation.
+
+    :param values: shape ``(n_seeds, n_points)``
+    :return: ``(mean, low, high, kind)``; ``kind`` is :data:`CI`, :data:`RANGE`, or None with one
+        seed (the band is then the curve itself)
+    """
+    data = np.asarray(values, dtype=np.float64)
+    if data.shape[0] >= MIN_CI_SEEDS:
+        return (*mean_band(data), CI)
+    mean = data.mean(axis=0)
+    if data.shape[0] < 2:
+        return mean, mean, mean, None
+    return mean, data.min(axis=0), data.max(axis=0), RANGE
 
 
 def ratio(numerator: float | None, denominator: float | None) -> float | None:
