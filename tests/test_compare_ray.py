@@ -40,6 +40,7 @@ RUN_TIMING = {
     "wall_seconds",
     "eval_seconds",
     "steps_per_second",
+    "figure_seconds",
     "worker",
 }
 RECORD_TIMING = {"train_time", "wall_time"}
@@ -80,7 +81,7 @@ def stored_results(out: pathlib.Path) -> dict[str, dict[str, Any]]:
 
 
 def tensorboard_runs(out: pathlib.Path) -> dict[str, pathlib.Path]:
-    return {path.relative_to(out / "tb").as_posix(): path for path in sorted((out / "tb").glob("*/*"))}
+    return {path.name: path for path in sorted((out / "tb").iterdir())}
 
 
 @pytest.fixture(scope="module")
@@ -205,12 +206,7 @@ def test_figures_are_the_same_png_files(local_out, ray_out):
 def test_tensorboard_layout_is_the_local_backends(local_out, ray_out):
     remote, local = tensorboard_runs(ray_out), tensorboard_runs(local_out)
     assert sorted(remote) == sorted(local)
-    assert sorted(remote) == [
-        "dqn_0/dqn_1",
-        "dqn_1/dqn_1",
-        "tabular_q_0/tabular_q_1",
-        "tabular_q_1/tabular_q_1",
-    ]
+    assert sorted(remote) == ["DQN_seed0_1", "DQN_seed1_1", "TabularQ_seed0_1", "TabularQ_seed1_1"]
     for run, folder in remote.items():
         assert len(list(folder.glob("events.out.tfevents.*"))) == 1, run
         ours, theirs = EventAccumulator(str(folder)), EventAccumulator(str(local[run]))
@@ -219,9 +215,37 @@ def test_tensorboard_layout_is_the_local_backends(local_out, ray_out):
         tags = set(ours.Tags()["scalars"])
         assert tags >= DQN_KEYS, (run, DQN_KEYS - tags)
         assert tags == set(theirs.Tags()["scalars"])
-        for tag in ("eval/mean_reward", "rollout/ep_rew_mean"):
+        assert ours.Tags()["images"] == theirs.Tags()["images"]
+        assert ours.Tags()["images"] == (["tabular/visits"] if run.startswith("TabularQ") else [])
+        for tag in ("eval/mean_reward", "rollout/ep_rew_mean", "eval/final_mean_reward"):
             values = [[(e.step, e.value) for e in side.Scalars(tag)] for side in (ours, theirs)]
             assert values[0] == values[1], (run, tag)
+
+
+def test_the_tasks_report_their_steps_to_the_caller(cluster, tmp_path):
+    config = CompareConfig.create(
+        "CartPole-v1",
+        algos=("tabular_q",),
+        seeds=2,
+        timesteps={"*": 500},
+        eval_freq=250,
+        out=tmp_path / "out",
+        jobs=2,
+        backend="ray",
+    )
+    specs = config.run_specs()
+    reports: dict[str, list[int]] = {spec.run_id: [] for spec in specs}
+    ray.init(address=cluster, logging_level=logging.WARNING)
+    try:
+        outcomes = RayBackend(2).run(
+            specs, lambda outcome: None, lambda run, steps: reports[run].append(steps)
+        )
+    finally:
+        ray.shutdown()
+    for spec, outcome in zip(specs, outcomes, strict=True):
+        assert outcome.status == "finished", outcome.error
+        # Every 5 steps (a hundredth of the budget) and at the end, all of them, in order.
+        assert reports[spec.run_id] == [*range(5, 501, 5), 500]
 
 
 # ------------------------------------------------------------------------------------ resuming
@@ -250,7 +274,7 @@ def test_only_the_missing_run_is_submitted(cluster, ray_out, tmp_path):
     missing = next(run_id for run_id in before if run_id.startswith("tabular_q_seed1_"))
     original = json.loads((out / "runs" / missing / "result.json").read_text())
     (out / "runs" / missing / "result.json").unlink()
-    shutil.rmtree(out / "tb" / "tabular_q_1")
+    shutil.rmtree(out / "tb" / "TabularQ_seed1_1")
     assert compare(out, *TINY, *RAY, "--address", cluster) == 0
     after = result_files(out)
     assert sorted(after) == sorted(before)
@@ -259,7 +283,7 @@ def test_only_the_missing_run_is_submitted(cluster, ray_out, tmp_path):
     }
     rerun = json.loads((out / "runs" / missing / "result.json").read_text())
     assert comparable_result(rerun, out) == comparable_result(original, ray_out)
-    assert list((out / "tb" / "tabular_q_1" / "tabular_q_1").glob("events.out.tfevents.*"))
+    assert list((out / "tb" / "TabularQ_seed1_1").glob("events.out.tfevents.*"))
 
 
 # ------------------------------------------------------------------------------------ failures
@@ -292,8 +316,8 @@ def test_failed_and_crashed_runs_are_reported_and_the_others_finish(ray_env, tmp
     assert {int(row["seed"]) for row in read_csv(out / "results.csv")} == {0}
     # A crashed run gathered nothing, and left its temporary folder; the others' logs are in place.
     runs = set(tensorboard_runs(out))
-    assert {"dqn_0/dqn_1", "tabular_q_0/tabular_q_1"} <= runs
-    assert not {run for run in runs if run.split("/")[0].endswith("_2")}
+    assert {"DQN_seed0_1", "TabularQ_seed0_1"} <= runs
+    assert not {run for run in runs if "_seed2" in run}
     left = {run.name for folder in scratch_folders(ray_env) for run in (folder / "runs").iterdir()}
     assert left == {failed[(algo, 2)]["run_id"] for algo in ALGOS}
 

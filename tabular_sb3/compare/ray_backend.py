@@ -151,6 +151,8 @@ class RayBackend:
                 submit()
                 outcomes[index] = self._gather(specs[index], ref)
                 on_outcome(outcomes[index])
+            # A task's reports are in the queue before its result is: the last ones are read now.
+            self._drain(reports, on_progress)
         except BaseException:
             # Ctrl-C: stop the runs under way (they never stored a result); finished ones are stored.
             # Not by force: a task stopped by a KeyboardInterrupt removes its temporary folder, and
