@@ -88,6 +88,38 @@ def test_an_unknown_env_id_is_refused_before_any_run(capsys, tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize(
+    ("out", "message"),
+    [
+        ("", "--out must not be empty"),
+        (" ", "--out must not be empty"),
+        ("{file}", "is a file: give a folder"),
+        ("{file}/below", "lies below {file}, which is a file"),
+        pytest.param(
+            "/proc/no-such-folder",
+            "--out '/proc/no-such-folder': cannot write in /proc",
+            marks=pytest.mark.skipif(not pathlib.Path("/proc").is_dir(), reason="Linux's /proc"),
+        ),
+    ],
+)
+def test_an_unusable_out_is_refused_in_one_line_before_any_run(tmp_path, capsys, out, message):
+    file = tmp_path / "a-file"
+    file.write_text("not a folder")
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["compare", "CartPole-v1", "--quick", "--out", out.format(file=file)])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message.format(file=file) in err[-1]
+    assert "Traceback" not in "\n".join(err)
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["a-file"]  # nothing left behind
+
+
+def test_an_out_that_can_be_made_is_accepted_and_not_yet_made(tmp_path):
+    config = config_of("CartPole-v1", "--out", str(tmp_path / "new" / "folder"))
+    assert config.out == tmp_path / "new" / "folder"
+    assert list(tmp_path.iterdir()) == []  # the probe left nothing
+
+
 # ----------------------------------------------------------------------------- configuration
 
 

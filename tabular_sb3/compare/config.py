@@ -14,6 +14,7 @@ import json
 import os
 import pathlib
 import re
+import tempfile
 from collections.abc import Mapping
 from functools import cache
 from importlib import resources
@@ -36,6 +37,7 @@ __all__ = [
     "CompareConfig",
     "RunSpec",
     "check_env_id",
+    "check_out",
     "default_timesteps",
     "dqn_settings",
     "package_versions",
@@ -425,7 +427,7 @@ class CompareConfig:
             ),
             threshold=threshold,
             threshold_source=source,
-            out=pathlib.Path(out) if out is not None else default_out(env_id),
+            out=check_out(out) if out is not None else check_out(default_out(env_id)),
             jobs=_default_jobs() if jobs is None else jobs,
             backend=backend,
             quick=quick,
@@ -475,6 +477,34 @@ class CompareConfig:
                     )
                 )
         return specs
+
+
+def check_out(out: str | os.PathLike[str]) -> pathlib.Path:
+    """Refuse an output folder that cannot be one, before any run starts: an empty path, a file
+    (or a path below one), or a place where this process cannot create and write files.
+
+    Nothing is left behind: writing is tried with a temporary folder, removed at once.
+
+    :param out: the ``--out`` value
+    :return: it as a path
+    :raises ValueError: naming ``--out`` and the reason
+    """
+    if not str(out).strip():
+        raise ValueError("--out must not be empty (give . for the current folder)")
+    path = pathlib.Path(out)
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        where = "is a file" if existing == path else f"lies below {existing}, which is a file"
+        raise ValueError(f"--out {str(out)!r} {where}: give a folder")
+    try:
+        tempfile.TemporaryDirectory(dir=existing, prefix=".tabular-sb3-probe-").cleanup()
+    except OSError as error:
+        raise ValueError(
+            f"--out {str(out)!r}: cannot write in {existing} ({error.strerror or error})"
+        ) from None
+    return path
 
 
 def default_out(env_id: str) -> pathlib.Path:
