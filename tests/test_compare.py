@@ -380,3 +380,31 @@ def test_a_failed_run_is_reported_and_the_others_finish(tmp_path, capsys):
     before = result_files(out)
     assert compare(out, *args, env_id="compare_envs:FlakyChain-v0") == 1
     assert result_files(out) == before
+
+
+# ------------------------------------------------------------------------------ damaged results
+
+
+def test_a_damaged_result_is_named_in_one_line_and_its_run_done_again(tiny, tmp_path, capsys):
+    out = tmp_path / "damaged"
+    shutil.copytree(tiny, out)
+    before = result_files(out)
+    damaged = next(run_id for run_id in before if run_id.startswith("tabular_q_seed1_"))
+    path = out / "runs" / damaged / "result.json"
+    result = json.loads(path.read_text())
+    path.write_text(json.dumps({**result, "history": "string indices must be integers"}))
+    assert compare(out, *TINY) == 0
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if "is damaged" in line]
+    assert lines == [
+        f"{damaged}: its result.json is damaged (its history is not a list); the run is done again"
+    ]
+    assert "Traceback" not in err
+    after = result_files(out)
+    assert {run: after[run] for run in before if run != damaged} == {
+        run: stamp for run, stamp in before.items() if run != damaged
+    }
+    redone = json.loads(path.read_text())
+    # The same run, again: seeded, so it learns the same.
+    assert [r["mean_reward"] for r in redone["history"]] == [r["mean_reward"] for r in result["history"]]
+    assert redone["final"] == result["final"]

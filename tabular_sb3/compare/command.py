@@ -14,7 +14,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from tabular_sb3.compare.config import LABELS, CompareConfig, RunSpec
 from tabular_sb3.compare.extras import check_extra
 from tabular_sb3.compare.report import results_table, write_report
-from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, write_result
+from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, read_result, write_result
 
 __all__ = ["CompareRun", "StepProgress", "run_compare"]
 
@@ -142,8 +142,14 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
     backend = BACKENDS[config.backend](config)
     console = console or Console(stderr=True)
     specs = config.run_specs()
-    stored = {spec.run_id: load_result(spec) for spec in specs}
-    results = {run_id: result for run_id, result in stored.items() if result is not None}
+    stored = {spec.run_id: read_result(spec) for spec in specs}
+    for run_id, (_, problem) in stored.items():
+        if problem is not None:
+            console.print(
+                f"[yellow]{run_id}: its result.json is damaged ({escape(problem)}); the run is done again[/]",
+                soft_wrap=True,
+            )
+    results = {run_id: result for run_id, (result, _) in stored.items() if result is not None}
     todo = [spec for spec in specs if spec.run_id not in results]
     if results:
         console.print(

@@ -34,6 +34,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tabular_sb3.callbacks import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, CompareConfig, RunSpec
 from tabular_sb3.compare.tb_logging import EvalFigures, log_final_evaluation, remove_earlier_attempts
+from tabular_sb3.compare.validate import result_problem
 from tabular_sb3.schedules import schedule_from_json, schedule_to_json
 from tabular_sb3.tabular_q import TabularQ
 
@@ -46,6 +47,7 @@ __all__ = [
     "execute_run",
     "failure_outcome",
     "load_result",
+    "read_result",
     "relocate_result",
     "write_result",
 ]
@@ -379,19 +381,34 @@ def relocate_result(result: dict[str, Any], spec: RunSpec) -> dict[str, Any]:
     }
 
 
-def load_result(spec: RunSpec) -> dict[str, Any] | None:
-    """The stored result of a run with exactly this configuration, or None.
+def read_result(spec: RunSpec) -> tuple[dict[str, Any] | None, str | None]:
+    """The stored result of a run with exactly this configuration, or why there is none.
 
     :param spec: the run
+    :return: ``(result, None)``; ``(None, None)`` when the run has stored none; ``(None, reason)``
+        when its ``result.json`` is damaged (:func:`~tabular_sb3.compare.validate.result_problem`)
     """
     path = spec.run_dir / RESULT_FILE
     try:
-        result = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if not isinstance(result, dict) or result.get("key") != spec.key or result.get("format") != RESULT_FORMAT:
-        return None
-    return result
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None, None
+    except (OSError, UnicodeDecodeError) as error:
+        return None, f"it cannot be read: {error}"
+    try:
+        result = json.loads(text)
+    except ValueError as error:
+        return None, f"it is not JSON: {error}"
+    problem = result_problem(result, spec.key, RESULT_FORMAT)
+    return (None, problem) if problem is not None else (result, None)
+
+
+def load_result(spec: RunSpec) -> dict[str, Any] | None:
+    """The stored result of a run with exactly this configuration, or None (none, or damaged).
+
+    :param spec: the run
+    """
+    return read_result(spec)[0]
 
 
 # ------------------------------------------------------------------------------------ backends
