@@ -19,6 +19,7 @@ import os
 import pathlib
 import queue
 import signal
+import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -440,13 +441,28 @@ class Backend(Protocol):
 _PROGRESS_QUEUE: Any = None
 
 
-def _init_worker(progress_queue: Any = None) -> None:
+def _exit_with_driver(lifeline: Any) -> None:
+    """Block on the driver's end of a pipe, which it never writes to; when the driver dies (even
+    by SIGKILL), the pipe closes, and the worker exits rather than train on for nobody."""
+    with contextlib.suppress(EOFError, OSError):
+        lifeline.recv()
+    os._exit(1)
+
+
+def _close(*connections: Any) -> None:
+    for connection in connections:
+        connection.close()
+
+
+def _init_worker(progress_queue: Any = None, lifeline: Any = None) -> None:
     global _PROGRESS_QUEUE
     torch.set_num_threads(1)
     # Ctrl-C reaches the whole process group. The driver stops the workers itself: a worker that
     # caught it would only abandon its run and start the next one it already holds.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _PROGRESS_QUEUE = progress_queue
+    if lifeline is not None:
+        threading.Thread(target=_exit_with_driver, args=(lifeline,), daemon=True).start()
 
 
 def _execute_in_worker(spec: RunSpec) -> RunOutcome:
@@ -520,8 +536,14 @@ class LocalBackend:
         workers = max(1, min(self.jobs, len(specs)))
         context = _context()
         reports = context.Queue() if on_progress is not None else None
+        # The workers hold the reading end; this process holds the only writing end, open until
+        # the pool is shut down.
+        lifeline, keep_alive = context.Pipe(duplex=False)
         pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(reports,)
+            max_workers=workers,
+            mp_context=context,
+            initializer=_init_worker,
+            initargs=(reports, lifeline),
         )
         try:
             futures = {pool.submit(_execute_in_worker, spec): index for index, spec in enumerate(specs)}
@@ -536,9 +558,12 @@ class LocalBackend:
         except BaseException:
             # Ctrl-C: stop the runs under way (they never wrote a result); finished ones are stored.
             _terminate_workers(pool)
+            _close(lifeline, keep_alive)
             raise
         pool.shutdown(wait=True)
-        _drain(reports, on_progress)  # the last reports, sent before the workers exited
+        # After the workers exited by themselves: they flushed their last reports first.
+        _close(lifeline, keep_alive)
+        _drain(reports, on_progress)
         return [outcomes[index] for index in range(len(specs))]
 
     @staticmethod
