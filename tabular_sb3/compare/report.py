@@ -96,9 +96,9 @@ def statistics_text() -> str:
 
 QUICK_NOTICE = (
     "Quick check, not a comparison: --quick trains {budget} over {seeds} seeds, a smoke test of the "
-    "setup. Its budget squeezes DQN's rl-zoo schedule (its exploration and learning start) into a "
-    "few thousand steps, where it may not learn at all, and {seeds} seeds give ranges, not "
-    "confidence intervals. Run the command without --quick for the comparison."
+    "setup. DQN's rl-zoo schedule, tuned for the zoo's budget (its exploration lasts a fraction of "
+    "it), is squeezed into this one, where it may not learn at all{few}. Run the command without "
+    "--quick for the comparison."
 )
 
 
@@ -111,7 +111,12 @@ def quick_notice(config: CompareConfig) -> str | None:
         return None
     budgets = sorted(set(config.timesteps.values()))
     budget = " / ".join(f"{steps:,}" for steps in budgets) + " steps"
-    return QUICK_NOTICE.format(budget=budget, seeds=config.seeds)
+    few = (
+        f", and {config.seeds} seeds give ranges, not confidence intervals"
+        if config.seeds < stats.MIN_CI_SEEDS
+        else ""
+    )
+    return QUICK_NOTICE.format(budget=budget, seeds=config.seeds, few=few)
 
 
 def machine_info() -> dict[str, Any]:

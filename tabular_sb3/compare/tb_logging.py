@@ -49,7 +49,7 @@ def table_maps(model: Any) -> list[tuple[str, Draw, dict[str, Any]]]:
     On a 2-D grid (or tiling), the value, the greedy policy and the visits, as
     :class:`~tabular_sb3.plotting.TabularFigureCallback` chooses them. On a grid of more dimensions,
     the visits over the two dimensions with the most bins (CartPole's preset: the pole's angle and
-    angular velocity; its cart dimensions have one bin). None without a grid (a ``Discrete``
+    angular velocity; its cart dimensions have one bin). No maps without a grid (a ``Discrete``
     observation, FrozenLake's).
 
     :param model: a TabularQ
