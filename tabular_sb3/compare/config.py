@@ -14,6 +14,7 @@ import json
 import os
 import pathlib
 import re
+import tempfile
 from collections.abc import Mapping
 from functools import cache
 from importlib import resources
@@ -36,6 +37,7 @@ __all__ = [
     "CompareConfig",
     "RunSpec",
     "check_env_id",
+    "check_out",
     "default_timesteps",
     "dqn_settings",
     "package_versions",
@@ -65,8 +67,9 @@ QUICK = {"seeds": 2, "timesteps": 10_000, "eval_freq": 2_000, "n_eval_episodes":
 # the training env's seed.
 EVAL_SEED_OFFSET = 1_000_000
 FINAL_EVAL_SEED_OFFSET = 2_000_000
-# Bump when the runner changes what a run measures: finished runs are then run again.
-PROTOCOL_VERSION = 1
+# Bump when the runner changes what a run measures or writes: finished runs are then run again.
+# 2: TensorBoard runs named ALGO_seedK_1 under tb/, with TabularQ's maps and the final evaluation.
+PROTOCOL_VERSION = 2
 
 
 # ------------------------------------------------------------------------ rl-zoo hyperparameters
@@ -300,9 +303,20 @@ class RunSpec:
         return pathlib.Path(self.out) / "runs" / self.run_id
 
     @property
+    def tb_log_name(self) -> str:
+        """The run's name in TensorBoard, algorithm and seed: ``TabularQ_seed0``, ``DQN_seed0``."""
+        return f"{LABELS[self.algo]}_seed{self.seed}"
+
+    @property
+    def tensorboard_root(self) -> pathlib.Path:
+        """``out/tb``, every run's ``tensorboard_log``: ``tensorboard --logdir out/tb`` lists them."""
+        return pathlib.Path(self.out) / "tb"
+
+    @property
     def tensorboard_dir(self) -> pathlib.Path:
-        """``out/tb/ALGO_SEED``: one folder per run, side by side under ``out/tb``."""
-        return pathlib.Path(self.out) / "tb" / f"{self.algo}_{self.seed}"
+        """``out/tb/TB_LOG_NAME_1``: the folder SB3 makes for the run (it appends ``_1`` to
+        :attr:`tb_log_name` where no earlier attempt's folder is left; the runner removes those)."""
+        return self.tensorboard_root / f"{self.tb_log_name}_1"
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -413,7 +427,7 @@ class CompareConfig:
             ),
             threshold=threshold,
             threshold_source=source,
-            out=pathlib.Path(out) if out is not None else default_out(env_id),
+            out=check_out(out) if out is not None else check_out(default_out(env_id)),
             jobs=_default_jobs() if jobs is None else jobs,
             backend=backend,
             quick=quick,
@@ -463,6 +477,34 @@ class CompareConfig:
                     )
                 )
         return specs
+
+
+def check_out(out: str | os.PathLike[str]) -> pathlib.Path:
+    """Refuse an output folder that cannot be one, before any run starts: an empty path, a file
+    (or a path below one), or a place where this process cannot create and write files.
+
+    Nothing is left behind: writing is tried with a temporary folder, removed at once.
+
+    :param out: the ``--out`` value
+    :return: it as a path
+    :raises ValueError: naming ``--out`` and the reason
+    """
+    if not str(out).strip():
+        raise ValueError("--out must not be empty (give . for the current folder)")
+    path = pathlib.Path(out)
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        where = "is a file" if existing == path else f"lies below {existing}, which is a file"
+        raise ValueError(f"--out {str(out)!r} {where}: give a folder")
+    try:
+        tempfile.TemporaryDirectory(dir=existing, prefix=".tabular-sb3-probe-").cleanup()
+    except OSError as error:
+        raise ValueError(
+            f"--out {str(out)!r}: cannot write in {existing} ({error.strerror or error})"
+        ) from None
+    return path
 
 
 def default_out(env_id: str) -> pathlib.Path:
