@@ -26,6 +26,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.utils import ConstantSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
+from tabular_sb3.common.checks import check_positive_int, check_unit_interval
 from tabular_sb3.presets import SuccessCriterion, get_preset
 from tabular_sb3.schedules import CountdownSchedule
 from tabular_sb3.tile_coding import TileCoding
@@ -90,8 +91,7 @@ class EpsilonScheduleCallback(BaseCallback):
         if decay_timesteps is not None and start_episode != 0:
             raise ValueError("start_episode applies to decay_episodes only")
         for name, value in (("initial_eps", initial_eps), ("final_eps", final_eps)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
+            check_unit_interval(name, value)
         self.by_episode = decay_episodes is not None
         duration = cast(int, decay_episodes if decay_episodes is not None else decay_timesteps)
         try:
@@ -225,10 +225,9 @@ class PeriodicEvalCallback(EvalCallback):
         if (eval_freq is None) == (eval_every_episodes is None):
             raise ValueError("give exactly one of eval_freq (env steps) and eval_every_episodes")
         for name, value in (("eval_freq", eval_freq), ("eval_every_episodes", eval_every_episodes)):
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if isinstance(n_eval_episodes, bool) or not isinstance(n_eval_episodes, int) or n_eval_episodes < 1:
-            raise ValueError(f"n_eval_episodes must be a positive int, got {n_eval_episodes!r}")
+            if value is not None:
+                check_positive_int(name, value)
+        check_positive_int("n_eval_episodes", n_eval_episodes)
         if success_threshold is not None and success_fn is not None:
             raise ValueError("give at most one of success_threshold and success_fn")
         if success_fn is not None and not callable(success_fn):
@@ -330,8 +329,7 @@ class PeriodicEvalCallback(EvalCallback):
         if getattr(self, "model", None) is None:
             raise RuntimeError("evaluate_once needs a model: pass the callback to learn() first")
         episodes = self.n_eval_episodes if n_eval_episodes is None else n_eval_episodes
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-            raise ValueError(f"n_eval_episodes must be a positive int, got {episodes!r}")
+        check_positive_int("n_eval_episodes", episodes)
         if self.model.get_vec_normalize_env() is not None:
             sync_envs_normalization(self.training_env, self.eval_env)
         self._episodes = []

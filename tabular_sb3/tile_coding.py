@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from tabular_sb3.common.checks import check_int, is_int, shown
+from tabular_sb3.common.checks import check_int, check_positive_int, is_int, shown
 from tabular_sb3.wrappers import Discretizer, find_wrapper_attribute
 
 __all__ = ["TileCoder", "TileCoding", "TileSpace"]
@@ -45,8 +45,8 @@ class TileSpace(spaces.Space[np.ndarray]):
     """
 
     def __init__(self, n_tilings: int, tiles_per_tiling: int, seed: int | None = None) -> None:
-        self.n_tilings = _positive_int("n_tilings", n_tilings)
-        self.tiles_per_tiling = _positive_int("tiles_per_tiling", tiles_per_tiling)
+        self.n_tilings = check_positive_int("n_tilings", n_tilings)
+        self.tiles_per_tiling = check_positive_int("tiles_per_tiling", tiles_per_tiling)
         super().__init__(shape=(self.n_tilings,), dtype=np.int64, seed=seed)
 
     @property
@@ -117,7 +117,7 @@ class TileCoder:
         self.low = list(bounds.low)
         self.high = list(bounds.high)
         n_dims = len(self.low)
-        self.n_tilings = _positive_int("n_tilings", n_tilings)
+        self.n_tilings = check_positive_int("n_tilings", n_tilings)
         self.tiles = _tile_counts(tiles, n_dims)
         # Each tiling has one more tile per dimension, so that its shifted grid covers [low, high].
         self.tiles_per_tiling = math.prod(n + 1 for n in self.tiles)
@@ -298,18 +298,10 @@ def find_tile_coder(env: Any) -> TileCoder | None:
     return found if isinstance(found, TileCoder) else None
 
 
-def _positive_int(name: str, value: Any) -> int:
-    if not is_int(value):
-        raise TypeError(f"{name} must be a positive int, got {type(value).__name__} {shown(value)}")
-    if value < 1:
-        raise ValueError(f"{name} must be a positive int, got {shown(value)}")
-    return int(value)
-
-
 def _tile_counts(tiles: Any, n_dims: int) -> list[int]:
     """``tiles`` as one count per dimension: an int for all, or a sequence of one int each."""
     if is_int(tiles):
-        return [_positive_int("tiles", tiles)] * n_dims
+        return [check_positive_int("tiles", tiles)] * n_dims
     if not isinstance(tiles, (Sequence, np.ndarray)) or isinstance(tiles, (str, bytes)):
         raise TypeError(
             f"tiles must be a positive int or one positive int per dimension, got {type(tiles).__name__} "
@@ -321,7 +313,7 @@ def _tile_counts(tiles: Any, n_dims: int) -> list[int]:
             f"tiles must be a positive int or one positive int per dimension ({n_dims}), got "
             f"{len(counts)} values: {shown(tiles)}"
         )
-    return [_positive_int(f"tiles[{d}]", n) for d, n in enumerate(counts)]
+    return [check_positive_int(f"tiles[{d}]", n) for d, n in enumerate(counts)]
 
 
 def _check_table_size(tiles: list[int], n_tilings: int, tiles_per_tiling: int, limit: int | None) -> None:

@@ -21,6 +21,7 @@ __all__ = [
     "MAX_SHOWN",
     "check_finite",
     "check_int",
+    "check_positive_int",
     "check_range",
     "check_str",
     "check_unit_interval",
@@ -101,6 +102,22 @@ def check_int(name: str, value: Any, low: int | None = None, high: int | None = 
             bound = f">= {low}" if low is not None else f"<= {high}"
         raise ValueError(f"{name} must be {bound}, got {shown(number)}")
     return number
+
+
+def check_positive_int(name: str, value: Any) -> int:
+    """Check that ``value`` is an int of at least 1 (a count, a size, a frequency).
+
+    :param name: the argument's name, for the message
+    :param value: the value to check
+    :return: ``value`` as a Python int
+    :raises TypeError: if ``value`` is not an int
+    :raises ValueError: if it is below 1
+    """
+    if not is_int(value):
+        raise TypeError(f"{name} must be a positive int, got {type(value).__name__} {shown(value)}")
+    if value < 1:
+        raise ValueError(f"{name} must be a positive int, got {shown(value)}")
+    return int(value)
 
 
 def _as_float(name: str, value: Any, what: str) -> float:

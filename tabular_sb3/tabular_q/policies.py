@@ -13,6 +13,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from tabular_sb3 import serialization
+from tabular_sb3.common.checks import check_positive_int
 from tabular_sb3.tile_coding import TileSpace
 
 __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
@@ -114,8 +115,7 @@ class TabularPolicy(BasePolicy):
         sizes = _observation_sizes(observation_space, action_space)
         if dtype not in _DTYPES:
             raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
-        if isinstance(max_table_bytes, bool) or not isinstance(max_table_bytes, int) or max_table_bytes <= 0:
-            raise ValueError(f"max_table_bytes must be a positive int, got {max_table_bytes!r}")
+        check_positive_int("max_table_bytes", max_table_bytes)
         super().__init__(observation_space, action_space)
         self.dtype = dtype
         self.max_table_bytes = max_table_bytes
@@ -233,11 +233,12 @@ class TabularPolicy(BasePolicy):
         if type(observation) is np.ndarray and observation.dtype.kind in "iu":
             values: list[Any] = observation.tolist()
             if self._single_discrete and observation.ndim == 1:
-                low, high = self._first_start, self._first_start + self.n_states
+                low = self._first_start
                 if len(values) == 1:  # SB3's usual single env: no min, max or comprehension
-                    if low <= values[0] < high:
-                        return [[values[0] - low]]
-                elif values and low <= min(values) and max(values) < high:
+                    row = values[0] - low
+                    if 0 <= row < self.n_states:
+                        return [[row]]
+                elif values and low <= min(values) and max(values) < low + self.n_states:
                     return [[value - low] for value in values]
             elif self.tiled and observation.ndim == 2 and values:
                 tiles, offsets = self.observation_sizes[1], self._tile_offset_list

@@ -641,17 +641,9 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         if n_done:
             self._update_info_buffer(infos, dones)
         update = rule.update
-        for i, reward in enumerate(rewards.tolist()):
-            done = done_list[i]
+        for i, (state, action, reward, done) in enumerate(zip(rows, chosen, rewards.tolist(), done_list)):
             try:
-                update(
-                    i,
-                    rows[i],
-                    chosen[i],
-                    reward,
-                    self._bootstrap_rows(infos[i]) if done else next_rows[i],
-                    lr,
-                )
+                update(i, state, action, reward, self._bootstrap_rows(infos[i]) if done else next_rows[i], lr)
             except FloatingPointError as error:
                 raise self._non_finite_update(error, i) from None
             if done and rule.traces:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -156,11 +157,9 @@ class QLearning:
 
         Q-learning's is the greedy value of the next state.
         """
-        if self.traces:
-            return lambda next_rows: max(values(next_rows))
 
         def bootstrap(next_rows: list[int]) -> float:
-            # A grid's row is its values: read it without the call to values().
+            # A grid's row is its values: read from the cache without a call to values().
             return max(cache[next_rows[0]]) if len(next_rows) == 1 else max(values(next_rows))
 
         return bootstrap
@@ -244,25 +243,23 @@ class WatkinsQLambda(QLearning):
     traces = True
 
     def __init__(
-        self,
-        q_rows: np.ndarray,
-        visits: np.ndarray,
-        gamma: float,
-        stats: TDStats,
-        step_size: PerVisitStepSize | None,
-        trace_lambda: float,
-        n_envs: int,
-        traces: np.ndarray | None,
+        self, *args: Any, trace_lambda: float, n_envs: int, traces: np.ndarray | None, **kwargs: Any
     ) -> None:
-        super().__init__(q_rows, visits, gamma, stats, step_size)
+        super().__init__(*args, **kwargs)
         self.update = self._trace_update
-        self._decay = gamma * trace_lambda
+        self._decay = self._gamma * trace_lambda
         shape = (n_envs, self._flat_q.size)
         self._traces = np.zeros(shape) if traces is None or traces.shape != shape else traces.copy()
         # Per-visit step sizes of every entry, kept up to date for the entries that are visited.
-        self._rates = None if step_size is None else step_size.at_array(self._flat_visits + 1)
+        self._rates = None if self._step_size is None else self._step_size.at_array(self._flat_visits + 1)
         self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
-        self._float64 = q_rows.dtype == np.float64
+        self._float64 = self._q_rows.dtype == np.float64
+
+    def _make_bootstrap(
+        self, values: Callable[[list[int]], list[float]], cache: RowCache
+    ) -> Callable[[list[int]], float]:
+        # The whole table changes at every step: no row cache.
+        return lambda next_rows: max(values(next_rows))
 
     def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
         q_rows = self._q_rows
@@ -347,7 +344,9 @@ def make_rule(
     :return: the rule
     """
     if trace_lambda > 0.0:
-        return WatkinsQLambda(q_rows, visits, gamma, stats, step_size, trace_lambda, n_envs, traces)
+        return WatkinsQLambda(
+            q_rows, visits, gamma, stats, step_size, trace_lambda=trace_lambda, n_envs=n_envs, traces=traces
+        )
     return QLearning(q_rows, visits, gamma, stats, step_size)
 
 

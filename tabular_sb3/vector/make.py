@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.vector import VectorEnv
 
+from tabular_sb3.common.checks import check_positive_int
 from tabular_sb3.presets import get_preset, preset_names
 from tabular_sb3.vector.discretize import DiscretizeVectorObservation
 
@@ -39,8 +40,7 @@ def make_vector_env(env_id: str, num_envs: int, preset: str | None = None, **mak
     >>> envs.num_envs, envs.single_observation_space, envs.unwrapped.__class__.__name__
     (8, Discrete(100), 'MountainCarVectorEnv')
     """
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+    check_positive_int("num_envs", num_envs)
     if preset is None:
         default = get_preset(env_id)
         tiled = default is not None and default.tile_code is not None
