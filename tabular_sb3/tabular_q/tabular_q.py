@@ -641,7 +641,9 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         if n_done:
             self._update_info_buffer(infos, dones)
         update = rule.update
-        for i, (state, action, reward, done) in enumerate(zip(rows, chosen, rewards.tolist(), done_list)):
+        for i, (state, action, reward, done) in enumerate(
+            zip(rows, chosen, rewards.tolist(), done_list, strict=True)
+        ):
             try:
                 update(i, state, action, reward, self._bootstrap_rows(infos[i]) if done else next_rows[i], lr)
             except FloatingPointError as error:
