@@ -17,6 +17,7 @@ that represents its values some other way (tile coding, say) can be drawn over a
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -31,7 +32,7 @@ from tabular_sb3.wrappers import Discretizer
 
 try:
     from matplotlib.axes import Axes
-    from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
+    from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm, Normalize
     from matplotlib.figure import Figure
 except ImportError as error:
     raise ModuleNotFoundError(
@@ -185,6 +186,34 @@ def _visits(model: Any, grid: Discretizer) -> np.ndarray:
     return per_state.reshape(grid.bins)
 
 
+# Cells never visited while learning are drawn in this grey, outside every colour map used here.
+_UNVISITED = "0.82"
+
+
+def _unvisited(model: Any, grid: Discretizer, mask_unvisited: bool | None) -> np.ndarray | None:
+    """Where the cells were never visited, or None when nothing is to be masked.
+
+    ``None`` masks when the model counts its visits (``model.policy.visits``), as TabularQ does: a
+    never-visited cell still holds its initial value, which says nothing about the task.
+    """
+    if mask_unvisited is not None and not isinstance(mask_unvisited, bool):
+        raise TypeError(f"mask_unvisited must be True, False or None, got {mask_unvisited!r}")
+    if mask_unvisited is False:
+        return None
+    if mask_unvisited is None and getattr(getattr(model, "policy", None), "visits", None) is None:
+        return None
+    return _visits(model, grid) == 0
+
+
+def _grey_unvisited(ax: Axes, colourbar: Any, unvisited: np.ndarray | None) -> None:
+    """Show masked cells in grey, and say so on the colour bar, when any cell is masked."""
+    if unvisited is None or not unvisited.any():
+        return
+    ax.set_facecolor(_UNVISITED)
+    label = colourbar.ax.get_ylabel()
+    colourbar.set_label(f"{label}\n(grey: never visited)" if label else "grey: never visited")
+
+
 def _two_dims(grid: Discretizer, what: str) -> None:
     if grid.n_dims != 2:
         raise ValueError(
@@ -216,7 +245,7 @@ def plot_value_map(
     discretizer: Discretizer | None = None,
     ax: Axes | None = None,
     dim_names: Sequence[str] | None = None,
-    mask_unvisited: bool = False,
+    mask_unvisited: bool | None = None,
     cmap: str = "viridis",
     title: str | None = "Value: max over actions of Q",
 ) -> Figure:
@@ -226,26 +255,28 @@ def plot_value_map(
     :param discretizer: the 2-D grid (default: ``model.discretizer``)
     :param ax: the axes to draw into (default: a new figure)
     :param dim_names: the two axis labels (default: known names for the env, else "dimension d")
-    :param mask_unvisited: leave blank the cells whose state was never visited while learning
-        (they still hold their initial values); needs ``model.policy.visits``
+    :param mask_unvisited: grey out the cells whose state was never visited while learning (they
+        still hold their initial values): True needs ``model.policy.visits``; None (the default)
+        does it when the model has them; False draws every cell's value
     :param cmap: a matplotlib colormap name
     :param title: the axes title (None: none)
     :return: the figure
 
     >>> from tabular_sb3 import TabularQ
     >>> model = TabularQ("MountainCar-v0", preset="lab", seed=0).learn(1_000)
-    >>> figure = plot_value_map(model, mask_unvisited=True)
+    >>> figure = plot_value_map(model)  # cells never visited are grey
     >>> figure.axes[0].get_xlabel(), figure.axes[0].get_ylabel()
     ('position', 'velocity')
     """
     grid = _grid_of(model, discretizer)
     _two_dims(grid, "value map")
+    unvisited = _unvisited(model, grid, mask_unvisited)
     values = grid_q_values(model, grid).max(axis=-1)
-    masked = np.ma.masked_where(_visits(model, grid) == 0, values) if mask_unvisited else values
+    shown = values if unvisited is None else np.ma.masked_where(unvisited, values)
     figure, ax = _axes(ax)
     x, y = _cell_bounds(grid)
-    mesh = ax.pcolormesh(x, y, np.ma.asarray(masked).T, cmap=cmap, shading="flat")
-    figure.colorbar(mesh, ax=ax, label="max_a Q(s, a)")
+    mesh = ax.pcolormesh(x, y, np.ma.asarray(shown).T, cmap=cmap, shading="flat")
+    _grey_unvisited(ax, figure.colorbar(mesh, ax=ax, label="max_a Q(s, a)"), unvisited)
     _label_axes(ax, _dimension_names(model, grid, dim_names), (0, 1))
     if title:
         ax.set_title(title)
@@ -259,7 +290,7 @@ def plot_policy_map(
     ax: Axes | None = None,
     dim_names: Sequence[str] | None = None,
     action_names: Sequence[str] | None = None,
-    mask_unvisited: bool = False,
+    mask_unvisited: bool | None = None,
     title: str | None = "Greedy policy",
 ) -> Figure:
     """A map of the greedy action (argmax of Q, ties to the lowest index) over a 2-D grid.
@@ -269,12 +300,14 @@ def plot_policy_map(
     :param ax: the axes to draw into (default: a new figure)
     :param dim_names: the two axis labels (default: known names for the env, else "dimension d")
     :param action_names: one label per action (default: known names for the env, else "action a")
-    :param mask_unvisited: leave blank the cells whose state was never visited while learning
+    :param mask_unvisited: grey out the cells whose state was never visited while learning (their
+        greedy action comes from the initial values): True needs ``model.policy.visits``; None (the
+        default) does it when the model has them; False draws every cell's action
     :param title: the axes title (None: none)
     :return: the figure
 
     >>> from tabular_sb3 import TabularQ
-    >>> model = TabularQ("MountainCar-v0", preset="lab", seed=0)
+    >>> model = TabularQ("MountainCar-v0", preset="lab", seed=0).learn(1_000)
     >>> figure = plot_policy_map(model)
     >>> [label.get_text() for label in figure.axes[1].get_yticklabels()]
     ['push left', 'no push', 'push right']
@@ -289,7 +322,8 @@ def plot_policy_map(
             raise ValueError(f"action_names has {len(action_names)} names but there are {n_actions} actions")
         names = [f"action {a}" for a in range(n_actions)]
     greedy = values.argmax(axis=-1)
-    shown = np.ma.masked_where(_visits(model, grid) == 0, greedy) if mask_unvisited else greedy
+    unvisited = _unvisited(model, grid, mask_unvisited)
+    shown = greedy if unvisited is None else np.ma.masked_where(unvisited, greedy)
     figure, ax = _axes(ax)
     x, y = _cell_bounds(grid)
     colours = ListedColormap([f"C{a % 10}" for a in range(n_actions)])
@@ -297,6 +331,7 @@ def plot_policy_map(
     mesh = ax.pcolormesh(x, y, np.ma.asarray(shown).T, cmap=colours, norm=norm, shading="flat")
     colourbar = figure.colorbar(mesh, ax=ax, ticks=np.arange(n_actions))
     colourbar.ax.set_yticklabels(names)
+    _grey_unvisited(ax, colourbar, unvisited)
     _label_axes(ax, _dimension_names(model, grid, dim_names), (0, 1))
     if title:
         ax.set_title(title)
@@ -311,6 +346,7 @@ def plot_visit_map(
     ax: Axes | None = None,
     dim_names: Sequence[str] | None = None,
     log_scale: bool = True,
+    vmax: float | None = None,
     title: str | None = "State visits while learning",
 ) -> Figure:
     """How often each state was visited while learning: ``model.policy.visits`` summed over actions.
@@ -322,7 +358,9 @@ def plot_visit_map(
     :param discretizer: the grid (default: ``model.discretizer``)
     :param ax: the axes to draw into (default: a new figure)
     :param dim_names: one label per grid dimension (default: known names for the env)
-    :param log_scale: colour by the logarithm of the count (never-visited cells stay blank)
+    :param log_scale: colour by the logarithm of the count (never-visited cells are grey)
+    :param vmax: the count at the top of the colour scale (default: the largest count shown); give
+        maps drawn side by side the same ``vmax`` to colour them on one scale
     :param title: the axes title (None: none)
     :return: the figure
 
@@ -338,6 +376,10 @@ def plot_visit_map(
         raise ValueError(f"dims must name two different dimensions of the {grid.n_dims}-D grid, got {dims}")
     if dims is None and grid.n_dims != 2:
         raise ValueError(f"the grid has {grid.n_dims} dimensions: choose two with dims=(i, j)")
+    if vmax is not None and (
+        isinstance(vmax, bool) or not isinstance(vmax, numbers.Real) or not math.isfinite(vmax) or vmax <= 0
+    ):
+        raise ValueError(f"vmax must be a positive number, got {vmax!r}")
     counts = _visits(model, grid)
     others = tuple(d for d in range(grid.n_dims) if d not in chosen)
     counts = counts.sum(axis=others) if others else counts
@@ -346,9 +388,11 @@ def plot_visit_map(
     figure, ax = _axes(ax)
     bounds = _cell_bounds(grid)
     shown = np.ma.masked_where(counts == 0, counts)
-    norm = LogNorm(vmin=1, vmax=max(int(counts.max()), 2)) if log_scale else None
+    top = float(vmax) if vmax is not None else float(counts.max())
+    norm = LogNorm(vmin=1, vmax=max(top, 2.0)) if log_scale else Normalize(vmin=0, vmax=max(top, 1.0))
     mesh = ax.pcolormesh(bounds[chosen[0]], bounds[chosen[1]], shown.T, cmap="magma", norm=norm)
-    figure.colorbar(mesh, ax=ax, label="visits (log scale)" if log_scale else "visits")
+    colourbar = figure.colorbar(mesh, ax=ax, label="visits (log scale)" if log_scale else "visits")
+    _grey_unvisited(ax, colourbar, counts == 0)
     _label_axes(ax, _dimension_names(model, grid, dim_names), (chosen[0], chosen[1]))
     if title:
         ax.set_title(title)

@@ -107,7 +107,7 @@ def test_without_a_grid_the_error_says_what_to_pass():
 
 # -------------------------------------------------------------------------------------- the maps
 def test_value_map_spans_the_real_axis_values(mountain_car):
-    figure = plot_value_map(mountain_car)
+    figure = plot_value_map(mountain_car, mask_unvisited=False)
     mesh = mesh_of(figure)
     corners = mesh.get_coordinates()  # (rows + 1, columns + 1, 2): velocity edges by position edges
     assert corners.shape == (16, 20, 2)
@@ -121,16 +121,47 @@ def test_value_map_spans_the_real_axis_values(mountain_car):
     assert (axes.get_xlabel(), axes.get_ylabel()) == ("position", "velocity")
 
 
-def test_value_map_can_blank_unvisited_states(mountain_car):
+@pytest.mark.parametrize("draw", [plot_value_map, plot_policy_map], ids=["value", "policy"])
+@pytest.mark.parametrize("mask_unvisited", [None, True])
+def test_maps_grey_out_unvisited_states_by_default(mountain_car, draw, mask_unvisited):
     visited = mountain_car.policy.visits.reshape(19, 15, 3).sum(axis=-1) > 0
     assert 0 < visited.sum() < visited.size
-    shown = mesh_of(plot_value_map(mountain_car, mask_unvisited=True)).get_array()
+    figure = draw(mountain_car, mask_unvisited=mask_unvisited)
+    shown = mesh_of(figure).get_array()
     mask = np.ma.getmaskarray(shown).reshape(15, 19).T
     np.testing.assert_array_equal(mask, ~visited)
+    # The masked cells show the axes' grey background, and the colour bar says what grey means.
+    assert figure.axes[0].get_facecolor()[:3] == pytest.approx((0.82, 0.82, 0.82))
+    assert "grey: never visited" in figure.axes[1].get_ylabel()
+    # The cells shown are the table's.
+    table = mountain_car.q_table.reshape(19, 15, 3)
+    expected = table.max(axis=-1) if draw is plot_value_map else table.argmax(axis=-1)
+    np.testing.assert_allclose(np.ma.getdata(shown).reshape(15, 19).T[visited], expected[visited])
+
+
+@pytest.mark.parametrize("draw", [plot_value_map, plot_policy_map], ids=["value", "policy"])
+def test_maps_show_every_cell_when_asked_or_without_visit_counts(mountain_car, draw):
+    figure = draw(mountain_car, mask_unvisited=False)
+    assert not np.ma.getmaskarray(mesh_of(figure).get_array()).any()
+    assert "grey" not in figure.axes[1].get_ylabel()
+    grid = Discretizer([2, 4], [-1.0, 0.0], [1.0, 2.0])
+    assert not np.ma.getmaskarray(mesh_of(draw(CentreValues(), discretizer=grid)).get_array()).any()
+    with pytest.raises(ValueError, match="the model has no visit counts"):
+        draw(CentreValues(), discretizer=grid, mask_unvisited=True)
+    with pytest.raises(TypeError, match="mask_unvisited must be True, False or None"):
+        draw(mountain_car, mask_unvisited="yes")
+
+
+def test_a_fresh_model_is_all_grey_and_a_tile_coded_one_is_greyed_where_no_tile_was_visited():
+    fresh = TabularQ("MountainCar-v0", preset="lab", seed=0)
+    assert np.ma.getmaskarray(mesh_of(plot_value_map(fresh)).get_array()).all()
+    tiles = TabularQ("MountainCar-v0", seed=0).learn(400)
+    mask = np.ma.getmaskarray(mesh_of(plot_value_map(tiles)).get_array())
+    assert 0 < mask.sum() < mask.size
 
 
 def test_policy_map_shows_the_greedy_action(mountain_car):
-    figure = plot_policy_map(mountain_car)
+    figure = plot_policy_map(mountain_car, mask_unvisited=False)
     shown = mesh_of(figure).get_array().reshape(15, 19).T
     np.testing.assert_array_equal(shown, mountain_car.q_table.reshape(19, 15, 3).argmax(axis=-1))
     labels = [label.get_text() for label in figure.axes[1].get_yticklabels()]
@@ -153,6 +184,22 @@ def test_visit_map_sums_over_actions_and_other_dimensions():
     np.testing.assert_array_equal(np.ma.filled(swapped, 0).reshape(20, 20), visits)
     assert figure.axes[0].get_xlabel() == "pole angle"
     assert int(visits.sum()) == model.num_timesteps
+
+
+@pytest.mark.parametrize("log_scale", [True, False], ids=["log", "linear"])
+def test_visit_maps_share_a_colour_scale_through_vmax(mountain_car, log_scale):
+    top = float(mountain_car.policy.visits.sum(axis=-1).max())
+    alone = mesh_of(plot_visit_map(mountain_car, log_scale=log_scale)).norm
+    assert alone.vmax == top
+    shared = mesh_of(plot_visit_map(mountain_car, log_scale=log_scale, vmax=10 * top)).norm
+    assert shared.vmax == 10 * top
+    assert shared.vmin == alone.vmin
+
+
+@pytest.mark.parametrize("vmax", [0, -1.0, float("nan"), True, "10"])
+def test_visit_map_refuses_a_bad_vmax(mountain_car, vmax):
+    with pytest.raises(ValueError, match="vmax must be a positive number"):
+        plot_visit_map(mountain_car, vmax=vmax)
 
 
 @pytest.mark.parametrize(
