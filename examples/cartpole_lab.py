@@ -1,4 +1,4 @@
-"""The seed lab's CartPole exercise, with tabular_sb3 doing the Q-learning.
+"""The course lab's CartPole exercise, with tabular_sb3 doing the Q-learning.
 
 The lab discretizes CartPole into 20 bins per dimension (truncating the two infinite velocities),
 learns a Q-table with lr 0.1, gamma 0.95 and epsilon decaying from 1 to 0 over the first half of
@@ -21,10 +21,11 @@ also bootstraps from the state after a fall; ``TabularQ`` does not bootstrap fro
 and ``--as-written`` makes it do so.
 
 At the lab's budget this takes minutes: about ten for the lab as intended, whose episodes grow
-to 200 steps, and as long again for the preset given the same number of steps. ``--episodes 5000``
-is a quicker start::
+to 200 steps, and as long again for the preset given the same number of steps. ``--episodes 10000``
+shows the lab's lesson in a few minutes, and ``--quick`` checks that everything runs in under one::
 
-    python examples/cartpole_lab.py --episodes 5000 --test-every 1000 --out lab_outputs
+    python examples/cartpole_lab.py --episodes 10000 --test-every 1000 --out lab_outputs
+    python examples/cartpole_lab.py --quick --out lab_outputs
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import argparse
 import dataclasses
 import pathlib
 import sys
+import warnings
 from collections.abc import Sequence
 from typing import Any, SupportsFloat
 
@@ -54,6 +56,11 @@ from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
 from tabular_sb3.plotting import plot_learning_curve, plot_success_rate, plot_visit_map
 from tabular_sb3.presets import get_preset
 from tabular_sb3.wrappers import find_discretizer
+
+# The lab is written for CartPole-v0, on purpose: Gymnasium's warning that v0 is out of date is noise here.
+warnings.filterwarnings(
+    "ignore", message=r".*The environment CartPole-v0 is out of date", category=DeprecationWarning
+)
 
 ENV_IDS = ("CartPole-v0", "CartPole-v1")
 EPISODES = 50_000  # the lab's EPISODES
@@ -336,50 +343,108 @@ def explore(env_id: str, seed: int = 0) -> None:
     print(f"Random actions: the pole {'fell' if terminated else 'stayed up'} after {step_index} steps.")
 
 
-def save_pictures(lab: Run, preset: Run, out: pathlib.Path) -> list[pathlib.Path]:
-    """Save the tests' learning curves and the visit maps as PNG; return the paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
+def tests_figure(runs: Sequence[Run], x: str) -> Figure:
+    """The runs' greedy tests side by side: mean steps (with quartiles) and successful runs.
+
+    :param runs: the runs
+    :param x: ``"timestep"`` for runs matched on env steps, ``"episode"`` for runs matched on episodes
+    """
     figure = Figure(figsize=(12, 4.5), layout="constrained")
     left, right = figure.subplots(1, 2)
-    for run in (lab, preset):
-        plot_learning_curve(run.tests.history, ax=left, label=run.name, title="Greedy tests: steps")
-        plot_success_rate(run.tests.history, ax=right, label=run.name, title="Greedy tests: successful runs")
+    for run in runs:
+        plot_learning_curve(run.tests.history, x=x, ax=left, label=run.name, title="Greedy tests: steps")
+        plot_success_rate(
+            run.tests.history, x=x, ax=right, label=run.name, title="Greedy tests: successful runs"
+        )
     left.set_ylabel("steps (the unshaped return)")
-    paths.append(out / "cartpole_tests.png")
-    figure.savefig(paths[-1])
+    return figure
 
-    figure = Figure(figsize=(12, 4.5), layout="constrained")
-    for ax, run in zip(figure.subplots(1, 2), (lab, preset), strict=True):
-        plot_visit_map(run.model, dims=(2, 3), ax=ax, title=f"State visits ({run.name})")
-    paths.append(out / "cartpole_visits.png")
-    figure.savefig(paths[-1])
+
+def visits_figure(runs: Sequence[Run], dims: tuple[int, int] = (2, 3)) -> Figure:
+    """The runs' visit maps side by side, over one range of the two dims and on one colour scale."""
+    figure = Figure(figsize=(6 * len(runs), 4.5), layout="constrained")
+    axes = figure.subplots(1, len(runs), squeeze=False)[0]
+    grids = [run.model.discretizer for run in runs]
+    others = tuple(d for d in range(4) if d not in dims)
+    top = 1.0
+    for run, grid in zip(runs, grids, strict=True):
+        assert grid is not None
+        counts = run.model.policy.visits.sum(axis=-1).reshape(grid.bins).sum(axis=others)
+        top = max(top, float(counts.max()))
+    low = [min(float(g.low[d]) for g in grids if g is not None) for d in dims]
+    high = [max(float(g.high[d]) for g in grids if g is not None) for d in dims]
+    for ax, run in zip(axes, runs, strict=True):
+        plot_visit_map(run.model, dims=dims, ax=ax, vmax=top, title=f"State visits ({run.name})")
+        # The widest of the grids' ranges: the same place is the same state in every panel.
+        ax.set_xlim(low[0], high[0])
+        ax.set_ylim(low[1], high[1])
+    return figure
+
+
+def save_pictures(lab: Run, preset: Run, out: pathlib.Path) -> list[pathlib.Path]:
+    """Save the tests' learning curves and the visit maps as PNG; return the paths.
+
+    The preset had as many env steps as the lab, so the curves are drawn against env steps.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "cartpole_tests.png", out / "cartpole_visits.png"]
+    tests_figure((lab, preset), x="timestep").savefig(paths[0])
+    visits_figure((lab, preset)).savefig(paths[1])
     return paths
+
+
+def save_mode_pictures(intended: Run, written: Run, out: pathlib.Path) -> list[pathlib.Path]:
+    """Save the tests and visits of the lab as intended and as written (as many episodes each)."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "cartpole_modes_tests.png", out / "cartpole_modes_visits.png"]
+    tests_figure((intended, written), x="episode").savefig(paths[0])
+    visits_figure((intended, written)).savefig(paths[1])
+    return paths
+
+
+# --quick: a check that everything runs, in well under a minute; options given explicitly win over it.
+QUICK = {"episodes": 2000, "test_every": 500, "test_runs": 20, "eval_episodes": 20}
+FULL = {
+    "episodes": EPISODES,
+    "test_every": TEST_INTERVAL,
+    "test_runs": N_TEST_RUNS,
+    "eval_episodes": N_TEST_RUNS,
+}
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=(
-            "The seed lab's CartPole Q-learning with tabular_sb3, as intended or --as-written, then "
+            "The course lab's CartPole Q-learning with tabular_sb3, as intended or --as-written, then "
             "the package's default preset beside it. At the lab's 50,000 episodes this takes "
-            "minutes (about ten as intended, and as long again for the preset); try --episodes 5000."
+            "minutes (about ten as intended, and as long again for the preset); --episodes 10000 "
+            "shows the lab's lesson in a few, and --quick checks that everything runs."
         )
     )
     parser.add_argument("--env", choices=ENV_IDS, default="CartPole-v0", help="CartPole-v0 (the lab's) or v1")
-    parser.add_argument("--episodes", type=int, default=EPISODES, help="training episodes (the lab: 50000)")
+    parser.add_argument("--episodes", type=int, help="training episodes (default: the lab's 50000)")
     parser.add_argument("--as-written", action="store_true", help="reproduce the lab's code as printed")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("lab_outputs"), help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="seed of the models")
-    parser.add_argument("--test-every", type=int, default=TEST_INTERVAL, help="test every N episodes")
-    parser.add_argument("--test-runs", type=int, default=N_TEST_RUNS, help="greedy episodes per test")
-    parser.add_argument("--eval-episodes", type=int, default=N_TEST_RUNS, help="final evaluation episodes")
+    parser.add_argument("--test-every", type=int, help="test every N episodes (default: the lab's 5000)")
+    parser.add_argument("--test-runs", type=int, help="greedy episodes per test (default: the lab's 100)")
+    parser.add_argument("--eval-episodes", type=int, help="final evaluation episodes (default: 100)")
     parser.add_argument(
         "--preset-steps",
         type=int,
         default=None,
         help="the preset's env steps (default: as many as the lab run)",
     )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a first look in under a minute: 2000 episodes, a test of 20 runs every 500, a final "
+        "evaluation of 20 (options given explicitly win over it)",
+    )
     args = parser.parse_args(argv)
+    for name, value in (QUICK if args.quick else FULL).items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     if args.episodes < 4:
         parser.error("--episodes must be at least 4 (epsilon decays from episode 1 to EPISODES // 2)")
     for name in ("test_every", "test_runs", "eval_episodes"):
@@ -395,6 +460,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Run]:
     args = parse_args(argv)
     limit = time_limit(args.env)
     print(AS_WRITTEN if args.as_written else INTENDED)
+    if args.quick:
+        print(f"\n--quick: {args.episodes} episodes, tests of {args.test_runs} runs every {args.test_every}")
     print(f"\n== Exploring {args.env} (a successful run lasts {limit} steps, its time limit)")
     explore(args.env, args.seed)
 

@@ -161,21 +161,41 @@ def save_gif(frames: Sequence[np.ndarray], path: pathlib.Path, fps: int = 30) ->
     return path
 
 
+def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
+    """A copy of an RGB frame with ``text`` written in its top-left corner, on a white box.
+
+    :param frame: a ``(height, width, 3)`` uint8 array
+    :param text: one line, e.g. ``"step 12  return -12"``
+    """
+    from PIL import Image, ImageDraw, ImageFont
+
+    image = Image.fromarray(np.ascontiguousarray(frame))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default(size=max(12, image.height // 22))
+    left, top, right, bottom = draw.textbbox((8, 6), text, font=font)
+    draw.rectangle((left - 4, top - 3, right + 4, bottom + 3), fill=(255, 255, 255))
+    draw.text((8, 6), text, fill=(0, 0, 0), font=font)
+    return np.asarray(image)
+
+
 def greedy_frames(model: Any, env: gym.Env, seed: int) -> tuple[list[np.ndarray], float]:
     """Render one greedy episode: the frames (the start and after each step) and its return.
+
+    Each frame shows its step and the return so far, so the GIF can be read like the lab's printout.
 
     :param model: the model
     :param env: an env made with ``render_mode="rgb_array"``
     :param seed: the reset seed
     """
     obs, _ = env.reset(seed=seed)
-    frames = [env.render()]
-    total, done = 0.0, False
+    frames = [label_frame(env.render(), "step 0  return 0")]  # type: ignore[arg-type]
+    total, done, step = 0.0, False, 0
     while not done:
         action, _ = model.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, _ = env.step(int(action))
-        frames.append(env.render())
         total += float(reward)
+        step += 1
+        frames.append(label_frame(env.render(), f"step {step}  return {total:g}"))  # type: ignore[arg-type]
         done = terminated or truncated
     env.close()
-    return frames, total  # type: ignore[return-value]
+    return frames, total

@@ -1,4 +1,4 @@
-"""The seed lab's MountainCar exercise, with tabular_sb3 doing the Q-learning.
+"""The course lab's MountainCar exercise, with tabular_sb3 doing the Q-learning.
 
 The lab explores MountainCar's spaces, discretizes them on a rounding grid, takes random actions,
 then learns a Q-table with its own loop. Here the loop is ``TabularQ`` with the lab's preset
@@ -10,9 +10,11 @@ episode is rendered to a GIF, and the package's default MountainCar preset is tr
 The lab asks for better performance measures than an average: the summary gives the success
 rate, the steps taken to solve and the spread (quartiles) of the greedy returns as well.
 
-Run from the repository root (about a minute at the lab's budget of 2000 episodes)::
+Run from the repository root (about a minute at the lab's budget of 2000 episodes; ``--quick``
+checks that everything runs in well under one)::
 
     python examples/mountain_car_lab.py --out lab_outputs
+    python examples/mountain_car_lab.py --quick --out lab_outputs
 """
 
 from __future__ import annotations
@@ -245,22 +247,43 @@ def save_pictures(lab: Run, preset: Run, out: pathlib.Path, seed: int) -> list[p
     return paths
 
 
+# --quick: a check that everything runs, in well under a minute; options given explicitly win over it.
+QUICK = {"episodes": 300, "print_every": 50, "test_every": 50, "test_episodes": 5, "eval_episodes": 20}
+FULL = {
+    "episodes": EPISODES,
+    "print_every": PRINT_EVERY,
+    "test_every": 100,
+    "test_episodes": 20,
+    "eval_episodes": 100,
+}
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=(
-            "The seed lab's MountainCar Q-learning with tabular_sb3, then the package's default "
-            "preset beside it. About a minute at the lab's 2000 episodes."
+            "The course lab's MountainCar Q-learning with tabular_sb3, then the package's default "
+            "preset beside it. About a minute at the lab's 2000 episodes; --quick checks that "
+            "everything runs."
         )
     )
-    parser.add_argument("--episodes", type=int, default=EPISODES, help="training episodes (the lab: 2000)")
+    parser.add_argument("--episodes", type=int, help="training episodes (default: the lab's 2000)")
     parser.add_argument("--as-written", action="store_true", help="reproduce the lab's code as printed")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("lab_outputs"), help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="seed of the models and the envs")
-    parser.add_argument("--print-every", type=int, default=PRINT_EVERY, help="episodes per progress line")
-    parser.add_argument("--test-every", type=int, default=100, help="greedy test every N episodes")
-    parser.add_argument("--test-episodes", type=int, default=20, help="episodes per greedy test")
-    parser.add_argument("--eval-episodes", type=int, default=100, help="episodes of the final evaluation")
+    parser.add_argument("--print-every", type=int, help="episodes per progress line (default: 100)")
+    parser.add_argument("--test-every", type=int, help="greedy test every N episodes (default: 100)")
+    parser.add_argument("--test-episodes", type=int, help="episodes per greedy test (default: 20)")
+    parser.add_argument("--eval-episodes", type=int, help="episodes of the final evaluation (default: 100)")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a first look in well under a minute: 300 episodes, progress lines and tests of 5 "
+        "episodes every 50, a final evaluation of 20 (options given explicitly win over it)",
+    )
     args = parser.parse_args(argv)
+    for name, value in (QUICK if args.quick else FULL).items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     for name in ("episodes", "print_every", "test_every", "test_episodes", "eval_episodes"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be positive")
@@ -271,6 +294,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Run]:
     """Run the lab from the command line's arguments; return the two runs."""
     args = parse_args(argv)
     print(AS_WRITTEN if args.as_written else INTENDED)
+    if args.quick:
+        print(f"\n--quick: {args.episodes} episodes, tests of {args.test_episodes} every {args.test_every}")
     print("\n== Exploring the environment")
     explore_spaces(args.seed)
     print("\n== Random actions")

@@ -77,6 +77,11 @@ def lab_common(examples_path):
     return importlib.import_module("lab_common")
 
 
+@pytest.fixture(scope="module")
+def mountain_car_lab(examples_path):
+    return importlib.import_module("mountain_car_lab")
+
+
 # ------------------------------------------------------------------------------ MountainCar
 @pytest.mark.parametrize("as_written", [False, True], ids=["as-intended", "as-written"])
 def test_mountain_car_lab_runs_and_prints_the_lab_lines(tmp_path, as_written):
@@ -111,6 +116,56 @@ def test_mountain_car_lab_runs_and_prints_the_lab_lines(tmp_path, as_written):
         assert gif.n_frames == steps + 1  # the reset frame, then one per step
         gif.seek(gif.n_frames - 1)
         assert len(gif.convert("RGB").getcolors(maxcolors=100_000)) > 2
+        # The step counter in the corner changes from the first frame to the last.
+        last = np.asarray(gif.convert("RGB"))[:30, :200]
+        gif.seek(0)
+        first = np.asarray(gif.convert("RGB"))[:30, :200]
+        assert (first < 100).any()  # dark text
+        assert (first != last).any()
+
+
+def test_a_labelled_frame_changes_only_its_corner(lab_common):
+    frame = np.full((400, 600, 3), 200, dtype=np.uint8)
+    one, two = (
+        lab_common.label_frame(frame, "step 1  return -1"),
+        lab_common.label_frame(frame, "step 2  return -2"),
+    )
+    assert one.shape == frame.shape
+    assert one.dtype == np.uint8
+    changed = np.argwhere((one != frame).any(axis=-1))
+    assert changed[:, 0].max() < 40
+    assert changed[:, 1].max() < 300
+    assert (one != two).any()
+    assert (frame == 200).all()  # the frame itself is left as it was
+
+
+@pytest.mark.parametrize("script", ["mountain_car_lab", "cartpole_lab"])
+def test_quick_sets_a_small_budget_and_explicit_options_win(examples_path, script):
+    module = importlib.import_module(script)
+    quick = vars(module.parse_args(["--quick"]))
+    assert {name: quick[name] for name in module.QUICK} == module.QUICK
+    full = vars(module.parse_args([]))
+    assert {name: full[name] for name in module.FULL} == module.FULL
+    assert module.QUICK["episodes"] < module.FULL["episodes"]
+    mixed = module.parse_args(["--quick", "--episodes", "40"])
+    assert mixed.episodes == 40
+    assert mixed.test_every == module.QUICK["test_every"]
+    with pytest.raises(SystemExit):
+        module.parse_args(["--quick", "--test-every", "0"])
+
+
+def test_mountain_car_quick_runs(tmp_path):
+    out = run_example("mountain_car_lab.py", "--quick", out=tmp_path)
+    assert "--quick: 300 episodes" in out
+    assert [episode for episode, _, _ in LAB_LINE.findall(out)] == [
+        "50",
+        "100",
+        "150",
+        "200",
+        "250",
+        "300",
+    ] * 2
+    check_png(tmp_path / "mountain_car_value.png")
 
 
 # ------------------------------------------------------------------------------ CartPole
@@ -151,6 +206,27 @@ def test_cartpole_lab_on_v1_succeeds_at_500_steps(cartpole_lab, tmp_path, capsys
         assert run.model.get_env().get_attr("spec")[0].max_episode_steps == 500
         successes = run.evaluation.successes
         assert successes.tolist() == (run.evaluation.lengths >= 500).tolist()
+    check_cartpole_figures(cartpole_lab, runs["lab"], runs["preset"])
+
+
+def check_cartpole_figures(cartpole_lab, lab, preset):
+    # Matched on env steps, the lab and the preset are drawn against env steps.
+    tests = cartpole_lab.tests_figure((lab, preset), x="timestep")
+    for ax in tests.axes:
+        assert ax.get_xlabel() == "training steps"
+    assert tests.axes[1].lines[0].get_xdata().tolist() == [r["timestep"] for r in lab.tests.history]
+    # The visit maps: one range of the two dimensions, one colour scale.
+    visits = cartpole_lab.visits_figure((lab, preset))
+    maps = [ax for ax in visits.axes if ax.get_label() != "<colorbar>"]
+    assert len(maps) == 2
+    assert maps[0].get_xlim() == maps[1].get_xlim() == (-0.418, 0.418 + 0.836 / 19)
+    assert maps[0].get_ylim() == maps[1].get_ylim()
+    norms = [ax.collections[0].norm for ax in maps]
+    assert norms[0].vmax == norms[1].vmax
+    counts = [
+        run.model.policy.visits.sum(axis=-1).reshape(run.model.discretizer.bins) for run in (lab, preset)
+    ]
+    assert norms[0].vmax == max(float(c.sum(axis=(0, 1)).max()) for c in counts)
 
 
 def test_cartpole_help_says_the_full_budget_takes_minutes(cartpole_lab, capsys):
@@ -321,14 +397,22 @@ def test_notebook_runs_headless_with_tiny_budgets(tmp_path, monkeypatch):
     names = [name for name, _ in SUMMARY.findall(text)]
     # MountainCar's preset, then CartPole's lab in both modes and its preset.
     assert names == ["Preset 'default'", "Lab (as intended)", "Lab (as written)", "Preset 'default'"]
-    images = [
-        output
-        for cell in notebook.cells
-        if cell.cell_type == "code"
-        for output in cell.outputs
-        if output.output_type == "display_data" and "image/png" in output.get("data", {})
+    outputs = [output for cell in notebook.cells if cell.cell_type == "code" for output in cell.outputs]
+    shown = [
+        kind
+        for output in outputs
+        if output.output_type == "display_data"
+        for kind in output.get("data", {})
+        if kind.startswith("image/")
     ]
-    assert len(images) == 7  # five MountainCar pictures, two CartPole ones
+    # Four MountainCar figures and its GIF; CartPole's two modes, the full budget's figure, the preset's two.
+    assert sorted(shown) == ["image/gif"] + ["image/png"] * 9
     check_png(tmp_path / "mountain_car_value.png")
     with Image.open(tmp_path / "mountain_car_greedy.gif") as gif:
         assert gif.n_frames > 1
+    for name in ("modes_tests", "modes_visits", "tests", "visits"):
+        check_png(tmp_path / f"cartpole_{name}.png")
+    # Nothing but what the cells print and show: no stray value, no warning on stderr.
+    assert [output.output_type for output in outputs if output.output_type == "execute_result"] == []
+    errors = [output.text for output in outputs if output.output_type == "stream" and output.name == "stderr"]
+    assert errors == []

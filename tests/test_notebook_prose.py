@@ -76,7 +76,11 @@ CLAIMS: list[tuple[str, re.Pattern, Callable[[Preset, re.Match], bool]]] = [
         lambda p, m: p.tile_code is not None and p.tile_code.get("n_tilings") == int(m[1]),
     ),
     ("Q(lambda)", re.compile(r"Q\(lambda"), lambda p, m: float(_hyper(p, "trace_lambda") or 0.0) > 0.0),
-    ("gamma", re.compile(rf"(?:gamma\s*=?\s*|discount (?:of )?){NUMBER}"), lambda p, m: _same(_hyper(p, "gamma"), float(m[1]))),
+    (
+        "gamma",
+        re.compile(rf"(?:gamma\s*=?\s*|discount (?:of )?){NUMBER}"),
+        lambda p, m: _same(_hyper(p, "gamma"), float(m[1])),
+    ),
     ("no discount", re.compile(r"no discount"), lambda p, m: _same(_hyper(p, "gamma"), 1.0)),
     (
         "the step size",
@@ -115,7 +119,7 @@ def check_claims(text: str) -> tuple[int, list[str]]:
     presets = named_presets(text)
     units = [text] if len(presets) <= 1 else re.split(r"\n\s*\n", text)
     checked, wrong = 0, []
-    for unit in units:
+    for unit in (" ".join(part.split()) for part in units):  # a claim may span a line break
         for preset in named_presets(unit) if len(presets) > 1 else presets:
             for what, pattern, holds in CLAIMS:
                 for match in pattern.finditer(unit):
