@@ -5,6 +5,8 @@ from __future__ import annotations
 import pathlib
 import sys
 
+from docutils import nodes
+
 # Document the source tree next to this folder, not some other installed copy of the package.
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -21,6 +23,9 @@ extensions = [
     "myst_parser",
     "sphinx.ext.autodoc",
     "sphinx.ext.viewcode",
+    # MathJax from the docs extra, copied into the build: the math renders without internet (a lab
+    # machine offline, a downloaded copy of the docs). The module's name has hyphens.
+    "sphinx-mathjax-offline",
 ]
 
 source_suffix = {".md": "markdown"}
@@ -37,3 +42,20 @@ autodoc_typehints_format = "short"
 html_theme = "sphinx_rtd_theme"
 html_title = f"tabular_sb3 {release}"
 html_static_path = ["_static"]
+# Table cells that wrap, and options that do not break at their hyphens.
+html_css_files = ["tables.css"]
+
+# An inline literal up to this long never breaks (a browser breaks `--n-eval-episodes` after any
+# hyphen); it fits on one line of any page or table column, so keeping it whole cannot overflow.
+UNBROKEN_LITERAL = 40
+
+
+def keep_short_literals_whole(app: object, doctree: nodes.document) -> None:
+    """Mark short inline literals with the class ``nowrap``, which ``_static/tables.css`` styles."""
+    for literal in doctree.findall(nodes.literal):
+        if len(literal.astext()) <= UNBROKEN_LITERAL:
+            literal["classes"].append("nowrap")
+
+
+def setup(app: object) -> None:
+    app.connect("doctree-read", keep_short_literals_whole)  # type: ignore[attr-defined]

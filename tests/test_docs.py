@@ -154,6 +154,73 @@ def test_labs_page_links_the_examples_and_shows_the_measured_figures(html):
     assert 'id="tabular_sb3.plotting.TabularFigureCallback"' in api
 
 
+def built_pages(html: pathlib.Path) -> list[pathlib.Path]:
+    pages = sorted(path for path in html.rglob("*.html") if "_static" not in path.parts)
+    assert len(pages) >= len(PAGES)
+    return pages
+
+
+_SCRIPT_OR_STYLE = re.compile(r'<script[^>]*\bsrc="([^"]*)"|<link[^>]*\bhref="([^"]*)"', re.IGNORECASE)
+
+
+def test_the_built_pages_load_nothing_from_the_network(html):
+    # A lab machine without internet must render the docs: every script and style sheet, MathJax's
+    # included, comes with the build.
+    external = {}
+    for page in built_pages(html):
+        text = page.read_text(encoding="utf-8")
+        for script, link in _SCRIPT_OR_STYLE.findall(text):
+            for url in filter(None, (script, link)):
+                if re.match(r"^(?:[a-z][a-z0-9+.-]*:)?//", url, re.IGNORECASE):
+                    external.setdefault(page.relative_to(html).as_posix(), []).append(url)
+    assert external == {}, f"pages that load scripts or styles from the network: {external}"
+
+
+def test_the_math_renders_with_the_bundled_mathjax(html):
+    page = (html / "modules" / "tabular_q.html").read_text(encoding="utf-8")
+    assert r"\alpha" in page  # the page has math for MathJax to render
+    (script,) = re.findall(r'<script[^>]*\bsrc="([^"]*mathjax[^"]*)"', page)
+    bundled = (html / "modules" / script).resolve()
+    assert bundled.is_file(), script
+    assert bundled.stat().st_size > 100_000  # MathJax itself, not a stub
+    # Its fonts and extensions, which it loads relative to itself.
+    assert list(bundled.parent.glob("output/chtml/fonts/woff-v2/*.woff"))
+
+
+# Emoji need an emoji font, which a lab machine may lack: a missing glyph is a box.
+_EMOJI = re.compile("[\U0001f000-\U0001faff\u2705\u274c\u274e\ufe0f]")
+
+
+def test_the_pages_use_no_emoji(html):
+    found = {}
+    for page in built_pages(html):
+        characters = sorted(set(_EMOJI.findall(page.read_text(encoding="utf-8"))))
+        if characters:
+            found[page.relative_to(html).as_posix()] = characters
+    assert found == {}
+    can_i_use = (html / "modules" / "tabular_q.html").read_text(encoding="utf-8")
+    assert "✓" in can_i_use
+    assert "✗" in can_i_use
+
+
+def test_every_page_loads_the_table_style_sheet(html):
+    css = (html / "_static" / "tables.css").read_text(encoding="utf-8")
+    assert re.search(r"table td,\s*\.wy-table-responsive table th \{\s*white-space: normal;", css)
+    assert re.search(r"code\.literal\.nowrap \{\s*white-space: nowrap;", css)
+    # Short literals carry the class, so that an option never breaks after its dashes; long ones wrap.
+    compare = (html / "guide" / "compare.html").read_text(encoding="utf-8")
+    literals = re.findall(r'<code class="([^"]*)">((?:<span class="pre">[^<]*</span>\s*)+)</code>', compare)
+    texts = {" ".join(re.findall(r'<span class="pre">([^<]*)</span>', spans)): css for css, spans in literals}
+    assert "nowrap" in texts["--n-eval-episodes"].split()
+    assert any(len(text) > 40 for text in texts)
+    for text, css_class in texts.items():
+        assert ("nowrap" in css_class.split()) == (len(text) <= 40), text
+    for page in built_pages(html):
+        if page.name in ("search.html", "genindex.html") or "_modules" in page.parts:
+            continue
+        assert "_static/tables.css" in page.read_text(encoding="utf-8"), page
+
+
 def test_changelog_page_includes_the_changelog(html):
     page = (html / "changelog.html").read_text(encoding="utf-8")
     assert "Unreleased" in page
