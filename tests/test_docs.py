@@ -11,6 +11,7 @@ import importlib.util
 import pathlib
 import pkgutil
 import re
+import shlex
 import subprocess
 import sys
 
@@ -358,6 +359,50 @@ def test_docstring_example(test, tmp_path, monkeypatch):
     report: list[str] = []
     runner.run(test, out=report.append)
     assert runner.failures == 0, "".join(report)
+
+
+def _section(page: str, heading: str) -> str:
+    text = (DOCS / f"{page}.md").read_text(encoding="utf-8")
+    start = text.index(f"{heading}\n")
+    level = heading.split(" ")[0]
+    rest = text[start + len(heading) + 1 :]
+    following = re.search(rf"^#{{1,{len(level)}}} ", rest, re.MULTILINE)
+    return rest[: following.start()] if following else rest
+
+
+def test_the_algorithm_page_says_how_to_replicate_its_results(tmp_path):
+    from tabular_sb3.cli import build_parser, compare_config
+
+    results = _section("modules/tabular_q", "## Results")
+    goals = re.findall(
+        r"\b(?:stretch|target)\b[^.]*", results.replace("preset_targets.py", ""), re.IGNORECASE
+    )
+    assert goals == []  # results, not goals
+    assert "../_static/compare/mountain_car_timesteps.png" in results
+    assert (DOCS / "_static" / "compare" / "cartpole_timesteps.png").is_file()
+    steps_row = next(line for line in results.splitlines() if line.startswith("| Env steps per run |"))
+    table_steps = [int(cell.strip().replace(",", "")) for cell in steps_row.strip("|").split("|")[1:]]
+
+    replicate = _section("modules/tabular_q", "### How to replicate the results?")
+    commands = [
+        line
+        for block in re.findall(r"```bash\n(.*?)```", replicate, re.DOTALL)
+        for line in block.splitlines()
+    ]
+    compares = [shlex.split(line) for line in commands if line.startswith("tabular-sb3 compare ")]
+    budgets = []
+    for words in compares:
+        config = compare_config(build_parser().parse_args([*words[1:], "--out", str(tmp_path)]))
+        assert config.seeds == 5
+        budgets += [config.timesteps["tabular_q"], config.timesteps["dqn"]]
+    # The commands give the budgets the table reports, MountainCar's then CartPole's.
+    assert budgets == table_steps
+    scripts = [shlex.split(line) for line in commands if line.startswith("python benchmarks/")]
+    assert len(scripts) == 2
+    for words in scripts:
+        source = (ROOT / words[1]).read_text(encoding="utf-8")
+        for option in (word for word in words[2:] if word.startswith("--")):
+            assert f'"{option}"' in source, option
 
 
 def test_compare_page_command_runs_with_quick(tmp_path):
