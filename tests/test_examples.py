@@ -405,8 +405,8 @@ def test_notebook_runs_headless_with_tiny_budgets(tmp_path, monkeypatch):
         for kind in output.get("data", {})
         if kind.startswith("image/")
     ]
-    # Four MountainCar figures and its GIF; CartPole's two modes, the full budget's figure, the preset's two.
-    assert sorted(shown) == ["image/gif"] + ["image/png"] * 9
+    # Five MountainCar figures and its GIF; CartPole's two of both modes, the full budget's, the preset's two.
+    assert sorted(shown) == ["image/gif"] + ["image/png"] * 10
     check_png(tmp_path / "mountain_car_value.png")
     with Image.open(tmp_path / "mountain_car_greedy.gif") as gif:
         assert gif.n_frames > 1
