@@ -1,6 +1,6 @@
 """Per-observation cost of discretizing a single observation, all measured in one run.
 
-Compares the seed lab's inline rounding, Gymnasium's ``DiscretizeObservation.observation`` and
+Compares the course lab's inline rounding, Gymnasium's ``DiscretizeObservation.observation`` and
 ``tabular_sb3.wrappers.DiscretizeObservation.observation`` on MountainCar (2 dims) and CartPole
 (4 dims), over observations from random rollouts. Each figure is the best of several repeats, in
 nanoseconds per observation, including the cost of a Python loop and call (printed as "loop").

@@ -1,4 +1,4 @@
-"""The seed lab's own Q-learning loops, copied by hand onto Gymnasium, as a reference for the examples.
+"""The course lab's own Q-learning loops, copied by hand onto Gymnasium, as a reference for the examples.
 
 ``examples/mountain_car_lab.py`` and ``examples/cartpole_lab.py`` run the lab with ``TabularQ``;
 this script runs the lab's printed loops themselves (numpy tables, ``np.digitize``, the lab's

@@ -6,7 +6,7 @@ Every figure is measured in one run, on one machine, and compared as a ratio wit
   included), stepped with pre-drawn random actions and nothing else;
 - ``TabularQ.learn`` on an identical VecEnv, with SB3's full per-step obligations (callbacks,
   the info buffer, the truncation bootstrap, logging);
-- the discretizer's cost per observation against the seed lab's inline ``np.round`` rounding;
+- the discretizer's cost per observation against the course lab's inline ``np.round`` rounding;
 - peak resident memory, each env measured in its own process;
 - a per-step cost breakdown of the learn loop's parts, each timed on its own;
 - the vector path (:func:`bench_vector`): Gymnasium's native vector env (``N = 256`` envs) stepped
@@ -93,7 +93,7 @@ CHUNK_STEPS = 2_000
 #: The vector bench's chunk, in vector steps (256,000 env steps at N=256: about a tenth of a second,
 #: long enough that ``learn``'s per-call setup and last log dump cost it about 1%).
 VECTOR_CHUNK_STEPS = 1_000
-# The seed lab's MountainCar rounding, and its 4-dimensional analogue for CartPole: the baseline
+# The course lab's MountainCar rounding, and its 4-dimensional analogue for CartPole: the baseline
 # the discretizer must not exceed.
 _LAB_SCALES = {"MountainCar-v0": [10, 100], "CartPole-v1": [2, 2, 20, 2]}
 
@@ -184,7 +184,7 @@ def _ns_per_call(function: Callable[[Any], Any], inputs: list[Any], repeat: int 
 
 
 def discretizer_costs(env_id: str, n_observations: int = 2_000) -> dict[str, float] | None:
-    """ns per observation of ``DiscretizeObservation`` and of the seed lab's inline rounding.
+    """ns per observation of ``DiscretizeObservation`` and of the course lab's inline rounding.
 
     The grid is the lab's own on MountainCar (``spacing=(0.1, 0.01)``) and the preset's on CartPole.
     When the env's default preset tile-codes instead, the tile coder's cost is reported too.

@@ -1,4 +1,4 @@
-"""Callbacks for the seed lab's habits, driving TabularQ and SB3's DQN alike.
+"""Callbacks for the course lab's habits, driving TabularQ and SB3's DQN alike.
 
 - :class:`EpsilonScheduleCallback` decays epsilon by episode (as the lab does) or by timestep.
 - :class:`PeriodicEvalCallback` is SB3's ``EvalCallback`` with a cadence in env steps or training
@@ -36,7 +36,7 @@ __all__ = ["RECORD_SCALARS", "EpsilonScheduleCallback", "EvaluationRecord", "Per
 
 
 class EpsilonScheduleCallback(BaseCallback):
-    """Decay the exploration rate by training episode (as the seed lab does) or by timestep.
+    """Decay the exploration rate by training episode (as the course lab does) or by timestep.
 
     DQN recomputes ``exploration_rate`` from ``exploration_schedule`` after the callbacks of every
     step, so setting the rate alone would be overwritten. This callback installs a
@@ -62,7 +62,7 @@ class EpsilonScheduleCallback(BaseCallback):
     :param schedule: ``"linear"`` or ``"exponential"``
     :param verbose: verbosity
 
-    The seed lab's MountainCar schedule, 0.8 to 0 over 2000 episodes:
+    The course lab's MountainCar schedule, 0.8 to 0 over 2000 episodes:
 
     >>> from tabular_sb3 import TabularQ
     >>> model = TabularQ("MountainCar-v0", preset="lab", seed=0)
@@ -157,7 +157,7 @@ SuccessFn = Callable[[float, int, bool, bool], bool]
 
 
 class PeriodicEvalCallback(EvalCallback):
-    """SB3's ``EvalCallback``, with the seed lab's evaluation habits added.
+    """SB3's ``EvalCallback``, with the course lab's evaluation habits added.
 
     It keeps ``EvalCallback``'s arguments, behaviour (best model saving, ``callback_on_new_best``,
     ``evaluations.npz``) and keys (``eval/mean_reward``, ``eval/mean_ep_length``,

@@ -191,7 +191,7 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
         description=(
             "For each env: the bare VecEnv loop's steps/s, TabularQ.learn's steps/s on the same kind of "
             "VecEnv and their ratio (interleaved 2,000-step chunks, medians), the discretizer's cost per "
-            "observation against the seed lab's inline rounding, peak memory, and a per-step cost breakdown."
+            "observation against the course lab's inline rounding, peak memory, and a per-step breakdown."
         ),
     )
     parser.add_argument(

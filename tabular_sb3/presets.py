@@ -3,7 +3,7 @@
 A preset is data: the env id, the :class:`~tabular_sb3.wrappers.DiscretizeObservation` arguments for
 continuous observations, hyperparameter defaults, an optional time limit or reward shaping, and the
 env's success criterion (used by the evaluation callback). ``TabularQ("MountainCar-v0")`` uses the
-``"default"`` preset of that id; ``TabularQ("MountainCar-v0", preset="lab")`` the seed lab's exact
+``"default"`` preset of that id; ``TabularQ("MountainCar-v0", preset="lab")`` the course lab's exact
 settings. Arguments given to ``TabularQ`` explicitly win over the preset's.
 
 The model file stores the full environment description a preset produced (not just its name), so a
@@ -289,7 +289,7 @@ PRESETS: dict[tuple[str, str], Preset] = {
         Preset(
             "MountainCar-v0",
             "lab",
-            "The seed lab: its 19x15 rounding grid, Q ~ U(-1, 1), lr 0.2, gamma 0.9, epsilon 0.8 -> 0 "
+            "The course lab: its 19x15 rounding grid, Q ~ U(-1, 1), lr 0.2, gamma 0.9, epsilon 0.8 -> 0 "
             "over training (the lab decays it per episode: use EpsilonScheduleCallback for that).",
             hyperparameters={
                 "learning_rate": 0.2,
@@ -318,7 +318,7 @@ PRESETS: dict[tuple[str, str], Preset] = {
         Preset(
             "CartPole-v0",
             "lab",
-            "The seed lab: 20 bins per dimension over +-4.8, +-4, +-0.418, +-4 (velocities truncated), "
+            "The course lab: 20 bins per dimension over +-4.8, +-4, +-0.418, +-4 (velocities truncated), "
             "lr 0.1, gamma 0.95, epsilon 1 -> 0 over the first half, -375 when the pole falls.",
             hyperparameters={
                 "learning_rate": 0.1,

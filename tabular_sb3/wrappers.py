@@ -1,4 +1,4 @@
-"""Observation discretization for tabular agents, and the seed lab's CartPole reward shaping.
+"""Observation discretization for tabular agents, and the course lab's CartPole reward shaping.
 
 :class:`DiscretizeObservation` deliberately shadows :class:`gymnasium.wrappers.DiscretizeObservation`:
 it takes the same positional arguments (``env, bins, multidiscrete``), produces the same spaces
@@ -16,7 +16,7 @@ it takes the same positional arguments (``env, bins, multidiscrete``), produces 
   clips to ``high - 1e-8``, which sends a whole range narrower than ``1e-8`` to one bin
   (Gymnasium issue #1716). Edges here are computed in float64, and a range too narrow for float64 to
   separate the edges is refused with an error.
-* Besides uniform bins there are explicit per-dimension ``edges=`` and the seed lab's rounding grid
+* Besides uniform bins there are explicit per-dimension ``edges=`` and the course lab's rounding grid
   ``spacing=``, which reproduces ``np.round((obs - low) * np.array([10, 100])).astype(int)`` on
   MountainCar bit for bit.
 * The grid lives in an env-free :class:`Discretizer` with a plain-JSON ``config()``, so a model file
@@ -237,7 +237,7 @@ class Discretizer:
       ``low + k * (high - low) / bins`` in float64;
     * ``edges``: one strictly increasing sequence of interior edges per dimension, strictly inside
       ``(low, high)``; a dimension then has ``len(edges[d]) + 1`` bins;
-    * ``spacing``: the seed lab's rounding grid, index ``round_half_even((x - low) * (1 / spacing))``
+    * ``spacing``: the course lab's rounding grid, index ``round_half_even((x - low) * (1 / spacing))``
       with ``x - low`` computed in ``dtype`` (the lab's float32) and ``round((high - low) / spacing) + 1``
       cells. The index equals the lab's expression bit for bit for every value of ``dtype``
       (``1 / spacing`` is snapped to the integer it rounds to, because the lab multiplies by 10 and
@@ -838,7 +838,7 @@ class DiscretizeObservation(
         entries keep the box's); required for unbounded dimensions.
     :param high: as ``low``, for the upper bounds.
     :param edges: per-dimension interior edges, strictly increasing and inside ``(low, high)``.
-    :param spacing: cell widths of the seed lab's rounding grid, ``round((obs - low) / spacing)``
+    :param spacing: cell widths of the course lab's rounding grid, ``round((obs - low) / spacing)``
         computed exactly like the lab (in the box's dtype, then float64).
 
     The lab's MountainCar grid and a uniform CartPole grid with bounds for its velocities:
@@ -1001,7 +1001,7 @@ class EarlyTerminationPenalty(
 ):
     """Replaces the reward of the step that ends an episode early by a fixed ``penalty``.
 
-    This is the seed lab's CartPole shaping, ``if done and steps < 200: reward = -375``, which makes
+    This is the course lab's CartPole shaping, ``if done and steps < 200: reward = -375``, which makes
     dropping the pole far worse than any +1 reward. There ``steps`` counts the steps *before* the
     current one, so on CartPole-v0 (200-step limit) the 200th step, a time-limit truncation, is
     penalised too: ``penalize_truncation=True`` reproduces that. The default penalises only

@@ -86,7 +86,7 @@ def test_success_criteria(criterion, episode, expected):
     assert criterion(episode_return, terminated, truncated) is expected
 
 
-def test_lab_presets_keep_the_seed_lab_settings():
+def test_lab_presets_keep_the_course_lab_settings():
     model = TabularQ("MountainCar-v0", preset="lab", seed=0)
     assert model.discretizer.bins == (19, 15)
     assert (model.learning_rate, model.gamma, model.q_init) == (0.2, 0.9, (-1.0, 1.0))

@@ -23,7 +23,7 @@ LAB_SCALE = np.array([10, 100])
 
 
 def lab_discretize_state(state: np.ndarray, env_low: np.ndarray) -> np.ndarray:
-    """The seed lab's MountainCar discretize_state, verbatim."""
+    """The course lab's MountainCar discretize_state, verbatim."""
     state_adj = (state - env_low) * np.array([10, 100])
     return np.round(state_adj, 0).astype(int)
 

@@ -142,7 +142,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     :param exploration_final_eps: final probability of a random action, in [0, 1]
         (default: the preset's, else 0.05)
     :param q_init: initial action values: a constant, or a ``(low, high)`` pair drawn uniformly
-        from the model's generator, as the seed lab's ``(-1, 1)`` (default: the preset's, else 0.0)
+        from the model's generator, as the course lab's ``(-1, 1)`` (default: the preset's, else 0.0)
     :param trace_lambda: lambda of Watkins's Q(lambda) with replacing eligibility traces, in [0, 1];
         0 (the default, unless the preset sets it) is one-step Q-learning. Traces are cut after
         exploratory actions and cleared at episode ends; a time-limit truncation still bootstraps
@@ -153,7 +153,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     :param seed: seed for the model's generator and SB3's ``set_random_seed``
     :param device: accepted as in SB3 (``"auto"`` included); the table always lives on the CPU
     :param preset: the preset of an env id to use (default ``"default"``), e.g. ``"lab"`` for the
-        seed lab's exact settings; only with an env id
+        course lab's exact settings; only with an env id
     :param _init_setup_model: whether to build the table now (``load`` builds it later)
 
     >>> from tabular_sb3 import TabularQ

@@ -41,7 +41,7 @@ class DiscretizeVectorObservation(VectorObservationWrapper):
         entries keep the box's); required for unbounded dimensions
     :param high: as ``low``, for the upper bounds
     :param edges: per-dimension interior edges, strictly increasing and inside ``(low, high)``
-    :param spacing: cell widths of the seed lab's rounding grid
+    :param spacing: cell widths of the course lab's rounding grid
 
     >>> import gymnasium as gym
     >>> envs = gym.make_vec("CartPole-v1", num_envs=3, vectorization_mode="vector_entry_point")
