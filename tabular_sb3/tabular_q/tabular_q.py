@@ -587,7 +587,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     ) -> bool:
         """Step until ``total_timesteps`` or a callback stops; returns whether a rollout is open."""
         choose_all, values, action_start = explorer.choose_all, rule.values, self.policy.action_start
-        to_rows = self.policy.feature_rows
+        to_rows, traces, n_envs = self.policy.feature_rows, rule.traces, env.num_envs
         # One dict updated in place: a fresh locals() per step would cost more than the update.
         step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
         step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
@@ -598,15 +598,18 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
                 callback.on_rollout_start()
                 in_rollout = True
             chosen, greedy = choose_all(rows, self.exploration_rate, values)
-            if rule.traces:
+            if traces:
                 rule.after_actions(greedy)
             actions = np.array(chosen) + action_start if action_start else np.array(chosen)
             new_obs, rewards, dones, infos = env.step(actions)
-            self.num_timesteps += env.num_envs
+            self.num_timesteps += n_envs
             self._last_obs = new_obs
 
-            step_locals["actions"], step_locals["new_obs"], step_locals["rewards"] = actions, new_obs, rewards
-            step_locals["dones"], step_locals["infos"] = dones, infos
+            step_locals["actions"] = actions
+            step_locals["new_obs"] = new_obs
+            step_locals["rewards"] = rewards
+            step_locals["dones"] = dones
+            step_locals["infos"] = infos
             callback.update_locals(step_locals)
             if not callback.on_step():
                 return in_rollout
