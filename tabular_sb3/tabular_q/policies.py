@@ -184,7 +184,10 @@ class TabularPolicy(BasePolicy):
         """
         if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
             raise ValueError(
-                "observation is an (obs, info) pair: pass only obs (Gymnasium's reset() returns both)"
+                "You have passed a tuple to the predict() function instead of a Numpy array or a Dict. "
+                "You are probably mixing Gym API with SB3 VecEnv API: `obs, info = env.reset()` (Gym) "
+                "vs `obs = vec_env.reset()` (SB3 VecEnv). The observation is an (obs, info) pair: "
+                "pass only obs"
             )
         observation = self._encode(observation)
         if self.tiled:
@@ -331,11 +334,11 @@ class TabularPolicy(BasePolicy):
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: unused: the policy is greedy; exploration lives in ``TabularQ.predict``
-        :return: the actions (a numpy integer, of shape ``()``, for one observation) and ``state``
+        :return: the actions (an array of shape ``()`` for one observation, as DQN's) and ``state``
         """
         rows, vectorized = self.obs_to_index(observation)
         actions = self.greedy_actions(rows)
-        return (actions if vectorized else actions[0].reshape(())), state
+        return (actions if vectorized else actions.reshape(())), state
 
     # -------------------------------------------------------------- save and load
     def _get_constructor_parameters(self) -> dict[str, Any]:

@@ -422,14 +422,14 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: greedy actions if True
-        :return: the actions (a numpy integer, of shape ``()``, for one observation) and ``state``
+        :return: the actions (an array of shape ``()`` for one observation, as DQN's) and ``state``
         """
         rows, vectorized = self.policy.obs_to_index(observation)
         if deterministic:
             actions = self.policy.greedy_actions(rows)
         else:
             actions = self._explore(rows.reshape(len(rows), -1).tolist())
-        return (actions if vectorized else actions[0].reshape(())), state
+        return (actions if vectorized else actions.reshape(())), state
 
     def _explore(self, states: list[list[int]]) -> np.ndarray:
         """Epsilon-greedy actions (action-space values) for states given as their active rows."""
@@ -526,6 +526,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             self._learn_batched(callback, total_timesteps, log_interval)
         else:
             self._learn_online(callback, total_timesteps, log_interval)
+        self._record_train()
         callback.on_training_end()
         return self
 
@@ -623,6 +624,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             self.exploration_rate = self.exploration_schedule(progress)
             if n_done:
                 self._episodes_ended(n_done, log_interval)
+                self._record_train()
                 callback.on_rollout_end()
                 in_rollout = False
         return in_rollout
@@ -692,16 +694,23 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         if len(ep_success_buffer) > 0:
             self.logger.record("rollout/success_rate", safe_mean(list(ep_success_buffer)))
-        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
-        loss = self._td_stats.mean_loss()
-        if loss is not None:
-            self.logger.record("train/loss", loss)
-            self._td_stats.reset()
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self._record_train()
+        self._td_stats.reset()
         self.logger.record(
             "tabular/visited_fraction", float(np.count_nonzero(self.policy.visits)) / self.policy.visits.size
         )
         self.logger.dump(step=self.num_timesteps)
+
+    def _record_train(self) -> None:
+        """Record DQN's ``train/*`` keys, as DQN's ``train()`` does: at rollout ends, when
+        ``learn`` returns and in :meth:`dump_logs`. ``train/n_updates`` counts TD updates, one a
+        transition (DQN's counts gradient steps); ``train/loss`` is the mean Huber loss of the TD
+        errors since the last dump."""
+        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
+        loss = self._td_stats.mean_loss()
+        if loss is not None:
+            self.logger.record("train/loss", loss)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 
     # ------------------------------------------------------------------ env changes
     def set_env(self, env: GymEnv | VectorEnv, force_reset: bool = True) -> None:
