@@ -827,3 +827,54 @@ def test_the_constructor_takes_step_sizes_from_0_to_1(learning_rate, tmp_path):
     model = TabularQ(frozen_lake(), learning_rate=learning_rate, seed=0).learn(200)
     model.save(tmp_path / "model")
     assert TabularQ.load(tmp_path / "model").num_timesteps == 200
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "message"),
+    [
+        ({"callback": 123}, TypeError, "callback must be a BaseCallback"),
+        ({"callback": [None, "x"]}, TypeError, "callback must be a BaseCallback"),
+        ({"tb_log_name": 5}, TypeError, "tb_log_name must be a str"),
+        ({"reset_num_timesteps": "no"}, TypeError, "reset_num_timesteps must be a bool"),
+        ({"progress_bar": 1}, TypeError, "progress_bar must be a bool"),
+        ({"log_interval": 0}, ValueError, "log_interval must be >= 1"),
+    ],
+)
+def test_a_refused_learn_changes_nothing(kwargs, error, message, tmp_path):
+    model = TabularQ(frozen_lake(), seed=0).learn(3_000)
+    model.save(tmp_path / "before")
+    before = (model.num_timesteps, model.exploration_rate, model._episode_num, model._rng.bit_generator.state)
+    with pytest.raises(error, match=message):
+        model.learn(100, **kwargs)
+    assert (
+        model.num_timesteps,
+        model.exploration_rate,
+        model._episode_num,
+        model._rng.bit_generator.state,
+    ) == (before)
+    np.testing.assert_array_equal(model.q_table, TabularQ.load(tmp_path / "before").q_table)
+
+
+@pytest.mark.parametrize("shape", [(3,), (1, 5), (2, 3, 4), ()])
+def test_float_observations_of_neither_the_raw_shape_nor_a_batch_of_it_are_refused(shape):
+    model = TabularQ("CartPole-v1", seed=0)
+    with pytest.raises(ValueError, match=r"raw one of the env .* of shape \(4,\) or \(batch, 4\)"):
+        model.predict(np.zeros(shape))
+
+
+def test_integer_observations_are_encoded_rows_and_raw_floats_are_encoded():
+    model = TabularQ("CartPole-v1", seed=0)
+    rows, _ = model.predict([0, 0, 0, 0], deterministic=True)
+    assert rows.shape == (4,)  # four encoded observations, as the docstring says
+    raw, _ = model.predict(np.zeros(4), deterministic=True)
+    assert raw.shape == ()
+
+
+def test_the_policy_predicts_on_tensors_as_sb3_policies_do():
+    import torch
+
+    policy = TabularPolicy(gym.spaces.Discrete(3), gym.spaces.Discrete(2))
+    policy.q_table[2] = [0.0, 1.0]
+    actions = policy._predict(torch.tensor([1, 2]))
+    assert isinstance(actions, torch.Tensor)
+    assert actions.tolist() == [0, 1]

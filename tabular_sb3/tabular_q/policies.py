@@ -150,6 +150,8 @@ class TabularPolicy(BasePolicy):
         #: discretizer or tile coder, so that ``predict(gym.make(env_id).reset()[0])`` works; set
         #: by the model (None: observations must be encoded already).
         self.encoder: Any = None
+        #: The width of a raw observation the :attr:`encoder` takes.
+        self.raw_width: int | None = None
 
     # ----------------------------------------------------------------- table views
     @property
@@ -262,8 +264,14 @@ class TabularPolicy(BasePolicy):
             array = np.asarray(observation)
         except ValueError:
             return observation
-        if array.dtype.kind != "f" or array.ndim not in (1, 2):
+        if array.dtype.kind != "f":
             return observation
+        width = self.raw_width
+        if array.shape[-1:] != (width,) or array.ndim not in (1, 2):
+            raise ValueError(
+                f"a floating-point observation is a raw one of the env before its discretizer or tile "
+                f"coder, of shape ({width},) or (batch, {width}); got shape {array.shape}"
+            )
         encoded = self.encoder(array.reshape(1, -1) if array.ndim == 1 else array)
         return encoded[0] if array.ndim == 1 else encoded
 

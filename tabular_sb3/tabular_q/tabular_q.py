@@ -29,7 +29,7 @@ from stable_baselines3.common.utils import (
 from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import serialization
-from tabular_sb3.common.checks import check_int, check_range
+from tabular_sb3.common.checks import check_int, check_range, shown
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule, check_step_size, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
@@ -417,8 +417,11 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         part of the stream that a saved model resumes exactly.
 
         :param observation: one observation or a batch (VecEnv observations are batches), as the
-            training env gives them; floating-point observations of the env *before* the model's
-            discretizer or tile coder are encoded first, so ``EvalCallback(gym.make(env_id))`` works
+            training env gives them. Integer input is always read as encoded observations (table
+            rows, or tile indices): ``[0, 0, 0, 0]`` on a discretized CartPole is four of them.
+            Floating-point input is read as raw observations of the env *before* the model's
+            discretizer or tile coder, of the raw shape or a batch of it, and encoded first, so
+            ``EvalCallback(gym.make(env_id))`` works; another shape is refused
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: greedy actions if True
@@ -461,6 +464,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             self.tile_coder if self.tile_coder is not None else self.discretizer
         )
         encoder: Any = None
+        self.policy.raw_width = None if source is None else source.n_dims
         if source is not None:
             copy = type(source).from_config(source.config())
             if isinstance(copy, TileCoder):
@@ -511,9 +515,11 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
                 "learn() needs an environment: pass one to TabularQ(env) or TabularQ.load(path, env=env), "
                 "or call model.set_env(env)"
             )
+        _check_learn_arguments(callback, tb_log_name, reset_num_timesteps, progress_bar)
         on_vector_env = isinstance(self.env, VectorEnvAdapter)
         if on_vector_env:
             vector.check_supported(self)
+        # Every argument is checked: from here on, learning changes the model.
         if reset_num_timesteps or self._last_obs is None:
             self._traces = None  # the env is about to be reset: no episode continues
         total_timesteps, callback = self._setup_learn(
@@ -889,6 +895,24 @@ def _refuse_extra_arguments(kwargs: dict[str, Any]) -> None:
             f"TabularQ has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}"
         )
     raise TypeError(f"TabularQ got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
+
+
+def _check_learn_arguments(
+    callback: Any, tb_log_name: Any, reset_num_timesteps: Any, progress_bar: Any
+) -> None:
+    """Refuse ``learn``'s bad arguments before anything of the model changes."""
+    callbacks = callback if isinstance(callback, list) else [callback]
+    for item in callbacks:
+        if item is not None and not isinstance(item, BaseCallback) and not callable(item):
+            raise TypeError(
+                "callback must be a BaseCallback, a list of them, a callable(locals, globals) or None, "
+                f"got {type(item).__name__} {shown(item)}"
+            )
+    if not isinstance(tb_log_name, str):
+        raise TypeError(f"tb_log_name must be a str, got {type(tb_log_name).__name__} {shown(tb_log_name)}")
+    for name, value in (("reset_num_timesteps", reset_num_timesteps), ("progress_bar", progress_bar)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{name} must be a bool, got {type(value).__name__} {shown(value)}")
 
 
 def _check_q_init(q_init: Any) -> float | tuple[float, float]:
