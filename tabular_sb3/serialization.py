@@ -414,6 +414,8 @@ def space_to_json(space: spaces.Space) -> dict[str, Any]:
         }
     if isinstance(space, spaces.Tuple):
         return {"type": "Tuple", "spaces": [space_to_json(sub) for sub in space.spaces]}
+    if isinstance(space, spaces.MultiBinary):
+        return {"type": "MultiBinary", "n": list(space.shape)}
     if isinstance(space, TileSpace):
         return {"type": "TileSpace", "n_tilings": space.n_tilings, "tiles_per_tiling": space.tiles_per_tiling}
     raise TypeError(f"cannot store {space} in a model file")
@@ -440,6 +442,13 @@ def space_from_json(data: Any, name: str) -> spaces.Space:
         for n, low in zip(nvec, start, strict=True):
             _check_fits(name, low, n, dtype)
         return spaces.MultiDiscrete(nvec, start=start, dtype=dtype)
+    if kind == "MultiBinary":
+        _exact_keys(name, fields, {"type", "n"})
+        shape = _int_list(f"{name}.n", fields["n"], low=1)
+        # The table guard comes later; 64 bits already make more rows than any table can hold.
+        if not shape or math.prod(shape) > 64:
+            raise InvalidModelFile(f"{name}.n must be a non-empty list of at most 64 bits in all")
+        return spaces.MultiBinary(shape)
     if kind == "Tuple":
         _exact_keys(name, fields, {"type", "spaces"})
         parts = fields["spaces"]
@@ -985,6 +994,8 @@ def _obs_to_json(observation: Any) -> list[list[int]]:
     if isinstance(observation, tuple):
         return [np.asarray(part).tolist() for part in observation]
     array = np.asarray(observation)
+    if array.ndim > 2:  # MultiBinary of a shape: one component per bit
+        array = array.reshape(len(array), -1)
     return [array.tolist()] if array.ndim == 1 else array.T.tolist()
 
 
@@ -998,6 +1009,8 @@ def _obs_from_json(name: str, value: Any, space: spaces.Space, n_envs: int) -> A
         observation: Any = tuple(components)
     elif isinstance(space, spaces.Discrete):
         observation = components[0]
+    elif isinstance(space, spaces.MultiBinary):
+        observation = np.stack(components, axis=1).reshape(n_envs, *space.shape).astype(space.dtype)
     else:
         observation = np.stack(components, axis=1)
     low, high = _component_bounds(space)
@@ -1018,6 +1031,8 @@ def _component_bounds(space: spaces.Space) -> tuple[list[int], list[int]]:
         return space.start.tolist(), (space.start + space.nvec).tolist()
     if isinstance(space, TileSpace):
         return [0] * space.n_tilings, [space.tiles_per_tiling] * space.n_tilings
+    if isinstance(space, spaces.MultiBinary):
+        return [0] * math.prod(space.shape), [2] * math.prod(space.shape)
     parts = space.spaces  # type: ignore[attr-defined]
     return [int(p.start) for p in parts], [int(p.start + p.n) for p in parts]
 

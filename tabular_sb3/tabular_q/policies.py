@@ -36,6 +36,8 @@ def _space_parts(space: spaces.Space) -> list[spaces.Discrete] | None:
         return [spaces.Discrete(int(n), start=int(s)) for n, s in zip(space.nvec, space.start, strict=True)]
     if isinstance(space, spaces.Tuple) and all(isinstance(sub, spaces.Discrete) for sub in space.spaces):
         return list(space.spaces)  # type: ignore[arg-type]
+    if isinstance(space, spaces.MultiBinary):
+        return [spaces.Discrete(2)] * math.prod(space.shape)  # one of 2 ** n rows
     return None
 
 
@@ -52,7 +54,7 @@ def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) ->
     if not isinstance(observation_space, TileSpace) and _space_parts(observation_space) is None:
         hint = f"; {_NETWORK_POLICY_HINT}" if isinstance(observation_space, spaces.Box) else ""
         raise TypeError(
-            "TabularQ needs a Discrete, MultiDiscrete, Tuple-of-Discrete or tile-coded (TileSpace) "
+            "TabularQ needs a Discrete, MultiDiscrete, MultiBinary, Tuple-of-Discrete or tile-coded (TileSpace) "
             f"observation space, got observation_space={observation_space}{hint}"
         )
     if not isinstance(action_space, spaces.Discrete):
@@ -302,6 +304,9 @@ class TabularPolicy(BasePolicy):
                 )
             return [array.reshape(-1)], array.ndim == 1
         width = len(self._parts)
+        if isinstance(space, spaces.MultiBinary) and array.shape[-len(space.shape) :] == space.shape:
+            # Each observation, of the space's shape, is one row of 2 ** n: flatten its bits.
+            array = array.reshape(-1, width) if array.ndim > len(space.shape) else array.reshape(width)
         if array.shape == (width,):
             return list(array.reshape(1, width).T), False
         if array.ndim == 2 and array.shape[1] == width:
