@@ -62,6 +62,7 @@ def test_a_subcommand_is_one_add_function():
         (["--algos", "tabular_q,ppo"], "--algos: unknown ppo"),
         (["--algos", "dqn,dqn"], "--algos names an algorithm twice"),
         (["--timesteps", "many"], "--timesteps must be a positive integer"),
+        (["--timesteps", "1e400"], "--timesteps must be a positive integer"),
         (["--timesteps", "sac=5"], "is not ALGO=N"),
         (["--timesteps", "dqn=0"], "--timesteps dqn must be a positive integer"),
         (["--timesteps", "dqn=2000", "--algos", "tabular_q"], "which --algos leaves out"),

@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import importlib
 import json
+import math
 import os
 import pathlib
 import re
@@ -195,7 +196,7 @@ def _positive_int(text: str, name: str) -> int:
         value = float(cleaned) if re.fullmatch(r"[0-9.]+e[0-9]+", cleaned, re.IGNORECASE) else int(cleaned)
     except ValueError:
         raise ValueError(f"{name} must be a positive integer, got {text!r}") from None
-    if value != int(value) or value < 1:
+    if not math.isfinite(value) or value != int(value) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {text!r}")
     return int(value)
 

@@ -54,8 +54,8 @@ def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) ->
     if not isinstance(observation_space, TileSpace) and _space_parts(observation_space) is None:
         hint = f"; {_NETWORK_POLICY_HINT}" if isinstance(observation_space, spaces.Box) else ""
         raise TypeError(
-            "TabularQ needs a Discrete, MultiDiscrete, MultiBinary, Tuple-of-Discrete or tile-coded (TileSpace) "
-            f"observation space, got observation_space={observation_space}{hint}"
+            "TabularQ needs a Discrete, MultiDiscrete, MultiBinary, Tuple-of-Discrete or tile-coded "
+            f"(TileSpace) observation space, got observation_space={observation_space}{hint}"
         )
     if not isinstance(action_space, spaces.Discrete):
         raise TypeError(f"TabularQ needs a Discrete action space, got action_space={action_space}")
