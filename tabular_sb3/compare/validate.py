@@ -47,6 +47,11 @@ def result_problem(result: Any, key: str, result_format: int) -> str | None:
         return f"format {result.get('format')!r}, where this version writes {result_format}"
     if result.get("key") != key:
         return f"its key is {result.get('key')!r}, not the run's {key!r}"
+    return _evaluation_problem(result) or _field_problem(result)
+
+
+def _evaluation_problem(result: Mapping) -> str | None:
+    """What is wrong with a result's evaluations: its history and its final one."""
     history = result.get("history")
     if not isinstance(history, list):
         return "its history is not a list"
@@ -62,6 +67,11 @@ def result_problem(result: Any, key: str, result_format: int) -> str | None:
             return f"final {name} is {final.get(name)!r}, not a finite number"
     if final.get("success_rate") is not None and not _is_number(final["success_rate"]):
         return f"final success_rate is {final['success_rate']!r}, not a number or null"
+    return None
+
+
+def _field_problem(result: Mapping) -> str | None:
+    """What is wrong with a result's other fields: timings, counts, the worker's description."""
     for name in _NUMBERS:
         if not _is_number(result.get(name)):
             return f"{name} is {result.get(name)!r}, not a finite number"
