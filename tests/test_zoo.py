@@ -282,8 +282,8 @@ def test_rl_zoo3s_own_schedule_is_one_tabular_q_cannot_save():
 def test_zoo_load_takes_what_rl_zoo3_passes(tmp_path):
     model = TabularQ("FrozenLake-v1", learning_rate=0.3, seed=0).learn(500)
     model.save(tmp_path / "model")
-    with pytest.raises(ValueError, match="learning_rate"):
-        TabularQ.load(tmp_path / "model", custom_objects=ZOO_CUSTOM_OBJECTS)
+    # A step size of 0 is allowed (as a schedule may end there), so rl-zoo's 0.0 loads as SB3 does.
+    assert TabularQ.load(tmp_path / "model", custom_objects=ZOO_CUSTOM_OBJECTS).learning_rate == 0.0
     with pytest.raises(TypeError, match="q_init"):
         TabularQ.load(tmp_path / "model", q_init=0.0)
     loaded = zoo.ZooTabularQ.load(
