@@ -263,7 +263,6 @@ def test_learn_takes_numpy_integers():
     ("observation_space", "action_space", "message"),
     [
         (spaces.Box(0, 1, (2,)), spaces.Discrete(2), "observation_space=Box.*DiscretizeObservation"),
-        (spaces.MultiBinary(3), spaces.Discrete(2), "observation_space=MultiBinary"),
         (spaces.Dict({"a": spaces.Discrete(2)}), spaces.Discrete(2), "observation_space=Dict"),
         (
             spaces.Tuple((spaces.Discrete(2), spaces.Tuple((spaces.Discrete(2),)))),
@@ -276,7 +275,6 @@ def test_learn_takes_numpy_integers():
     ],
     ids=[
         "Box",
-        "MultiBinary",
         "Dict",
         "nested Tuple",
         "2-D MultiDiscrete",
