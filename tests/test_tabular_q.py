@@ -136,7 +136,7 @@ def test_box_observations_are_refused_with_a_pointer_to_the_discretizer(env_id, 
     ("observation_space", "action_space", "message"),
     [
         (spaces.Box(0, 1, (2,)), spaces.Discrete(2), "observation_space=Box"),
-        (spaces.MultiBinary(3), spaces.Discrete(2), "observation_space=MultiBinary"),
+        (spaces.Dict({"a": spaces.Discrete(2)}), spaces.Discrete(2), "observation_space=Dict"),
         (spaces.Tuple((spaces.Discrete(2), spaces.Box(0, 1))), spaces.Discrete(2), "observation_space=Tuple"),
         (spaces.Discrete(3), spaces.Box(-1, 1, (1,)), "action_space=Box"),
         (spaces.Discrete(3), spaces.MultiDiscrete([2, 2]), "action_space=MultiDiscrete"),
