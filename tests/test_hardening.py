@@ -31,7 +31,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from conftest import frozen_lake
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
+from test_resume import DECAYING, StopOrRaise, assert_same_state, current_obs, model_for
 
 from tabular_sb3 import TabularPolicy, TabularQ
 from tabular_sb3.common import checks
@@ -878,3 +880,28 @@ def test_the_policy_predicts_on_tensors_as_sb3_policies_do():
     actions = policy._predict(torch.tensor([1, 2]))
     assert isinstance(actions, torch.Tensor)
     assert actions.tolist() == [0, 1]
+
+
+# Item 16: an exception out of a callback leaves the model as a callback returning False would
+# (here, so that it runs under python -O too).
+@pytest.mark.parametrize(
+    ("make_model", "total"),
+    [
+        (lambda: model_for("Taxi-v4", trace_lambda=0.5, **DECAYING), 3_000),
+        (lambda: TabularQ(make_vec_env("FrozenLake-v1", n_envs=3, seed=0), seed=0, trace_lambda=0.5), 3_000),
+        (lambda: TabularQ("MountainCar-v0", seed=0), 3_000),
+    ],
+    ids=["one env", "three envs", "tile coding"],
+)
+@pytest.mark.parametrize("at", [1, 777])
+def test_an_exception_in_a_callback_leaves_the_model_as_a_stop_does(make_model, total, at):
+    raised, stopped = make_model(), make_model()
+    with pytest.raises(KeyboardInterrupt):
+        raised.learn(total, callback=StopOrRaise(at, raise_=True))
+    stopped.learn(total, callback=StopOrRaise(at, raise_=False))
+    np.testing.assert_array_equal(raised._last_obs, current_obs(raised.get_env()))
+    assert_same_state(raised, stopped)
+    np.testing.assert_array_equal(raised._traces, stopped._traces)
+    raised.learn(1_000, reset_num_timesteps=False)
+    stopped.learn(1_000, reset_num_timesteps=False)
+    assert_same_state(raised, stopped)

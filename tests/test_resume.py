@@ -205,29 +205,6 @@ def current_obs(env: Any) -> Any:
     return env._obs_from_buf()
 
 
-@pytest.mark.parametrize(
-    ("make_model", "total"),
-    [
-        (lambda: model_for("Taxi-v4", trace_lambda=0.5, **DECAYING), 3_000),
-        (lambda: TabularQ(make_vec_env("FrozenLake-v1", n_envs=3, seed=0), seed=0, trace_lambda=0.5), 3_000),
-        (lambda: TabularQ("MountainCar-v0", seed=0), 3_000),
-    ],
-    ids=["one env", "three envs", "tile coding"],
-)
-@pytest.mark.parametrize("at", [1, 777])
-def test_an_exception_in_a_callback_leaves_the_model_as_a_stop_does(make_model, total, at):
-    raised, stopped = make_model(), make_model()
-    with pytest.raises(KeyboardInterrupt):
-        raised.learn(total, callback=StopOrRaise(at, raise_=True))
-    stopped.learn(total, callback=StopOrRaise(at, raise_=False))
-    np.testing.assert_array_equal(raised._last_obs, current_obs(raised.get_env()))
-    assert_same_state(raised, stopped)
-    np.testing.assert_array_equal(raised._traces, stopped._traces)
-    raised.learn(1_000, reset_num_timesteps=False)
-    stopped.learn(1_000, reset_num_timesteps=False)
-    assert_same_state(raised, stopped)
-
-
 def test_loading_leaves_the_global_generators_alone(tmp_path):
     model_for("Taxi-v4", **CONSTANT).learn(500).save(tmp_path / "model")
     np.random.seed(1)
