@@ -93,39 +93,12 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     after every env step with ``Q(s, a) += lr * (r + gamma * max_a' Q(s', a') - Q(s, a))``. There is
     no replay buffer and no network, so DQN's buffer and network arguments are refused.
 
-    **Constructor forms.** ``TabularQ(env)``, ``TabularQ("TabularPolicy", env)`` and
-    ``TabularQ(policy=..., env=...)`` are equivalent. The first positional argument is the policy
-    if it is a policy class or a key of ``policy_aliases``; otherwise it is the env (a ``gym.Env``,
-    a ``VecEnv`` or an env id). Giving an env there and ``env=`` as well raises a ``TypeError``.
+    ``TabularQ(env)`` and ``TabularQ("TabularPolicy", env)`` are equivalent: the first argument is
+    the policy only if it names one. Terminal and truncated episodes, exploration, greedy ties,
+    Gymnasium vector envs and when callbacks fire are described on the algorithm's docs page
+    (``docs/modules/tabular_q.md``).
 
-    **Terminal handling.** A terminated episode does not bootstrap (the target is the reward). An
-    episode cut by a time limit bootstraps from ``infos[i]["terminal_observation"]`` when
-    ``infos[i]["TimeLimit.truncated"]`` is set, as DQN's replay buffer does.
-
-    **Exploration.** Epsilon-greedy with ``exploration_rate``, which ``exploration_schedule`` (a
-    ``LinearSchedule`` from ``exploration_initial_eps`` to ``exploration_final_eps`` over the first
-    ``exploration_fraction`` of training, as in DQN) recomputes after every step. Random draws come
-    from the model's own generator, seeded by ``seed``; numpy's global generator is never used.
-
-    **Greedy ties.** ``predict`` gives ties to the lowest action index, as ``numpy.argmax``. While
-    learning, ties among the greedy actions are broken at random (from the model's generator):
-    otherwise a zero-initialised table keeps choosing action 0 wherever it has learned nothing.
-
-    **Gymnasium vector envs.** A ``gymnasium.vector.VectorEnv`` (e.g. ``gym.make_vec("CartPole-v1",
-    num_envs=256, vectorization_mode="vector_entry_point")`` in a
-    :class:`~tabular_sb3.vector.DiscretizeVectorObservation`) is wrapped in a
-    :class:`~tabular_sb3.vector.VectorEnvAdapter` and learned batch by batch in numpy; see
-    :mod:`tabular_sb3.vector` for its autoreset rule, its rule for envs that share a (state, action)
-    in one batch, and its logging cadence. Eligibility traces and tile coding are refused there.
-
-    **Callbacks** follow SB3: ``on_training_start`` (with ``total_timesteps`` in its locals), then
-    ``update_locals`` and ``on_step`` after every ``env.step`` and before the transition is learned
-    (``on_step`` returning False stops training), then ``on_training_end``. A rollout runs from one
-    episode end (in any env) to the next: ``on_rollout_start`` fires before the first step after an
-    episode ended, ``on_rollout_end`` after the step that ends one (and when training stops), so
-    with one env there is one rollout per episode.
-
-    :param policy: the policy class or alias, ``"TabularPolicy"`` (or the env; see above)
+    :param policy: the policy class or alias, ``"TabularPolicy"``, or the env when no policy is named
     :param env: the environment to learn from: a ``gym.Env``, a ``VecEnv``, a Gymnasium
         ``VectorEnv`` with discrete observations, or a registered env id.
         An id with a preset (``tabular_sb3.presets``) is built by it: ``TabularQ("MountainCar-v0")``
