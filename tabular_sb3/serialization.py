@@ -42,10 +42,12 @@ import stable_baselines3 as sb3
 from gymnasium import spaces
 
 from tabular_sb3.common.checks import (
+    DEFAULT_MAX_TABLE_BYTES,
     check_finite,
     check_int,
     check_range,
     check_str,
+    check_table_size,
     check_unit_interval,
     shown,
 )
@@ -239,8 +241,6 @@ def _member_caps(data: dict[str, Any], kind: str, max_table_bytes: int | None) -
     The table's own size is checked first, against the smaller of the caller's limit and the one
     stored with the table, so a file cannot make the loader read or allocate more than that.
     """
-    from tabular_sb3.tabular_q.policies import DEFAULT_MAX_TABLE_BYTES, check_table_size
-
     needed = ("dtype", "max_table_bytes") if kind == "policy" else ("policy_kwargs",)
     missing = [key for key in ("observation_space", "action_space", *needed) if key not in data]
     if missing:

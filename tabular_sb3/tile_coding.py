@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from tabular_sb3.common.checks import check_int, check_positive_int, is_int, shown
+from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_int, check_positive_int, is_int, shown
 from tabular_sb3.wrappers import Discretizer, find_wrapper_attribute
 
 __all__ = ["TileCoder", "TileCoding", "TileSpace"]
@@ -318,9 +318,6 @@ def _tile_counts(tiles: Any, n_dims: int) -> list[int]:
 
 def _check_table_size(tiles: list[int], n_tilings: int, tiles_per_tiling: int, limit: int | None) -> None:
     """Refuse a coder whose table, even for one action, would exceed the table-size limit."""
-    # policies imports this module, so the limit is looked up when a coder is built.
-    from tabular_sb3.tabular_q.policies import DEFAULT_MAX_TABLE_BYTES
-
     limit = DEFAULT_MAX_TABLE_BYTES if limit is None else check_int("max_table_bytes", limit, 1)
     # The smallest table TabularQ can build: one action, float32 weights, int64 visit counts.
     size = n_tilings * tiles_per_tiling * (4 + 8)

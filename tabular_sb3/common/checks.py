@@ -18,12 +18,14 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "DEFAULT_MAX_TABLE_BYTES",
     "MAX_SHOWN",
     "check_finite",
     "check_int",
     "check_positive_int",
     "check_range",
     "check_str",
+    "check_table_size",
     "check_unit_interval",
     "is_int",
     "is_real",
@@ -199,3 +201,25 @@ def check_str(name: str, value: Any, allow_empty: bool = True) -> str:
     if not allow_empty and not value.strip():
         raise ValueError(f"{name} must not be empty")
     return value
+
+
+#: Tables (with their visit counts) larger than this are refused unless ``max_table_bytes`` is raised.
+DEFAULT_MAX_TABLE_BYTES = 2**30
+
+
+def check_table_size(shape: tuple[int, ...], dtype: type, max_table_bytes: int) -> None:
+    """Refuse a table whose arrays would exceed ``max_table_bytes``, before anything is allocated.
+
+    :param shape: the table's shape, the actions last
+    :param dtype: the table's dtype
+    :param max_table_bytes: the limit in bytes
+    """
+    cells = math.prod(shape)
+    size = cells * (np.dtype(dtype).itemsize + np.dtype(np.int64).itemsize)
+    if size > max_table_bytes:
+        dims = " x ".join(str(n) for n in shape[:-1])
+        raise ValueError(
+            f"a Q-table of {dims} states x {shape[-1]} actions needs {size} bytes with its visit counts, "
+            f"over the limit of {max_table_bytes} bytes (max_table_bytes); use fewer bins per dimension "
+            "in DiscretizeObservation, or raise policy_kwargs['max_table_bytes']"
+        )

@@ -13,13 +13,11 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from tabular_sb3 import serialization
-from tabular_sb3.common.checks import check_positive_int
+from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_positive_int, check_table_size
 from tabular_sb3.tile_coding import TileSpace
 
 __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
 
-#: Tables (with their visit counts) larger than this are refused unless ``max_table_bytes`` is raised.
-DEFAULT_MAX_TABLE_BYTES = 2**30
 
 _DTYPES = {"float64": np.float64, "float32": np.float32}
 _NETWORK_POLICY_HINT = (
@@ -408,24 +406,6 @@ class TabularPolicy(BasePolicy):
             raise ValueError("visits holds negative counts")
         self.q_table[...] = arrays["q_table"]
         self.visits[...] = arrays["visits"]
-
-
-def check_table_size(shape: tuple[int, ...], dtype: type, max_table_bytes: int) -> None:
-    """Refuse a table whose arrays would exceed ``max_table_bytes``, before anything is allocated.
-
-    :param shape: the table's shape, the actions last
-    :param dtype: the table's dtype
-    :param max_table_bytes: the limit in bytes
-    """
-    cells = math.prod(shape)
-    size = cells * (np.dtype(dtype).itemsize + np.dtype(np.int64).itemsize)
-    if size > max_table_bytes:
-        dims = " x ".join(str(n) for n in shape[:-1])
-        raise ValueError(
-            f"a Q-table of {dims} states x {shape[-1]} actions needs {size} bytes with its visit counts, "
-            f"over the limit of {max_table_bytes} bytes (max_table_bytes); use fewer bins per dimension "
-            "in DiscretizeObservation, or raise policy_kwargs['max_table_bytes']"
-        )
 
 
 def _integer_array(value: Any) -> np.ndarray:
