@@ -79,6 +79,35 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     return out
 
 
+#: Set in the child process of :func:`run_under_python_O`, so that it does not start another.
+UNDER_O = "TABULAR_SB3_TESTS_UNDER_O"
+
+
+def run_under_python_O(test_file: str, timeout: float = 600) -> None:
+    """Run a test file again under ``python -O`` (asserts stripped) and require it to pass.
+
+    The package must refuse bad input with exceptions, never with asserts, which ``-O`` removes.
+    """
+    import subprocess
+    import sys
+
+    # No plugin autoload: the child needs only pytest itself, and starts faster.
+    environment = {**os.environ, UNDER_O: "1", "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    result = subprocess.run(
+        [sys.executable, "-O", "-m", "pytest", test_file, "-q", "-p", "no:cacheprovider", "-x"],
+        cwd=pathlib.Path(__file__).parent.parent,
+        env=environment,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert " passed" in result.stdout
+    # pytest's own warning that assert statements are not executed: proof that -O took effect.
+    assert "python -O" in result.stdout
+
+
 def frozen_lake() -> gym.Env:
     return gym.make("FrozenLake-v1", is_slippery=False)
 
@@ -98,4 +127,12 @@ def greedy_return(model: Any, env: Any, episodes: int, seed: int = 0, **make_kwa
     return total / episodes
 
 
-__all__ = ["ThreeStepEpisodes", "TinyChain", "frozen_lake", "greedy_return", "np"]
+__all__ = [
+    "UNDER_O",
+    "ThreeStepEpisodes",
+    "TinyChain",
+    "frozen_lake",
+    "greedy_return",
+    "np",
+    "run_under_python_O",
+]

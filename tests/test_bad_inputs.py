@@ -10,22 +10,18 @@ from __future__ import annotations
 import ast
 import os
 import pathlib
-import subprocess
-import sys
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TinyChain, frozen_lake
+from conftest import UNDER_O, TinyChain, frozen_lake, run_under_python_O
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.callbacks import BaseCallback
 
 import tabular_sb3
 from tabular_sb3 import TabularQ
-
-UNDER_O = "TABULAR_SB3_TESTS_UNDER_O"
 
 
 class SpacesEnv(gym.Env):
@@ -356,18 +352,4 @@ def test_the_package_has_no_assert_statements():
 
 @pytest.mark.skipif(bool(os.environ.get(UNDER_O)), reason="already running under python -O")
 def test_this_file_passes_under_python_O():
-    # No plugin autoload: the child needs only pytest itself, and starts faster.
-    environment = {**os.environ, UNDER_O: "1", "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
-    result = subprocess.run(
-        [sys.executable, "-O", "-m", "pytest", __file__, "-q", "-p", "no:cacheprovider", "-x"],
-        cwd=pathlib.Path(__file__).parent.parent,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert " passed" in result.stdout
-    # pytest's own warning that assert statements are not executed: proof that -O took effect.
-    assert "python -O" in result.stdout
+    run_under_python_O(__file__)

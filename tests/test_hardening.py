@@ -30,7 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import frozen_lake
+from conftest import UNDER_O, frozen_lake, run_under_python_O
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 from test_resume import DECAYING, StopOrRaise, assert_same_state, current_obs, model_for
@@ -48,7 +48,6 @@ from tabular_sb3.schedules import (
 from tabular_sb3.serialization import InvalidModelFile, check_env_id
 from tabular_sb3.tile_coding import TileCoder, TileCoding
 
-UNDER_O = "TABULAR_SB3_TESTS_UNDER_O"
 REPOSITORY = pathlib.Path(__file__).parent.parent
 HUGE = 10**400  # fits JSON and Python, not a float
 
@@ -794,19 +793,7 @@ def test_sigterm_during_a_save_removes_the_temporary_and_keeps_the_previous_file
 # ------------------------------------------------------------------------------ python -O
 @pytest.mark.skipif(bool(os.environ.get(UNDER_O)), reason="already running under python -O")
 def test_this_file_passes_under_python_O():
-    environment = {**os.environ, UNDER_O: "1", "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
-    result = subprocess.run(
-        [sys.executable, "-O", "-m", "pytest", __file__, "-q", "-p", "no:cacheprovider", "-x"],
-        cwd=REPOSITORY,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert " passed" in result.stdout
-    assert "python -O" in result.stdout
+    run_under_python_O(__file__)
 
 
 @pytest.mark.parametrize(
