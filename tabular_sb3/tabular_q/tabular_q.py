@@ -136,6 +136,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
+    #: the name a saved file records, and ``--algo``/``--algos`` accept (see ``tabular_sb3.algorithms``)
+    algorithm_name: ClassVar[str] = "tabular_q"
     policy: TabularPolicy
     exploration_schedule: Schedule
 
