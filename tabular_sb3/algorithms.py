@@ -6,9 +6,14 @@ tools; only its update rule differs. The names are the ones ``--algos`` and ``--
 
 from __future__ import annotations
 
+from tabular_sb3.double_q import DoubleQ
+from tabular_sb3.expected_sarsa import ExpectedSARSA
+from tabular_sb3.sarsa import TabularSARSA
 from tabular_sb3.tabular_q import TabularQ
 
-TABULAR_ALGORITHMS: dict[str, type[TabularQ]] = {"tabular_q": TabularQ}
+TABULAR_ALGORITHMS: dict[str, type[TabularQ]] = {
+    algorithm.algorithm_name: algorithm for algorithm in (TabularQ, TabularSARSA, ExpectedSARSA, DoubleQ)
+}
 
 
 def get_algorithm(name: str) -> type[TabularQ]:

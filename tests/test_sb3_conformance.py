@@ -11,8 +11,9 @@ import torch as th
 from stable_baselines3 import DQN
 
 from tabular_sb3 import TabularQ
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 
-ALGOS = [DQN, TabularQ]
+ALGOS = [DQN, *TABULAR_ALGORITHMS.values()]
 # DQN with tiny budgets: it trains from its first step, on a small buffer.
 DQN_KWARGS = {"learning_starts": 0, "train_freq": 1, "buffer_size": 200, "batch_size": 8}
 
@@ -20,7 +21,7 @@ DQN_KWARGS = {"learning_starts": 0, "train_freq": 1, "buffer_size": 200, "batch_
 def make(algo: type, env: Any = "FrozenLake-v1", **kwargs: Any) -> Any:
     if algo is DQN:
         return DQN("MlpPolicy", env, seed=0, **DQN_KWARGS, **kwargs)
-    return TabularQ(env, seed=0, **kwargs)
+    return algo(env, seed=0, **kwargs)
 
 
 @pytest.mark.parametrize("algo", ALGOS)

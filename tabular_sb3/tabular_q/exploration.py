@@ -45,6 +45,14 @@ class EpsilonGreedy:
         """The draws not used yet, to save with the model."""
         return self._draws[self._position :]
 
+    def draw(self) -> float:
+        """One uniform draw in [0, 1) from the same stream (Double Q-learning's pick of a table)."""
+        if self._position >= len(self._draws):
+            self._draws = self._draws[self._position :] + self._rng.random(DRAW_BLOCK).tolist()
+            self._position = 0
+        self._position += 1
+        return self._draws[self._position - 1]
+
     def choose_all(
         self, states: list[Any], epsilon: float, values_of: Callable[[Any], list[float]]
     ) -> tuple[list[int], list[bool]]:

@@ -31,7 +31,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from tabular_sb3 import serialization
 from tabular_sb3.common.checks import check_int, check_range, shown
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
-from tabular_sb3.schedules import check_schedule, check_step_size, step_size_parts
+from tabular_sb3.schedules import PerVisitStepSize, check_schedule, check_step_size, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
@@ -138,6 +138,10 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
     #: the name a saved file records, and ``--algo``/``--algos`` accept (see ``tabular_sb3.algorithms``)
     algorithm_name: ClassVar[str] = "tabular_q"
+    #: Whether ``trace_lambda > 0`` is an algorithm of the family (a preset's lambda is dropped if not).
+    supports_traces: ClassVar[bool] = True
+    #: Whether the vector path (a Gymnasium VectorEnv) has a batched form of the update rule.
+    batched_rule: ClassVar[bool] = True
     policy: TabularPolicy
     exploration_schedule: Schedule
 
@@ -186,6 +190,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             "trace_lambda": trace_lambda,
         }
         values = {**_DEFAULTS, **preset_values, **{k: v for k, v in given.items() if v is not None}}
+        if not self.supports_traces:
+            values["trace_lambda"] = _no_traces(type(self).__name__, trace_lambda)
         check_schedule("learning_rate", values["learning_rate"])
         check_step_size("learning_rate", values["learning_rate"])
         check_range("gamma", values["gamma"], 0.0, 1.0)
@@ -217,6 +223,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         self.exploration_final_eps = float(values["exploration_final_eps"])
         self.trace_lambda = float(values["trace_lambda"])
         self._traces: np.ndarray | None = None
+        self._pending_updates: list[Any] | None = None  # SARSA's transitions awaiting their next action
+        self._continues_episode = False
         self.exploration_rate = self.exploration_initial_eps
         self.discretizer = find_discretizer(self.env) if self.env is not None else None
         self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
@@ -495,8 +503,10 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         if on_vector_env:
             vector.check_supported(self)
         # Every argument is checked: from here on, learning changes the model.
-        if reset_num_timesteps or self._last_obs is None:
-            self._traces = None  # the env is about to be reset: no episode continues
+        # The env is about to be reset unless this call continues the last one: no episode goes on.
+        self._continues_episode = not (reset_num_timesteps or self._last_obs is None)
+        if not self._continues_episode:
+            self._traces = None
         total_timesteps, callback = self._setup_learn(
             int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -532,17 +542,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         env = cast(VecEnv, self.env)  # learn() checked it is set
         policy = self.policy
         step_size, constant_lr = step_size_parts(self.lr_schedule)
-        rule = make_rule(
-            policy.q_rows,
-            policy.visits,
-            self.gamma,
-            self._td_stats,
-            trace_lambda=self.trace_lambda,
-            n_envs=env.num_envs,
-            step_size=step_size,
-            traces=self._traces,
-        )
         explorer = self._active_explorer = EpsilonGreedy(policy.n_actions, self._rng, self._pending_draws)
+        rule = self._make_rule(env.num_envs, step_size, explorer)
         # The rule's row caches must see every write: refuse writes from elsewhere meanwhile.
         policy.q_table.flags.writeable = policy.visits.flags.writeable = False
         try:
@@ -554,8 +555,30 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             self._active_explorer = None
             self._pending_draws = explorer.pending()
             self._traces = rule.trace_state()
+            self._pending_updates = rule.pending_state()
         if in_rollout:
             callback.on_rollout_end()
+
+    def _make_rule(
+        self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
+    ) -> QLearning:
+        """The update rule of one ``learn`` call: the seam where the tabular algorithms differ.
+
+        :param n_envs: the number of envs
+        :param step_size: per-visit step sizes, or None for the loop's ``lr``
+        :param explorer: the call's explorer (its draws are the model's random stream)
+        """
+        policy = self.policy
+        return make_rule(
+            policy.q_rows,
+            policy.visits,
+            self.gamma,
+            self._td_stats,
+            trace_lambda=self.trace_lambda,
+            n_envs=n_envs,
+            step_size=step_size,
+            traces=self._traces,
+        )
 
     def _steps(
         self,
@@ -569,7 +592,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     ) -> bool:
         """Step until ``total_timesteps`` or a callback stops; returns whether a rollout is open."""
         choose_all, values, action_start = explorer.choose_all, rule.values, self.policy.action_start
-        to_rows, traces, n_envs = self.policy.feature_rows, rule.traces, env.num_envs
+        to_rows, hooks_choice, n_envs = self.policy.feature_rows, rule.hooks_choice, env.num_envs
         # One dict updated in place: a fresh locals() per step would cost more than the update.
         step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
         step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
@@ -580,8 +603,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
                 callback.on_rollout_start()
                 in_rollout = True
             chosen, greedy = choose_all(rows, self.exploration_rate, values)
-            if traces:
-                rule.after_actions(greedy)
+            if hooks_choice:
+                self._after_choice(rule, chosen, greedy)
             actions = np.array(chosen) + action_start if action_start else np.array(chosen)
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += n_envs
@@ -631,13 +654,23 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             zip(rows, chosen, rewards.tolist(), done_list, strict=True)
         ):
             try:
-                update(i, state, action, reward, self._bootstrap_rows(infos[i]) if done else next_rows[i], lr)
+                if done:
+                    rule.update_final(i, state, action, reward, self._bootstrap_rows(infos[i]), lr)
+                else:
+                    update(i, state, action, reward, next_rows[i], lr)
             except FloatingPointError as error:
                 raise self._non_finite_update(error, i) from None
             if done and rule.traces:
                 rule.end_episode(i)
         self._n_updates += len(done_list)
         return n_done
+
+    def _after_choice(self, rule: QLearning, chosen: list[int], greedy: list[bool]) -> None:
+        """The rule's hook once the next actions are chosen (a waiting update may fail there)."""
+        try:
+            rule.after_actions(chosen, greedy)
+        except FloatingPointError as error:
+            raise self._non_finite_update(error, 0) from None
 
     def _episodes_ended(self, n_done: int, log_interval: int | None) -> None:
         """Count the episodes that ended in a step, dumping the logs every ``log_interval`` of them."""
@@ -888,6 +921,18 @@ def _check_learn_arguments(
     for name, value in (("reset_num_timesteps", reset_num_timesteps), ("progress_bar", progress_bar)):
         if not isinstance(value, (bool, np.bool_)):
             raise TypeError(f"{name} must be a bool, got {type(value).__name__} {shown(value)}")
+
+
+def _no_traces(algorithm: str, trace_lambda: Any) -> float:
+    """0.0 for an algorithm without eligibility traces, refusing an explicit lambda above 0."""
+    if trace_lambda is not None:
+        check_range("trace_lambda", trace_lambda, 0.0, 1.0)
+        if trace_lambda > 0.0:
+            raise ValueError(
+                f"{algorithm} has no eligibility traces: trace_lambda must be 0, got {trace_lambda} "
+                "(TabularQ and TabularSARSA take trace_lambda > 0)"
+            )
+    return 0.0
 
 
 def _check_q_init(q_init: Any) -> float | tuple[float, float]:

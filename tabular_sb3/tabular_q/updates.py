@@ -23,10 +23,20 @@ import numpy as np
 
 from tabular_sb3.schedules import PerVisitStepSize
 
-__all__ = ["QLearning", "RowCache", "TDStats", "WatkinsQLambda", "huber_loss_sum", "make_rule"]
+__all__ = [
+    "LOSS_BLOCK",
+    "QLearning",
+    "RowCache",
+    "TDStats",
+    "WatkinsQLambda",
+    "expected_value",
+    "huber_loss_sum",
+    "make_rule",
+    "round_to_float32",
+]
 
 # TD errors wait in a list until this many, then their Huber losses are summed in numpy.
-_LOSS_BLOCK = 4_096
+LOSS_BLOCK = 4_096
 
 
 def huber_loss_sum(delta: np.ndarray) -> float:
@@ -59,7 +69,7 @@ class TDStats:
     def add(self, delta: float) -> None:
         """Record one TD error."""
         self.pending.append(delta)
-        if len(self.pending) >= _LOSS_BLOCK:
+        if len(self.pending) >= LOSS_BLOCK:
             self.flush()
 
     def add_array(self, delta: np.ndarray, count: int) -> None:
@@ -118,8 +128,10 @@ class QLearning:
     :param step_size: per-visit step sizes, or None to use the ``lr`` given to ``update``
     """
 
-    #: Whether the loop must call :meth:`after_actions` and :meth:`end_episode`.
+    #: Whether the loop must call :meth:`end_episode` (traces).
     traces = False
+    #: Whether the loop must call :meth:`after_actions` once the next actions are chosen.
+    hooks_choice = False
 
     def __init__(
         self,
@@ -167,7 +179,7 @@ class QLearning:
     def _make_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
         flat_q, flat_visits, n_actions, gamma = self._flat_q, self._flat_visits, self._n_actions, self._gamma
         at = None if self._step_size is None else self._step_size.at
-        rounding = None if self._q_rows.dtype == np.float64 else _round_to_float32
+        rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
         bootstrap, stats, isfinite = self.bootstrap, self._stats, math.isfinite
         pending = stats.pending
 
@@ -212,13 +224,24 @@ class QLearning:
                 delta = target - sum(cache[row][action] for row in rows)
                 _update_tilings(rows, action, delta, lr, reward, target)
             pending.append(delta)
-            if len(pending) >= _LOSS_BLOCK:
+            if len(pending) >= LOSS_BLOCK:
                 stats.flush()
 
         return update
 
-    def after_actions(self, greedy: list[bool]) -> None:
-        """Called with whether each env's action just chosen was greedy (for traces)."""
+    def update_final(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        """Learn the last transition of an episode (``next_rows``: the truncated state, or None)."""
+        self.update(env, rows, action, reward, next_rows, lr)
+
+    def after_actions(self, chosen: list[int], greedy: list[bool]) -> None:
+        """Called with the actions just chosen, one per env, and whether each was greedy (the
+        seam for rules that wait for the next action, and for Watkins's trace cut)."""
+
+    def pending_state(self) -> list[Any] | None:
+        """Transitions waiting for their next action, to keep across ``learn`` calls (None: none)."""
+        return None
 
     def end_episode(self, env: int) -> None:
         """Called when ``env``'s episode ended, after its last update (for traces)."""
@@ -241,6 +264,7 @@ class WatkinsQLambda(QLearning):
     """
 
     traces = True
+    hooks_choice = True
 
     def __init__(
         self, *args: Any, trace_lambda: float, n_envs: int, traces: np.ndarray | None, **kwargs: Any
@@ -309,7 +333,7 @@ class WatkinsQLambda(QLearning):
         trace *= self._decay
         self._stats.add(delta)
 
-    def after_actions(self, greedy: list[bool]) -> None:
+    def after_actions(self, chosen: list[int], greedy: list[bool]) -> None:
         for env, was_greedy in enumerate(greedy):
             if not was_greedy:
                 self._traces[env].fill(0.0)  # Watkins: an exploratory action ends the backup
@@ -319,6 +343,18 @@ class WatkinsQLambda(QLearning):
 
     def trace_state(self) -> np.ndarray | None:
         return self._traces
+
+
+def expected_value(values: list[float], epsilon: float) -> float:
+    """The value of a state under the epsilon-greedy policy :class:`EpsilonGreedy` follows.
+
+    A random action has probability ``epsilon / n``; the greedy ones share ``1 - epsilon``, and
+    all of them have the best value, so ties need no counting.
+
+    :param values: the state's action values
+    :param epsilon: the probability of a random action
+    """
+    return (1.0 - epsilon) * max(values) + epsilon * (sum(values) / len(values))
 
 
 def make_rule(
@@ -350,5 +386,5 @@ def make_rule(
     return QLearning(q_rows, visits, gamma, stats, step_size)
 
 
-def _round_to_float32(value: float) -> float:
+def round_to_float32(value: float) -> float:
     return float(np.float32(value))

@@ -92,6 +92,12 @@ def check_supported(model: Any) -> None:
     :param model: the model, with a :class:`VectorEnvAdapter` env
     :raises ValueError: naming the unsupported setting
     """
+    if not getattr(model, "batched_rule", True):
+        raise ValueError(
+            f"{type(model).__name__} does not run on the vector path (a gymnasium VectorEnv), which "
+            "batches Q-learning's rule only: use an SB3 VecEnv, e.g. "
+            "stable_baselines3.common.env_util.make_vec_env(env_id, n_envs=8)"
+        )
     if model.trace_lambda > 0.0:
         raise ValueError(
             f"trace_lambda={model.trace_lambda} (Watkins's Q(lambda)) is not supported on the vector "

@@ -1,0 +1,175 @@
+"""The tabular family beside TabularQ: SARSA, Expected SARSA and Double Q-learning.
+
+Each rule is pinned by a table written out by hand; the algorithms are then run through SB3's
+own tools, like TabularQ.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import TinyChain
+from gymnasium.wrappers import TimeLimit
+from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnMaxEpisodes
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+
+from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
+from tabular_sb3.double_q.double_q import DoubleQLearning
+from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
+from tabular_sb3.tabular_q.updates import TDStats, expected_value
+
+FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
+LR, GAMMA = 0.5, 0.9
+INITIAL = np.array([[0.2, 0.1], [0.0, 0.3], [0.0, 0.0]])
+
+
+def _chain_model(algo: type, env: gym.Env | None = None) -> TabularQ:
+    model = algo(
+        env or TinyChain(),
+        learning_rate=LR,
+        gamma=GAMMA,
+        exploration_initial_eps=0.0,
+        exploration_final_eps=0.0,
+        seed=0,
+    )
+    model.set_parameters({"policy": {"q_table": INITIAL}}, exact_match=False)
+    if isinstance(model, DoubleQ):
+        model.q_table_a[...] = model.q_table_b[...] = INITIAL
+    return model
+
+
+def test_sarsa_on_the_chain_by_hand():
+    """SARSA chooses the next action from the table before the update, as Sutton & Barto's does."""
+    model = _chain_model(TabularSARSA).learn(5)
+    q00 = 0.2 + LR * (-1 + GAMMA * 0.2 - 0.2)  # stayed; the next action (chosen first) stays again
+    q00 = q00 + LR * (-1 + GAMMA * 0.1 - q00)  # stayed again; the next action moves (0.1 > q00)
+    q01 = 0.1 + LR * (0 + GAMMA * 0.3 - 0.1)  # moved to 1; the next action moves
+    q11 = 0.3 + LR * (1 - 0.3)  # into the goal: learned at once
+    expected = np.array([[q00, q01], [0.0, q11], [0.0, 0.0]])
+    np.testing.assert_array_equal(model.q_table, expected)
+    # The fifth step (0 -> 1) waits for its next action, which the next call chooses.
+    model.learn(1, reset_num_timesteps=False)
+    expected[0, 1] = q01 + LR * (0 + GAMMA * q11 - q01)
+    expected[1, 1] = q11 + LR * (1 - q11)  # and that step reaches the goal
+    np.testing.assert_array_equal(model.q_table, expected)
+
+
+def test_sarsa_differs_from_q_learning_where_the_book_says():
+    q_learning, sarsa = _chain_model(TabularQ).learn(5), _chain_model(TabularSARSA).learn(5)
+    assert q_learning.policy.visits[0, 0] == 1 and sarsa.policy.visits[0, 0] == 2
+
+
+def test_sarsa_truncation_takes_the_epsilon_greedy_expectation():
+    model = _chain_model(TabularSARSA, TimeLimit(TinyChain(), max_episode_steps=1)).learn(1)
+    q00 = 0.2 + LR * (-1 + GAMMA * expected_value([0.2, 0.1], 0.0) - 0.2)
+    assert model.q_table[0, 0] == q00
+
+
+def test_expected_sarsa_rule_by_hand():
+    q_rows = INITIAL.copy()
+    rule = ExpectedSARSARule(q_rows, np.zeros((3, 2), dtype=np.int64), GAMMA, TDStats(), epsilon=lambda: 0.4)
+    rule.update(0, [0], 1, 0.0, [1], LR)
+    expected_next = 0.6 * 0.3 + 0.4 * (0.0 + 0.3) / 2  # greedy share, and the uniform share
+    assert q_rows[0, 1] == 0.1 + LR * (0.0 + GAMMA * expected_next - 0.1)
+    rule.update(0, [1], 1, 1.0, None, LR)  # terminal: no bootstrap
+    assert q_rows[1, 1] == 0.3 + LR * (1.0 - 0.3)
+
+
+def test_expected_sarsa_with_greedy_actions_is_q_learning():
+    expected_sarsa, q_learning = _chain_model(ExpectedSARSA).learn(7), _chain_model(TabularQ).learn(7)
+    np.testing.assert_array_equal(expected_sarsa.q_table, q_learning.q_table)
+
+
+def test_double_q_rule_by_hand():
+    """A moves with B's value of A's best next action, and the other way round."""
+    q_rows, tables = np.zeros((3, 2)), np.zeros((2, 3, 2))
+    picks = iter([0.1, 0.9, 0.1])  # A, B, A
+    rule = DoubleQLearning(
+        q_rows, np.zeros((3, 2), dtype=np.int64), GAMMA, TDStats(), tables=tables, draw=lambda: next(picks)
+    )
+    rule.update(0, [0], 1, 1.0, [1], LR)
+    rule.update(0, [1], 0, 2.0, [0], LR)  # B's best at 0 is action 0 (a tie: the lowest); A's value 0
+    rule.update(0, [0], 1, 1.0, [1], LR)  # A's best at 1 is action 0; B's value of it is 1
+    a01 = LR * (1.0 + GAMMA * 0.0)  # B's value of A's best action at 1: 0
+    b10 = LR * (2.0 + GAMMA * 0.0)  # A's value of B's best action at 0: 0
+    a01 = a01 + LR * (1.0 + GAMMA * b10 - a01)
+    np.testing.assert_array_equal(tables[0], [[0.0, a01], [0.0, 0.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(tables[1], [[0.0, 0.0], [b10, 0.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(q_rows, (tables[0] + tables[1]) / 2)
+
+
+def test_double_q_acts_on_the_mean_and_picks_both_tables():
+    model = DoubleQ("FrozenLake-v1", seed=0).learn(3_000)
+    np.testing.assert_array_equal(model.q_table, (model.q_table_a + model.q_table_b) * 0.5)
+    changed_a = np.count_nonzero(model.q_table_a)
+    changed_b = np.count_nonzero(model.q_table_b)
+    assert changed_a > 0 and changed_b > 0
+
+
+@pytest.mark.parametrize("algo", [ExpectedSARSA, DoubleQ])
+def test_algorithms_without_traces_refuse_a_lambda_and_drop_the_presets(algo):
+    with pytest.raises(ValueError, match=f"{algo.__name__} has no eligibility traces"):
+        algo("FrozenLake-v1", trace_lambda=0.9)
+    assert algo("MountainCar-v0").trace_lambda == 0.0  # the default preset's Q(lambda) is dropped
+
+
+def test_sarsa_lambda_learns_with_traces_not_cut_by_exploration():
+    model = TabularSARSA("MountainCar-v0", seed=0)
+    assert model.trace_lambda > 0.0  # the preset's lambda: SARSA(lambda)
+    model.learn(600)
+    assert np.count_nonzero(model.policy.visits) > 0
+    assert np.isfinite(model.q_table).all()
+
+
+def test_the_registry_names_every_algorithm():
+    assert {name: algo.__name__ for name, algo in TABULAR_ALGORITHMS.items()} == {
+        "tabular_q": "TabularQ",
+        "sarsa": "TabularSARSA",
+        "expected_sarsa": "ExpectedSARSA",
+        "double_q": "DoubleQ",
+    }
+    with pytest.raises(ValueError, match="unknown tabular algorithm 'sarsa_lambda'; known: tabular_q"):
+        get_algorithm("sarsa_lambda")
+
+
+@pytest.mark.parametrize("algo", FAMILY)
+def test_taxi_is_learned_by_every_member(algo):
+    env_id = "Taxi-v4"
+    model = algo(env_id, seed=1).learn(100_000)
+    mean, _ = evaluate_policy(model, gym.make(env_id, max_episode_steps=200), n_eval_episodes=20, warn=False)
+    # A random policy scores about -770 and an optimal one about 8. At this budget, over seeds 1 to 3,
+    # Expected SARSA and Double Q reach 7 to 8; SARSA (on-policy, step size 0.5) -45 to -4.
+    assert mean > -150.0
+
+
+@pytest.mark.parametrize("algo", FAMILY)
+def test_sb3_tools_drive_every_member(algo, tmp_path):
+    env = make_vec_env("FrozenLake-v1", n_envs=2, seed=0)
+    stop = StopTrainingOnMaxEpisodes(max_episodes=15, verbose=0)
+    eval_env = Monitor(gym.make("FrozenLake-v1"))
+    evaluate = EvalCallback(eval_env, eval_freq=100, n_eval_episodes=2, log_path=str(tmp_path))
+    model = algo(env, seed=0).learn(5_000, callback=[stop, evaluate])
+    assert model._episode_num >= 15 and model.num_timesteps < 5_000
+    assert (tmp_path / "evaluations.npz").exists()
+    for key in ("train/n_updates", "train/loss", "train/learning_rate"):
+        assert key in model.logger.name_to_value
+    action, _ = model.predict(np.int64(3), deterministic=True)
+    assert isinstance(action, np.ndarray) and action.shape == ()
+
+
+@pytest.mark.parametrize("algo", [TabularQ, *FAMILY])
+def test_learning_runs_are_reproducible(algo):
+    first = algo("CliffWalking-v1", seed=3).learn(2_000)
+    second = algo("CliffWalking-v1", seed=3).learn(2_000)
+    np.testing.assert_array_equal(first.q_table, second.q_table)
+
+
+@pytest.mark.parametrize("algo", FAMILY)
+def test_the_vector_path_refuses_what_it_cannot_batch(algo):
+    envs = gym.make_vec("FrozenLake-v1", num_envs=2, vectorization_mode="sync")
+    with pytest.raises(ValueError, match=f"{algo.__name__} does not run on the vector path"):
+        algo(envs)
