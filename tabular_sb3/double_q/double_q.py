@@ -110,18 +110,9 @@ class DoubleQ(TabularQ):
     def _make_rule(
         self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
     ) -> QLearning:
-        policy = self.policy
-        shape = policy.q_rows.shape
+        shape = self.policy.q_rows.shape
         tables = np.stack([self.q_table_a.reshape(shape), self.q_table_b.reshape(shape)])
-        rule = DoubleQLearning(
-            policy.q_rows,
-            policy.visits,
-            self.gamma,
-            self._td_stats,
-            step_size,
-            tables=tables,
-            draw=explorer.draw,
-        )
+        rule = DoubleQLearning(**self._rule_arguments(step_size), tables=tables, draw=explorer.draw)
         # The rule writes the stacked copy; these views make the model's attributes that copy.
         self.q_table_a = tables[0].reshape(self.q_table_a.shape)
         self.q_table_b = tables[1].reshape(self.q_table_b.shape)

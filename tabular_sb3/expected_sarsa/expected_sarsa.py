@@ -60,15 +60,7 @@ class ExpectedSARSA(TabularQ):
     def _make_rule(
         self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
     ) -> QLearning:
-        policy = self.policy
-        return ExpectedSARSARule(
-            policy.q_rows,
-            policy.visits,
-            self.gamma,
-            self._td_stats,
-            step_size,
-            epsilon=lambda: self.exploration_rate,
-        )
+        return ExpectedSARSARule(**self._rule_arguments(step_size), epsilon=lambda: self.exploration_rate)
 
     def learn(
         self: SelfExpectedSARSA,

@@ -136,18 +136,16 @@ class TabularSARSA(TabularQ):
     def _make_rule(
         self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
     ) -> QLearning:
-        policy = self.policy
         arguments: dict[str, Any] = {
+            **self._rule_arguments(step_size),
             "n_envs": n_envs,
             "epsilon": lambda: self.exploration_rate,
             "pending": self._pending_updates,
             "resumed": self._continues_episode,
-            "step_size": step_size,
         }
         if self.trace_lambda > 0.0:
-            arguments.update(trace_lambda=self.trace_lambda, traces=self._traces)
-            return SARSALambda(policy.q_rows, policy.visits, self.gamma, self._td_stats, **arguments)
-        return SARSA(policy.q_rows, policy.visits, self.gamma, self._td_stats, **arguments)
+            return SARSALambda(**arguments, trace_lambda=self.trace_lambda, traces=self._traces)
+        return SARSA(**arguments)
 
     def learn(
         self: SelfTabularSARSA,

@@ -235,15 +235,15 @@ class TabularPolicy(BasePolicy):
         :param observation: a batch of observations, or one observation
         :return: one list of rows per observation (one element for a single observation)
         """
+        if self._single_discrete and type(observation) is np.ndarray and observation.size == 1:
+            value = observation.item()  # SB3's usual single env: a float or bool is no int here
+            if type(value) is int and 0 <= value - self._first_start < self.n_states:
+                return [[value - self._first_start]]
         if type(observation) is np.ndarray and observation.dtype.kind in "iu":
             values: list[Any] = observation.tolist()
             if self._single_discrete and observation.ndim == 1:
                 low = self._first_start
-                if len(values) == 1:  # SB3's usual single env: no min, max or comprehension
-                    row = values[0] - low
-                    if 0 <= row < self.n_states:
-                        return [[row]]
-                elif values and low <= min(values) and max(values) < low + self.n_states:
+                if values and low <= min(values) and max(values) < low + self.n_states:
                     return [[value - low] for value in values]
             elif self.tiled and observation.ndim == 2 and values:
                 tiles, offsets = self.observation_sizes[1], self._tile_offset_list

@@ -568,17 +568,24 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         :param step_size: per-visit step sizes, or None for the loop's ``lr``
         :param explorer: the call's explorer (its draws are the model's random stream)
         """
-        policy = self.policy
         return make_rule(
-            policy.q_rows,
-            policy.visits,
-            self.gamma,
-            self._td_stats,
+            **self._rule_arguments(step_size),
             trace_lambda=self.trace_lambda,
             n_envs=n_envs,
-            step_size=step_size,
             traces=self._traces,
         )
+
+    def _rule_arguments(self, step_size: PerVisitStepSize | None) -> dict[str, Any]:
+        """The arguments every rule of the family takes: the table, its counts and the loss record."""
+        policy = self.policy
+        return {
+            "q_rows": policy.q_rows,
+            "visits": policy.visits,
+            "gamma": self.gamma,
+            "stats": self._td_stats,
+            "step_size": step_size,
+            "one_row": not policy.tiled,
+        }
 
     def _steps(
         self,
@@ -645,6 +652,13 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         lr: float,
     ) -> int:
         """Learn one VecEnv step's transitions; returns how many episodes ended in it."""
+        if len(rows) == 1 and not dones.item():  # SB3's usual single env, mid-episode: no lists
+            try:
+                rule.update(0, rows[0], chosen[0], rewards.item(), next_rows[0], lr)
+            except FloatingPointError as error:
+                raise self._non_finite_update(error, 0) from None
+            self._n_updates += 1
+            return 0
         done_list = dones.tolist()
         n_done = done_list.count(True)
         if n_done:

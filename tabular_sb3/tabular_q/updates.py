@@ -126,6 +126,7 @@ class QLearning:
     :param gamma: the discount factor
     :param stats: where the TD errors are recorded for the loss log
     :param step_size: per-visit step sizes, or None to use the ``lr`` given to ``update``
+    :param one_row: whether every state is one row (a grid), which skips the sums over rows
     """
 
     #: Whether the loop must call :meth:`end_episode` (traces).
@@ -140,7 +141,9 @@ class QLearning:
         gamma: float,
         stats: TDStats,
         step_size: PerVisitStepSize | None = None,
+        one_row: bool = False,
     ) -> None:
+        self._one_row = one_row
         self._q_rows = q_rows
         self._flat_q = q_rows.reshape(-1)
         self._flat_visits = visits.reshape(-1)
@@ -154,6 +157,9 @@ class QLearning:
         self.update = self._make_update(cache, RowCache(visits.reshape(q_rows.shape)))
 
     def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
+        if self._one_row:
+            return lambda rows: cache[rows[0]]  # a grid's row is its values
+
         def values(rows: list[int]) -> list[float]:
             """The action values of a state: the sum of its active rows (one row on a grid)."""
             if len(rows) == 1:
@@ -169,6 +175,9 @@ class QLearning:
 
         Q-learning's is the greedy value of the next state.
         """
+
+        if self._one_row:
+            return lambda next_rows: max(cache[next_rows[0]])
 
         def bootstrap(next_rows: list[int]) -> float:
             # A grid's row is its values: read from the cache without a call to values().
@@ -202,12 +211,23 @@ class QLearning:
                 cache[row][action] = flat_q[cell] = value
                 counts_of[row][action] = flat_visits[cell] = count
 
+        # Q-learning's own target on a grid is inlined: one call less per step.
+        one_row = self._one_row
+        greedy_grid = one_row and type(self)._make_bootstrap is QLearning._make_bootstrap
+
         def update(
             env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
         ) -> None:
             """Learn one transition of env ``env`` (``next_rows`` None: no bootstrap)."""
-            target = reward if next_rows is None else reward + gamma * bootstrap(next_rows)
-            if len(rows) == 1:  # one tiling, a grid: its row's entry is the value, and takes the whole step
+            if next_rows is None:
+                target = reward
+            elif greedy_grid:
+                target = reward + gamma * max(cache[next_rows[0]])
+            else:
+                target = reward + gamma * bootstrap(next_rows)
+            if (
+                one_row or len(rows) == 1
+            ):  # one tiling, a grid: its entry is the value, and takes the whole step
                 row = rows[0]
                 entry, counts = cache[row], counts_of[row]
                 count = counts[action] + 1
@@ -366,6 +386,7 @@ def make_rule(
     n_envs: int = 1,
     step_size: PerVisitStepSize | None = None,
     traces: np.ndarray | None = None,
+    one_row: bool = False,
 ) -> QLearning:
     """The update rule of a model: one-step Q-learning, or Q(lambda) when ``trace_lambda > 0``.
 
@@ -377,13 +398,14 @@ def make_rule(
     :param n_envs: the number of envs (each has its own traces)
     :param step_size: per-visit step sizes, or None to use the ``lr`` the loop passes
     :param traces: traces saved by a previous ``learn`` call
+    :param one_row: whether every state is one row (a grid)
     :return: the rule
     """
     if trace_lambda > 0.0:
         return WatkinsQLambda(
             q_rows, visits, gamma, stats, step_size, trace_lambda=trace_lambda, n_envs=n_envs, traces=traces
         )
-    return QLearning(q_rows, visits, gamma, stats, step_size)
+    return QLearning(q_rows, visits, gamma, stats, step_size, one_row)
 
 
 def round_to_float32(value: float) -> float:
