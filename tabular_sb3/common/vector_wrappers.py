@@ -10,7 +10,7 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv, VectorObservationWrapper, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-from tabular_sb3.wrappers import DiscretizeObservation, Discretizer
+from tabular_sb3.common.discretizer import DiscretizeObservation, Discretizer
 
 __all__ = ["DiscretizeVectorObservation"]
 

@@ -37,7 +37,7 @@ class MountainCarVectorEnv(VectorEnv):
     single envs would.
 
     ``state`` holds the positions and velocities, shape ``(2, num_envs)``; setting it injects states.
-    Registered as ``tabular_sb3/MountainCar-v0`` (see :mod:`tabular_sb3.vector`).
+    Registered as ``tabular_sb3/MountainCar-v0`` (see :mod:`tabular_sb3.envs.registration`).
 
     :param num_envs: the number of envs
     :param max_episode_steps: the time limit, in steps
