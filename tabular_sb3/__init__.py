@@ -1,5 +1,6 @@
 """Tabular Q-learning as a first-class Stable-Baselines3 algorithm."""
 
+from tabular_sb3.envs import register_envs
 from tabular_sb3.tabular_q import TabularPolicy, TabularQ
 from tabular_sb3.version import __version__
 from tabular_sb3.wrappers import DiscretizeObservation, Discretizer, EarlyTerminationPenalty
@@ -12,3 +13,6 @@ __all__ = [
     "TabularQ",
     "__version__",
 ]
+
+# The package's own env ids, registered on import as Gymnasium registers its own.
+register_envs()

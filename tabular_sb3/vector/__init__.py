@@ -8,22 +8,18 @@ batches at a time in numpy (:func:`~tabular_sb3.vector.learn.learn_vector`)::
     envs = DiscretizeVectorObservation(envs, (1, 1, 6, 12), low=..., high=...)
     model = TabularQ(envs).learn(1_000_000)
 
-Importing this module (``import tabular_sb3`` does) registers
-:data:`~tabular_sb3.vector.make.MOUNTAIN_CAR_ID`, ``"tabular_sb3/MountainCar-v0"``: Gymnasium's
-``MountainCar-v0`` with a ``vector_entry_point``. So ``gym.make_vec("tabular_sb3/MountainCar-v0",
+``import tabular_sb3`` registers :data:`~tabular_sb3.envs.MOUNTAIN_CAR_ID`,
+``"tabular_sb3/MountainCar-v0"`` (see :mod:`tabular_sb3.envs`): Gymnasium's ``MountainCar-v0``
+with a ``vector_entry_point``. So ``gym.make_vec("tabular_sb3/MountainCar-v0",
 num_envs=N, vectorization_mode="vector_entry_point")`` builds a :class:`MountainCarVectorEnv`,
 while ``gym.make`` of the same id builds Gymnasium's own env (with its 200-step limit).
-Gymnasium's ``MountainCar-v0`` itself is left alone: giving it a vector entry point would change
-what ``gym.make_vec("MountainCar-v0")`` builds for every program that imports this package.
 """
 
-import gymnasium as gym
-
+from tabular_sb3.common.vector_wrappers import DiscretizeVectorObservation
+from tabular_sb3.envs.mountain_car import MountainCarVectorEnv
 from tabular_sb3.vector.adapter import VectorEnvAdapter, VectorStep
-from tabular_sb3.vector.discretize import DiscretizeVectorObservation
 from tabular_sb3.vector.learn import LOG_EVERY_VECTOR_STEPS, learn_vector
 from tabular_sb3.vector.make import MOUNTAIN_CAR_ID, make_vector_env
-from tabular_sb3.vector.mountain_car import MountainCarVectorEnv
 
 __all__ = [
     "LOG_EVERY_VECTOR_STEPS",
@@ -35,12 +31,3 @@ __all__ = [
     "learn_vector",
     "make_vector_env",
 ]
-
-if MOUNTAIN_CAR_ID not in gym.registry:
-    gym.register(
-        id=MOUNTAIN_CAR_ID,
-        entry_point="gymnasium.envs.classic_control.mountain_car:MountainCarEnv",
-        vector_entry_point="tabular_sb3.vector.mountain_car:MountainCarVectorEnv",
-        max_episode_steps=200,
-        reward_threshold=-110.0,
-    )

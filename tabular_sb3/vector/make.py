@@ -8,16 +8,11 @@ import gymnasium as gym
 from gymnasium.vector import VectorEnv
 
 from tabular_sb3.common.checks import check_positive_int
-from tabular_sb3.presets import get_preset, preset_names
-from tabular_sb3.vector.discretize import DiscretizeVectorObservation
+from tabular_sb3.common.presets import get_preset, preset_names
+from tabular_sb3.common.vector_wrappers import DiscretizeVectorObservation
+from tabular_sb3.envs.registration import MOUNTAIN_CAR_ID, VECTOR_IDS
 
 __all__ = ["MOUNTAIN_CAR_ID", "VECTOR_IDS", "make_vector_env"]
-
-#: The id under which :class:`~tabular_sb3.vector.MountainCarVectorEnv` is registered: a copy of
-#: ``MountainCar-v0`` (same single env, same time limit) with a ``vector_entry_point``.
-MOUNTAIN_CAR_ID = "tabular_sb3/MountainCar-v0"
-#: Gymnasium ids whose vector version lives under another id.
-VECTOR_IDS = {"MountainCar-v0": MOUNTAIN_CAR_ID}
 
 
 def make_vector_env(env_id: str, num_envs: int, preset: str | None = None, **make_kwargs: Any) -> VectorEnv:
