@@ -1,8 +1,9 @@
-"""The old import path of the grid and the observation wrappers, now in :mod:`tabular_sb3.common`."""
+"""The old import path of the grid and its wrappers, now in :mod:`tabular_sb3.common.discretizer` and
+:mod:`tabular_sb3.common.wrappers`."""
 
-from tabular_sb3.common.discretizer import (
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.wrappers import (
     DiscretizeObservation,
-    Discretizer,
     EarlyTerminationPenalty,
     describe_grid_difference,
     find_discretizer,

@@ -14,7 +14,7 @@ import pytest
 from gymnasium.wrappers import DiscretizeObservation as GymDiscretizeObservation
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
-from tabular_sb3 import wrappers
+from tabular_sb3.common import discretizer, wrappers
 from tabular_sb3.wrappers import DiscretizeObservation, Discretizer, EarlyTerminationPenalty
 
 CARTPOLE_LOW = [-4.8, -4.0, -0.418, -4.0]
@@ -612,15 +612,16 @@ def test_early_termination_penalty_accepts_numpy_and_int_penalties():
 
 
 # ------------------------------------------------------------------------------------- docs
-def test_docstring_examples_run():
-    result = doctest.testmod(wrappers, optionflags=doctest.ELLIPSIS)
-    assert result.attempted > 0
+@pytest.mark.parametrize("module", [discretizer, wrappers])
+def test_docstring_examples_run(module):
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0
+    assert result.attempted > 0
 
 
-def test_module_documents_the_differences_from_gymnasium():
-    doc = wrappers.__doc__ or ""
+def test_wrapper_documents_the_differences_from_gymnasium():
+    doc = wrappers.DiscretizeObservation.__doc__ or ""
     assert "shadows" in doc
     for topic in ("Infinite bounds", "NaN", "clip_counts", "#1716", "spacing="):
         assert topic in doc
-    assert {"DiscretizeObservation", "Discretizer", "EarlyTerminationPenalty"} <= set(wrappers.__all__)
+    assert {"DiscretizeObservation", "EarlyTerminationPenalty"} <= set(wrappers.__all__)

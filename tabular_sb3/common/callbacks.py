@@ -27,10 +27,10 @@ from stable_baselines3.common.utils import ConstantSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
 from tabular_sb3.common.checks import check_positive_int, check_unit_interval
-from tabular_sb3.common.discretizer import DiscretizeObservation
 from tabular_sb3.common.presets import SuccessCriterion, get_preset
 from tabular_sb3.common.schedules import CountdownSchedule
 from tabular_sb3.common.tile_coding import TileCoding
+from tabular_sb3.common.wrappers import DiscretizeObservation
 
 __all__ = ["RECORD_SCALARS", "EpsilonScheduleCallback", "EvaluationRecord", "PeriodicEvalCallback"]
 

@@ -20,9 +20,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from tabular_sb3.common.discretizer import DiscretizeObservation, EarlyTerminationPenalty
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.common.tile_coding import TileCoder, TileCoding
+from tabular_sb3.common.wrappers import DiscretizeObservation, EarlyTerminationPenalty
 
 __all__ = ["PRESETS", "EnvSpec", "Preset", "SuccessCriterion", "get_preset", "preset_names"]
 

@@ -25,7 +25,8 @@ import numpy as np
 from gymnasium import spaces
 
 from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_int, check_positive_int, is_int, shown
-from tabular_sb3.common.discretizer import Discretizer, find_wrapper_attribute
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.wrappers import find_wrapper_attribute
 
 __all__ = ["TileCoder", "TileCoding", "TileSpace"]
 

@@ -10,7 +10,8 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv, VectorObservationWrapper, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-from tabular_sb3.common.discretizer import DiscretizeObservation, Discretizer
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.wrappers import DiscretizeObservation
 
 __all__ = ["DiscretizeVectorObservation"]
 
