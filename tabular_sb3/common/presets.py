@@ -184,7 +184,7 @@ class Preset:
     :param tile_code: ``TileCoding`` keyword arguments, or None
     :param success: the env's success criterion
     :param max_episode_steps: a time limit replacing the env's own (CliffWalking has none)
-    :param early_termination_penalty: the lab's CartPole reward shaping, or None
+    :param early_termination_penalty: the course lab's CartPole reward shaping, or None
     """
 
     env_id: str
@@ -218,9 +218,9 @@ class Preset:
 
 
 def _lab_cartpole_edges(bounds: tuple[float, ...], n_edges: int = 20) -> dict[str, Any]:
-    """The lab's CartPole grid, as intended: ``np.digitize(x, np.linspace(-b, b, 20)) - 1``.
+    """The course lab's CartPole grid, as intended: ``np.digitize(x, np.linspace(-b, b, 20)) - 1``.
 
-    That gives 20 indices: below the first edge the lab wraps to the last bin (index -1); as intended,
+    That gives 20 indices: below the first edge the course lab wraps to the last bin (index -1); as intended,
     it clips to bin 0 instead. The top bin starts at ``b`` and is given one more bin width of room.
     """
     edges, low, high = [], [], []
