@@ -112,18 +112,21 @@ def test_api_page_documents_the_modules(html):
     page = (html / "modules" / "api.html").read_text(encoding="utf-8")
     for name in (
         "tabular_sb3.__version__",
-        "tabular_sb3.schedules.ExponentialSchedule",
+        "tabular_sb3.common.schedules.ExponentialSchedule",
         "tabular_sb3.serialization.InvalidModelFile",
         "tabular_sb3.serialization.read_archive",
-        "tabular_sb3.wrappers.DiscretizeObservation",
-        "tabular_sb3.wrappers.Discretizer",
-        "tabular_sb3.wrappers.EarlyTerminationPenalty",
-        "tabular_sb3.tile_coding.TileCoding",
-        "tabular_sb3.tile_coding.TileSpace",
-        "tabular_sb3.presets.PRESETS",
-        "tabular_sb3.presets.EnvSpec",
-        "tabular_sb3.callbacks.EpsilonScheduleCallback",
-        "tabular_sb3.callbacks.PeriodicEvalCallback",
+        "tabular_sb3.common.wrappers.DiscretizeObservation",
+        "tabular_sb3.common.discretizer.Discretizer",
+        "tabular_sb3.common.wrappers.EarlyTerminationPenalty",
+        "tabular_sb3.common.tile_coding.TileCoding",
+        "tabular_sb3.common.tile_coding.TileSpace",
+        "tabular_sb3.common.presets.PRESETS",
+        "tabular_sb3.common.presets.EnvSpec",
+        "tabular_sb3.common.callbacks.EpsilonScheduleCallback",
+        "tabular_sb3.common.eval_callback.PeriodicEvalCallback",
+        "tabular_sb3.envs.mountain_car.MountainCarVectorEnv",
+        "tabular_sb3.envs.registration.register_envs",
+        "tabular_sb3.common.vector_wrappers.DiscretizeVectorObservation",
         "tabular_sb3.bench.run_bench",
         "tabular_sb3.bench.BENCH_ENVS",
         "tabular_sb3.zoo.ZooTabularQ",
@@ -348,7 +351,9 @@ def test_the_package_has_docstring_examples():
     assert {
         "tabular_sb3.tabular_q.tabular_q.TabularQ",
         "tabular_sb3.tabular_q.policies.TabularPolicy",
-        "tabular_sb3.schedules.ExponentialSchedule",
+        "tabular_sb3.common.schedules.ExponentialSchedule",
+        "tabular_sb3.common.discretizer.Discretizer",
+        "tabular_sb3.common.wrappers.DiscretizeObservation",
     } <= names
 
 

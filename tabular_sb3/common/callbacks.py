@@ -35,7 +35,7 @@ class EpsilonScheduleCallback(BaseCallback):
 
     DQN recomputes ``exploration_rate`` from ``exploration_schedule`` after the callbacks of every
     step, so setting the rate alone would be overwritten. This callback installs a
-    :class:`~tabular_sb3.schedules.CountdownSchedule` as ``exploration_schedule`` instead, and
+    :class:`~tabular_sb3.common.schedules.CountdownSchedule` as ``exploration_schedule`` instead, and
     updates its count at every step: episodes finished (``model._episode_num`` plus this step's
     ``dones``), or ``model.num_timesteps``. The model's own call then reads the right epsilon, in
     DQN and TabularQ alike. Counts come from the model, so ``learn(..., reset_num_timesteps=False)``

@@ -1,6 +1,6 @@
 """Presets: how ``TabularQ("<env id>")`` builds, discretizes and trains a known env.
 
-A preset is data: the env id, the :class:`~tabular_sb3.wrappers.DiscretizeObservation` arguments for
+A preset is data: the env id, the :class:`~tabular_sb3.common.wrappers.DiscretizeObservation` arguments for
 continuous observations, hyperparameter defaults, an optional time limit or reward shaping, and the
 env's success criterion (used by the evaluation callback). ``TabularQ("MountainCar-v0")`` uses the
 ``"default"`` preset of that id; ``TabularQ("MountainCar-v0", preset="lab")`` the course lab's exact
@@ -82,8 +82,8 @@ class EnvSpec:
     Stored in model files as plain JSON (``to_json``), so ``TabularQ.make_env`` can rebuild the env.
 
     :param env_id: the Gymnasium id
-    :param discretizer: the :class:`~tabular_sb3.wrappers.DiscretizeObservation` config, or None
-    :param tile_coding: the :class:`~tabular_sb3.tile_coding.TileCoding` config, or None
+    :param discretizer: the :class:`~tabular_sb3.common.wrappers.DiscretizeObservation` config, or None
+    :param tile_coding: the :class:`~tabular_sb3.common.tile_coding.TileCoding` config, or None
     :param max_episode_steps: a time limit replacing the env's own, or None
     :param early_termination_penalty: the reward of a terminating step, or None (no shaping)
     :param success: the success criterion, or None

@@ -96,7 +96,7 @@ class CountdownSchedule(SerializableSchedule):
     """A decay driven by a count of episodes or timesteps, not by ``progress_remaining``.
 
     SB3 calls schedules with the remaining progress of the current ``learn`` call. The course lab
-    decays epsilon per episode instead, so :class:`~tabular_sb3.callbacks.EpsilonScheduleCallback`
+    decays epsilon per episode instead, so :class:`~tabular_sb3.common.callbacks.EpsilonScheduleCallback`
     installs this schedule as ``model.exploration_schedule`` and keeps ``count`` up to date; the
     model's own call (DQN's ``_on_step``, TabularQ's loop) then reads the value for that count.
 

@@ -19,8 +19,8 @@ __all__ = ["DiscretizeVectorObservation"]
 class DiscretizeVectorObservation(VectorObservationWrapper):
     """Discretizes the Box observations of a vector env, a whole batch per call.
 
-    The vector twin of :class:`~tabular_sb3.wrappers.DiscretizeObservation`: the same arguments,
-    the same :class:`~tabular_sb3.wrappers.Discretizer` grid (in ``discretizer``), the same
+    The vector twin of :class:`~tabular_sb3.common.wrappers.DiscretizeObservation`: the same arguments,
+    the same :class:`~tabular_sb3.common.discretizer.Discretizer` grid (in ``discretizer``), the same
     ``config()``, and the same observations, row by row (``Discretizer.index_batch`` agrees exactly
     with ``Discretizer.index``). Each env's observation becomes a flat index in
     ``Discrete(prod(bins))``, or with ``multidiscrete=True`` its per-dimension indices in
