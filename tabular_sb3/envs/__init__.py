@@ -1,4 +1,8 @@
-"""The package's own Gymnasium envs. ``import tabular_sb3`` registers their ids (see :mod:`.registration`)."""
+"""The package's own Gymnasium envs; ``import tabular_sb3`` registers their ids.
+
+Adding an env: its class in a module here, an entry in
+:data:`~tabular_sb3.envs.registration.ENV_SPECS`, and its name exported below.
+"""
 
 from tabular_sb3.envs.mountain_car import MountainCarVectorEnv
 from tabular_sb3.envs.registration import ENV_SPECS, MOUNTAIN_CAR_ID, VECTOR_IDS, register_envs
