@@ -60,7 +60,8 @@ def test_sarsa_on_the_chain_by_hand():
 
 def test_sarsa_differs_from_q_learning_where_the_book_says():
     q_learning, sarsa = _chain_model(TabularQ).learn(5), _chain_model(TabularSARSA).learn(5)
-    assert q_learning.policy.visits[0, 0] == 1 and sarsa.policy.visits[0, 0] == 2
+    assert q_learning.policy.visits[0, 0] == 1
+    assert sarsa.policy.visits[0, 0] == 2
 
 
 def test_sarsa_truncation_takes_the_epsilon_greedy_expectation():
@@ -107,7 +108,8 @@ def test_double_q_acts_on_the_mean_and_picks_both_tables():
     np.testing.assert_array_equal(model.q_table, (model.q_table_a + model.q_table_b) * 0.5)
     changed_a = np.count_nonzero(model.q_table_a)
     changed_b = np.count_nonzero(model.q_table_b)
-    assert changed_a > 0 and changed_b > 0
+    assert changed_a > 0
+    assert changed_b > 0
 
 
 @pytest.mark.parametrize("algo", [ExpectedSARSA, DoubleQ])
@@ -153,12 +155,14 @@ def test_sb3_tools_drive_every_member(algo, tmp_path):
     eval_env = Monitor(gym.make("FrozenLake-v1"))
     evaluate = EvalCallback(eval_env, eval_freq=100, n_eval_episodes=2, log_path=str(tmp_path))
     model = algo(env, seed=0).learn(5_000, callback=[stop, evaluate])
-    assert model._episode_num >= 15 and model.num_timesteps < 5_000
+    assert model._episode_num >= 15
+    assert model.num_timesteps < 5_000
     assert (tmp_path / "evaluations.npz").exists()
     for key in ("train/n_updates", "train/loss", "train/learning_rate"):
         assert key in model.logger.name_to_value
     action, _ = model.predict(np.int64(3), deterministic=True)
-    assert isinstance(action, np.ndarray) and action.shape == ()
+    assert isinstance(action, np.ndarray)
+    assert action.shape == ()
 
 
 @pytest.mark.parametrize("algo", [TabularQ, *FAMILY])
