@@ -9,7 +9,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import LOSS_BLOCK, QLearning, RowCache, round_to_float32

@@ -7,7 +7,7 @@ from typing import Any, ClassVar, TypeVar
 
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import QLearning, RowCache, WatkinsQLambda, expected_value

@@ -14,7 +14,7 @@ from stable_baselines3.common.policies import BasePolicy
 
 from tabular_sb3 import serialization
 from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_positive_int, check_table_size
-from tabular_sb3.tile_coding import TileSpace
+from tabular_sb3.common.tile_coding import TileSpace
 
 __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
 

@@ -30,15 +30,16 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import serialization
 from tabular_sb3.common.checks import check_int, check_range, shown
-from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
-from tabular_sb3.schedules import PerVisitStepSize, check_schedule, check_step_size, step_size_parts
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.presets import EnvSpec, SuccessCriterion, get_preset
+from tabular_sb3.common.schedules import PerVisitStepSize, check_schedule, check_step_size, step_size_parts
+from tabular_sb3.common.tile_coding import TileCoder, find_tile_coder
+from tabular_sb3.common.wrappers import describe_grid_difference, find_discretizer
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
-from tabular_sb3.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.vector import learn as vector
 from tabular_sb3.vector.adapter import VectorEnvAdapter
-from tabular_sb3.wrappers import Discretizer, describe_grid_difference, find_discretizer
 
 __all__ = ["TabularQ"]
 

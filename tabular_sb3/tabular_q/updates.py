@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.schedules import PerVisitStepSize
 
 __all__ = [
     "LOSS_BLOCK",

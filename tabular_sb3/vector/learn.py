@@ -40,10 +40,10 @@ from stable_baselines3.common.callbacks import (
 )
 
 from tabular_sb3 import kernels
-from tabular_sb3.schedules import PerVisitStepSize, step_size_parts
+from tabular_sb3.common.schedules import PerVisitStepSize, step_size_parts
+from tabular_sb3.common.vector_wrappers import DiscretizeVectorObservation
 from tabular_sb3.tabular_q.updates import TDStats
 from tabular_sb3.vector.adapter import VectorEnvAdapter
-from tabular_sb3.vector.discretize import DiscretizeVectorObservation
 
 __all__ = [
     "LOG_EVERY_VECTOR_STEPS",
