@@ -521,7 +521,15 @@ def test_a_bad_value_in_a_field_is_refused(case, tmp_path):
 # One value of each JSON type; a field gets every one whose type differs from its real value's.
 SAMPLES = {"string": "x", "list": [1], "object": {"a": 1}, "null": None, "bool": True, "number": 1.5}
 # Fields that take more than one JSON type: these replacements are valid.
-ALSO_VALID = {(("seed",), "null"), (("tensorboard_log",), "null"), (("q_init",), "number")}
+ALSO_VALID = {
+    (("seed",), "null"),
+    (("tensorboard_log",), "null"),
+    (("q_init",), "number"),
+    # Format 2 writes these as null when the model has none (before its first learn).
+    (("_last_obs",), "null"),
+    (("ep_info_buffer",), "null"),
+    (("ep_success_buffer",), "null"),
+}
 
 
 def json_type(value: Any) -> str:
@@ -576,9 +584,9 @@ def test_a_wrong_type_in_any_field_is_refused(kind, path_in_data, values, tmp_pa
 @pytest.mark.parametrize(
     ("version", "extra_key", "message"),
     [
-        (FORMAT_VERSION, True, r"fields unknown to format_version 1: \['future_field'\]"),
-        (FORMAT_VERSION + 1, False, "format_version 2 is newer .*; upgrade tabular-sb3"),
-        (FORMAT_VERSION + 1, True, "format_version 2 is newer .*; upgrade tabular-sb3"),
+        (FORMAT_VERSION, True, rf"fields unknown to format_version {FORMAT_VERSION}: \['future_field'\]"),
+        (FORMAT_VERSION + 1, False, f"format_version {FORMAT_VERSION + 1} is newer .*; upgrade tabular-sb3"),
+        (FORMAT_VERSION + 1, True, f"format_version {FORMAT_VERSION + 1} is newer .*; upgrade tabular-sb3"),
         (0, False, "'format_version' must be a positive int"),
     ],
     ids=["same version, unknown key", "newer version", "newer version, unknown key", "version 0"],

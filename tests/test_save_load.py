@@ -107,7 +107,7 @@ def test_file_is_json_and_npy_with_sb3_key_names(tmp_path):
         "n_envs",
     ):
         assert key in data
-    assert data["format_version"] == 1
+    assert data["format_version"] == 2
     assert not any(isinstance(value, dict) and ":serialized:" in value for value in data.values())
 
 
@@ -169,16 +169,6 @@ def test_save_refuses_a_table_with_nan(tmp_path):
     with pytest.raises(ValueError, match="NaN or inf"):
         model.save(tmp_path / "model")
     assert not (tmp_path / "model.zip").exists()
-
-
-def test_save_exclude_only_takes_optional_fields(tmp_path):
-    model = _trained()
-    model.save(tmp_path / "model", exclude=["ep_info_buffer", "_last_obs"])
-    assert TabularQ.load(tmp_path / "model")._last_obs is None
-    with pytest.raises(ValueError, match="cannot exclude 'gamma'"):
-        model.save(tmp_path / "model", exclude=["gamma"])
-    with pytest.raises(ValueError, match="cannot include 'env'"):
-        model.save(tmp_path / "model", include=["env"])
 
 
 def test_get_and_set_parameters(tmp_path):

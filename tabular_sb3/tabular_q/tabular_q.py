@@ -28,10 +28,12 @@ from stable_baselines3.common.utils import (
 )
 from stable_baselines3.common.vec_env import VecEnv
 
-from tabular_sb3 import serialization
+from tabular_sb3.common.archive import system_info, write_archive
 from tabular_sb3.common.checks import check_int, check_range, shown
+from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule, check_step_size, step_size_parts
+from tabular_sb3.tabular_q import load_state, save_schema
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
@@ -138,6 +140,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
     #: the name a saved file records, and ``--algo``/``--algos`` accept (see ``tabular_sb3.algorithms``)
     algorithm_name: ClassVar[str] = "tabular_q"
+    #: arrays of ``q_table``'s shape and dtype, attributes of the model, saved and loaded beside it
+    extra_tables: ClassVar[tuple[str, ...]] = ()
     policy: TabularPolicy
     exploration_schedule: Schedule
 
@@ -315,7 +319,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
                 "this model was built from an env object, not an env id, so it cannot rebuild its env; "
                 "build it yourself, with the same DiscretizeObservation"
             )
-        if isinstance(self.env_spec, serialization.LoadedEnvSpec):
+        if isinstance(self.env_spec, LoadedEnvSpec):
             return self.env_spec.make_env(allow_import=allow_import, **make_kwargs)
         return self.env_spec.make_env(**make_kwargs)
 
@@ -731,11 +735,11 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             params = load_path_or_dict
         else:
-            data, arrays = serialization.read_archive(
-                load_path_or_dict, kind="model", max_table_bytes=self.policy.max_table_bytes
+            data, arrays = load_state.read_model_file(
+                load_path_or_dict, type(self), self.policy.max_table_bytes
             )
             # The whole file is checked, so a file that load() refuses is refused here too.
-            serialization.model_state_from_data(data, arrays, {})
+            load_state.model_state_from_data(data, arrays, {}, self.extra_tables)
             params = {"policy": {"q_table": arrays["q_table"], "visits": arrays["visits"]}}
         if set(params) != {"policy"} or not isinstance(params["policy"], dict):
             raise ValueError(
@@ -761,20 +765,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         the previous file stays intact if saving fails.
 
         :param path: a path or a writable binary file object
-        :param exclude: optional fields to leave out (see ``serialization.OPTIONAL_FIELDS``)
-        :param include: accepted for SB3's signature; nothing is excluded by default
+        :param exclude: saved attributes to leave out, as in SB3: any hyperparameter or state field
+            (``gamma``, ``_rng``, ``_traces``, ...); names the file does not hold are ignored, and the
+            table's own fields (``q_table``, the spaces, ...) are refused. ``load`` gives an excluded
+            field the preset's value if the file names a preset, the constructor's default otherwise
+        :param include: names to keep even if ``exclude`` lists them; nothing is excluded by default
         """
-        data, arrays = serialization.model_to_data(self)
-        for name in exclude or ():
-            if name not in serialization.OPTIONAL_FIELDS:
-                raise ValueError(
-                    f"cannot exclude {name!r}: only {sorted(serialization.OPTIONAL_FIELDS)} are optional"
-                )
-            data.pop(name, None)
-        for name in include or ():
-            if name not in data:
-                raise ValueError(f"cannot include {name!r}: it cannot be stored without pickling")
-        serialization.write_archive(path, data, arrays, kind="model")
+        excluded = save_schema.excluded_fields(type(self), exclude, include)
+        data, arrays = save_schema.model_to_data(self, excluded)
+        write_archive(path, data, arrays, kind="model")
 
     @classmethod
     def load(
@@ -806,29 +805,31 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             raise TypeError(
                 f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}"
             )
-        data, arrays = serialization.read_archive(path, kind="model", max_table_bytes=max_table_bytes)
-        state = serialization.model_state_from_data(data, arrays, custom_objects or {})
+        data, arrays = load_state.read_model_file(path, cls, max_table_bytes)
+        state = load_state.model_state_from_data(data, arrays, custom_objects or {}, cls.extra_tables)
         if print_system_info:
             print("== SAVED SYSTEM INFO ==")
             print(data.get("system_info", "(not stored)"))
             print("== CURRENT SYSTEM INFO ==")
-            print(serialization.system_info())
+            print(system_info())
         stored_kwargs = state.constructor_arguments["policy_kwargs"]
         if "policy_kwargs" in kwargs and kwargs.pop("policy_kwargs") != stored_kwargs:
             raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
         arguments = {**state.constructor_arguments, **kwargs}
-        learning_rate = arguments.pop("learning_rate")
+        learning_rate = arguments.pop("learning_rate", None)
         # A file's step size was checked as stored (one above 1 from an older version loads with a
-        # warning); one given here is checked by the constructor.
+        # warning); one given here, or the default of an excluded one, is checked by the constructor.
+        from_file = learning_rate is not None and "learning_rate" not in kwargs
         model = cls(
             policy=TabularPolicy,
             env=None,
             device=device,
             _init_setup_model=False,
-            learning_rate=learning_rate if "learning_rate" in kwargs else 0.0,
+            learning_rate=0.0 if from_file else learning_rate,
             **arguments,
         )
-        model.learning_rate = learning_rate
+        if from_file:
+            model.learning_rate = learning_rate
         model.observation_space = state.observation_space
         model.action_space = state.action_space
         model.n_envs = state.n_envs
