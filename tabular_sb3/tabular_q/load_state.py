@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+import tabular_sb3.tabular_q.save_fields as checks
+import tabular_sb3.tabular_q.save_schema as schema
 from tabular_sb3.common.archive import (
     HEADER_FIELDS,
     NPY_HEADER_SLACK,
@@ -32,12 +34,11 @@ from tabular_sb3.common.spaces import observation_from_json, space_from_json
 from tabular_sb3.common.table_file import check_table_arrays as check_arrays_of_shape
 from tabular_sb3.common.table_file import stored_table_shape, table_limits, table_settings
 from tabular_sb3.presets import get_preset
-from tabular_sb3.tabular_q import save_fields as checks
-from tabular_sb3.tabular_q import save_schema as schema
-from tabular_sb3.tabular_q.policies import table_shape
+from tabular_sb3.tabular_q.policies import TabularPolicy, table_shape
 
 __all__ = [
     "ModelState",
+    "build_model",
     "check_algorithm",
     "check_table_arrays",
     "file_algorithm",
@@ -224,6 +225,59 @@ def model_state_from_data(
     )
 
 
+def build_model(
+    model_class: Any,
+    state: ModelState,
+    arrays: dict[str, np.ndarray],
+    overrides: dict[str, Any],
+    device: Any,
+    rebuild_exploration: bool,
+) -> Any:
+    """Build a model of ``model_class`` from a checked file, as ``load`` returns it (without an env).
+
+    :param model_class: the class loading the file
+    :param state: the checked state (:func:`model_state_from_data`)
+    :param arrays: the file's checked arrays
+    :param overrides: the hyperparameters given to ``load``, which replace the stored ones
+    :param device: ``load``'s device argument
+    :param rebuild_exploration: keep the exploration schedule the overrides rebuilt, not the stored one
+    :return: the model
+    """
+    stored_kwargs = state.constructor_arguments["policy_kwargs"]
+    if "policy_kwargs" in overrides and overrides.pop("policy_kwargs") != stored_kwargs:
+        raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
+    arguments = {**state.constructor_arguments, **overrides}
+    learning_rate = arguments.pop("learning_rate", None)
+    # A file's step size was checked as stored (one above 1 from an older version loads with a
+    # warning); one given here, or the default of an excluded one, is checked by the constructor.
+    from_file = learning_rate is not None and "learning_rate" not in overrides
+    model = model_class(
+        policy=TabularPolicy,
+        env=None,
+        device=device,
+        _init_setup_model=False,
+        learning_rate=0.0 if from_file else learning_rate,
+        **arguments,
+    )
+    if from_file:
+        model.learning_rate = learning_rate
+    model.observation_space = state.observation_space
+    model.action_space = state.action_space
+    model.n_envs = state.n_envs
+    # No seed while the model is built: loading leaves the global generators alone, and the
+    # model's own generator comes back from the file.
+    seed, model.seed = model.seed, None
+    model._setup_model()
+    model.seed = seed
+    model.policy.set_arrays(arrays)
+    rebuilt_schedule = model.exploration_schedule
+    state.apply(model)
+    model._sync_encoder()
+    if rebuild_exploration:
+        model.exploration_schedule = rebuilt_schedule
+    return model
+
+
 def _state_attributes(
     field: Field,
     present: Callable[[str], bool],
@@ -236,18 +290,17 @@ def _state_attributes(
     table_limit = settings.get("max_table_bytes")
     if present("tile_coder"):
         found["tile_coder"] = field("tile_coder", lambda n, v: checks.tile_coder_field(n, v, table_limit))
-    found["_last_obs"] = (
-        field(
-            "_last_obs",
-            lambda n, v: None if v is None else observation_from_json(n, v, observation_space, n_envs),
-        )
-        if present("_last_obs")
-        else None
-    )
+    last_obs = _nullable(lambda n, v: observation_from_json(n, v, observation_space, n_envs))
+    found["_last_obs"] = field("_last_obs", last_obs) if present("_last_obs") else None
     for name, check in zip(_BUFFERS, (checks.episode_list, file_bool_list), strict=True):
         if present(name):
-            found[name] = field(name, lambda n, v, check=check: None if v is None else check(n, v))
+            found[name] = field(name, _nullable(check))
     return found
+
+
+def _nullable(check: Callable[[str, Any], Any]) -> Callable[[str, Any], Any]:
+    """``check`` for a field that format 2 writes as null when the model has no value."""
+    return lambda name, value: None if value is None else check(name, value)
 
 
 def _check_fields(

@@ -12,10 +12,10 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
-from tabular_sb3.common import table_file
 from tabular_sb3.common.archive import read_archive, write_archive
 from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_positive_int, check_table_size
 from tabular_sb3.common.spaces import space_to_json
+from tabular_sb3.common.table_file import policy_arguments_from_data, policy_limits
 from tabular_sb3.tile_coding import TileSpace
 
 __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
@@ -385,8 +385,8 @@ class TabularPolicy(BasePolicy):
         :param device: accepted for SB3's signature; tables live in numpy on the CPU
         :return: the policy
         """
-        data, arrays = read_archive(path, "policy", lambda data: table_file.policy_limits(data, table_shape))
-        policy = cls(**table_file.policy_arguments_from_data(data, arrays, table_shape))
+        data, arrays = read_archive(path, "policy", lambda data: policy_limits(data, table_shape))
+        policy = cls(**policy_arguments_from_data(data, arrays, table_shape))
         policy.set_arrays(arrays)
         return policy
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+import tabular_sb3.tabular_q.save_fields as checks
 from tabular_sb3.common.archive import (
     system_info,
 )
@@ -33,7 +34,6 @@ from tabular_sb3.common.spaces import (
     space_to_json,
 )
 from tabular_sb3.schedules import schedule_to_json
-from tabular_sb3.tabular_q import save_fields as checks
 
 __all__ = [
     "EXCLUDABLE",

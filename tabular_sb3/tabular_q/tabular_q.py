@@ -33,9 +33,10 @@ from tabular_sb3.common.checks import check_int, check_range, shown
 from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.schedules import check_schedule, check_step_size, step_size_parts
-from tabular_sb3.tabular_q import load_state, save_schema
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.load_state import build_model, model_state_from_data, read_model_file
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
+from tabular_sb3.tabular_q.save_schema import excluded_fields, model_to_data
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
 from tabular_sb3.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.vector import learn as vector
@@ -735,11 +736,9 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             params = load_path_or_dict
         else:
-            data, arrays = load_state.read_model_file(
-                load_path_or_dict, type(self), self.policy.max_table_bytes
-            )
+            data, arrays = read_model_file(load_path_or_dict, type(self), self.policy.max_table_bytes)
             # The whole file is checked, so a file that load() refuses is refused here too.
-            load_state.model_state_from_data(data, arrays, {}, self.extra_tables)
+            model_state_from_data(data, arrays, {}, self.extra_tables)
             params = {"policy": {"q_table": arrays["q_table"], "visits": arrays["visits"]}}
         if set(params) != {"policy"} or not isinstance(params["policy"], dict):
             raise ValueError(
@@ -771,8 +770,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             field the preset's value if the file names a preset, the constructor's default otherwise
         :param include: names to keep even if ``exclude`` lists them; nothing is excluded by default
         """
-        excluded = save_schema.excluded_fields(type(self), exclude, include)
-        data, arrays = save_schema.model_to_data(self, excluded)
+        excluded = excluded_fields(type(self), exclude, include)
+        data, arrays = model_to_data(self, excluded)
         write_archive(path, data, arrays, kind="model")
 
     @classmethod
@@ -805,45 +804,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             raise TypeError(
                 f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}"
             )
-        data, arrays = load_state.read_model_file(path, cls, max_table_bytes)
-        state = load_state.model_state_from_data(data, arrays, custom_objects or {}, cls.extra_tables)
+        data, arrays = read_model_file(path, cls, max_table_bytes)
+        state = model_state_from_data(data, arrays, custom_objects or {}, cls.extra_tables)
         if print_system_info:
             print("== SAVED SYSTEM INFO ==")
             print(data.get("system_info", "(not stored)"))
             print("== CURRENT SYSTEM INFO ==")
             print(system_info())
-        stored_kwargs = state.constructor_arguments["policy_kwargs"]
-        if "policy_kwargs" in kwargs and kwargs.pop("policy_kwargs") != stored_kwargs:
-            raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
-        arguments = {**state.constructor_arguments, **kwargs}
-        learning_rate = arguments.pop("learning_rate", None)
-        # A file's step size was checked as stored (one above 1 from an older version loads with a
-        # warning); one given here, or the default of an excluded one, is checked by the constructor.
-        from_file = learning_rate is not None and "learning_rate" not in kwargs
-        model = cls(
-            policy=TabularPolicy,
-            env=None,
-            device=device,
-            _init_setup_model=False,
-            learning_rate=0.0 if from_file else learning_rate,
-            **arguments,
-        )
-        if from_file:
-            model.learning_rate = learning_rate
-        model.observation_space = state.observation_space
-        model.action_space = state.action_space
-        model.n_envs = state.n_envs
-        # No seed while the model is built: loading leaves the global generators alone, and the
-        # model's own generator comes back from the file.
-        seed, model.seed = model.seed, None
-        model._setup_model()
-        model.seed = seed
-        model.policy.set_arrays(arrays)
-        rebuilt_schedule = model.exploration_schedule
-        state.apply(model)
-        model._sync_encoder()
-        if _EXPLORATION_ARGUMENTS & set(kwargs):
-            model.exploration_schedule = rebuilt_schedule
+        rebuild_exploration = bool(_EXPLORATION_ARGUMENTS & set(kwargs))
+        model = build_model(cls, state, arrays, kwargs, device, rebuild_exploration)
         if env is not None:
             wrapped = cls._wrap_env(env, model.verbose)
             check_for_correct_spaces(wrapped, model.observation_space, model.action_space)
