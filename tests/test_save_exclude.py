@@ -163,12 +163,25 @@ def test_everything_excludable_at_once_still_loads_the_table(saved, tmp_path):
     assert loaded.num_timesteps == 0
 
 
+def test_sb3s_always_excluded_names_are_ignored_as_in_sb3(saved, tmp_path):
+    # SB3 never saves these attributes (or saves the policy's parameters apart), whatever exclude says.
+    saved.save(tmp_path / "model.zip", exclude=["policy", "env", "device", "_logger", "replay_buffer"])
+    assert json.loads(members(tmp_path / "model.zip")["data"])["excluded"] == []
+    np.testing.assert_array_equal(TabularQ.load(tmp_path / "model.zip").q_table, saved.q_table)
+
+
+def test_include_of_a_name_the_file_cannot_hold_is_refused(saved, tmp_path):
+    with pytest.raises(ValueError, match="cannot include 'env': it cannot be stored without pickling"):
+        saved.save(tmp_path / "model.zip", include=["env"])
+    assert not (tmp_path / "model.zip").exists()
+
+
 def test_include_takes_a_name_back_out_of_exclude(saved, tmp_path):
     saved.save(tmp_path / "model.zip", exclude=["gamma", "verbose"], include=["gamma"])
     assert json.loads(members(tmp_path / "model.zip")["data"])["excluded"] == ["verbose"]
 
 
-@pytest.mark.parametrize("field", sorted(TABLE_FIELDS | {"policy"}))
+@pytest.mark.parametrize("field", sorted(TABLE_FIELDS))
 def test_a_field_the_table_is_rebuilt_from_cannot_be_excluded(field, saved, tmp_path):
     (tmp_path / "model.zip").write_bytes(b"the previous file")
     with pytest.raises(ValueError, match=r"cannot exclude \[.*: the model's table is rebuilt from"):

@@ -82,7 +82,7 @@ _DATA_FIELDS = frozenset(ARGUMENTS) | frozenset(ATTRIBUTES) | _STATE_FIELDS
 #: Everything ``save(exclude=...)`` may leave out: every hyperparameter and the optional state.
 EXCLUDABLE = _DATA_FIELDS | {"pending_draws", "traces"}
 # The attribute names of fields stored under another name.
-_ALIASES = {"_rng": "rng_state", "_pending_draws": "pending_draws", "_traces": "traces", "policy": "q_table"}
+_ALIASES = {"_rng": "rng_state", "_pending_draws": "pending_draws", "_traces": "traces"}
 _TABLE_DATA = TABLE_FIELDS - {"q_table", "visits"}
 #: Format 1: the fields every file holds, and all those it may hold.
 FORMAT_1_REQUIRED = _DATA_FIELDS - OPTIONAL_FIELDS | _TABLE_DATA
