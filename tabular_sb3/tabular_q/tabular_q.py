@@ -28,15 +28,18 @@ from stable_baselines3.common.utils import (
 )
 from stable_baselines3.common.vec_env import VecEnv
 
-from tabular_sb3 import serialization
+from tabular_sb3.common.archive import system_info, write_archive
 from tabular_sb3.common.checks import check_int, check_range, shown
 from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.common.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.common.schedules import PerVisitStepSize, check_schedule, check_step_size, step_size_parts
 from tabular_sb3.common.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.common.wrappers import describe_grid_difference, find_discretizer
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.load_state import build_model, model_state_from_data, read_model_file
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
+from tabular_sb3.tabular_q.save_schema import excluded_fields, model_to_data
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
 from tabular_sb3.vector import learn as vector
 from tabular_sb3.vector.adapter import VectorEnvAdapter
@@ -143,6 +146,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     supports_traces: ClassVar[bool] = True
     #: Whether the vector path (a Gymnasium VectorEnv) has a batched form of the update rule.
     batched_rule: ClassVar[bool] = True
+    #: arrays of ``q_table``'s shape and dtype, attributes of the model, saved and loaded beside it
+    extra_tables: ClassVar[tuple[str, ...]] = ()
     policy: TabularPolicy
     exploration_schedule: Schedule
 
@@ -324,7 +329,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
                 "this model was built from an env object, not an env id, so it cannot rebuild its env; "
                 "build it yourself, with the same DiscretizeObservation"
             )
-        if isinstance(self.env_spec, serialization.LoadedEnvSpec):
+        if isinstance(self.env_spec, LoadedEnvSpec):
             return self.env_spec.make_env(allow_import=allow_import, **make_kwargs)
         return self.env_spec.make_env(**make_kwargs)
 
@@ -779,11 +784,9 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             params = load_path_or_dict
         else:
-            data, arrays = serialization.read_archive(
-                load_path_or_dict, kind="model", max_table_bytes=self.policy.max_table_bytes
-            )
+            data, arrays = read_model_file(load_path_or_dict, type(self), self.policy.max_table_bytes)
             # The whole file is checked, so a file that load() refuses is refused here too.
-            serialization.model_state_from_data(data, arrays, {})
+            model_state_from_data(data, arrays, {}, self.extra_tables)
             params = {"policy": {"q_table": arrays["q_table"], "visits": arrays["visits"]}}
         if set(params) != {"policy"} or not isinstance(params["policy"], dict):
             raise ValueError(
@@ -809,20 +812,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         the previous file stays intact if saving fails.
 
         :param path: a path or a writable binary file object
-        :param exclude: optional fields to leave out (see ``serialization.OPTIONAL_FIELDS``)
-        :param include: accepted for SB3's signature; nothing is excluded by default
+        :param exclude: saved attributes to leave out, as in SB3: any hyperparameter or state field
+            (``gamma``, ``_rng``, ``_traces``, ...); names the file does not hold are ignored, and the
+            table's own fields (``q_table``, the spaces, ...) are refused. ``load`` gives an excluded
+            field the preset's value if the file names a preset, the constructor's default otherwise
+        :param include: names to keep even if ``exclude`` lists them; nothing is excluded by default
         """
-        data, arrays = serialization.model_to_data(self)
-        for name in exclude or ():
-            if name not in serialization.OPTIONAL_FIELDS:
-                raise ValueError(
-                    f"cannot exclude {name!r}: only {sorted(serialization.OPTIONAL_FIELDS)} are optional"
-                )
-            data.pop(name, None)
-        for name in include or ():
-            if name not in data:
-                raise ValueError(f"cannot include {name!r}: it cannot be stored without pickling")
-        serialization.write_archive(path, data, arrays, kind="model")
+        excluded = excluded_fields(type(self), exclude, include)
+        data, arrays = model_to_data(self, excluded)
+        write_archive(path, data, arrays, kind="model")
 
     @classmethod
     def load(
@@ -854,43 +852,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             raise TypeError(
                 f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}"
             )
-        data, arrays = serialization.read_archive(path, kind="model", max_table_bytes=max_table_bytes)
-        state = serialization.model_state_from_data(data, arrays, custom_objects or {})
+        data, arrays = read_model_file(path, cls, max_table_bytes)
+        state = model_state_from_data(data, arrays, custom_objects or {}, cls.extra_tables)
         if print_system_info:
             print("== SAVED SYSTEM INFO ==")
             print(data.get("system_info", "(not stored)"))
             print("== CURRENT SYSTEM INFO ==")
-            print(serialization.system_info())
-        stored_kwargs = state.constructor_arguments["policy_kwargs"]
-        if "policy_kwargs" in kwargs and kwargs.pop("policy_kwargs") != stored_kwargs:
-            raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
-        arguments = {**state.constructor_arguments, **kwargs}
-        learning_rate = arguments.pop("learning_rate")
-        # A file's step size was checked as stored (one above 1 from an older version loads with a
-        # warning); one given here is checked by the constructor.
-        model = cls(
-            policy=TabularPolicy,
-            env=None,
-            device=device,
-            _init_setup_model=False,
-            learning_rate=learning_rate if "learning_rate" in kwargs else 0.0,
-            **arguments,
-        )
-        model.learning_rate = learning_rate
-        model.observation_space = state.observation_space
-        model.action_space = state.action_space
-        model.n_envs = state.n_envs
-        # No seed while the model is built: loading leaves the global generators alone, and the
-        # model's own generator comes back from the file.
-        seed, model.seed = model.seed, None
-        model._setup_model()
-        model.seed = seed
-        model.policy.set_arrays(arrays)
-        rebuilt_schedule = model.exploration_schedule
-        state.apply(model)
-        model._sync_encoder()
-        if _EXPLORATION_ARGUMENTS & set(kwargs):
-            model.exploration_schedule = rebuilt_schedule
+            print(system_info())
+        rebuild_exploration = bool(_EXPLORATION_ARGUMENTS & set(kwargs))
+        model = build_model(cls, state, arrays, kwargs, device, rebuild_exploration)
         if env is not None:
             wrapped = cls._wrap_env(env, model.verbose)
             check_for_correct_spaces(wrapped, model.observation_space, model.action_space)
