@@ -177,3 +177,38 @@ def test_the_vector_path_refuses_what_it_cannot_batch(algo):
     envs = gym.make_vec("FrozenLake-v1", num_envs=2, vectorization_mode="sync")
     with pytest.raises(ValueError, match=f"{algo.__name__} does not run on the vector path"):
         algo(envs)
+
+
+@pytest.mark.parametrize(
+    ("algo", "kwargs"), [(TabularSARSA, {}), (TabularSARSA, {"trace_lambda": 0.5}), (DoubleQ, {})]
+)
+def test_a_saved_and_loaded_run_resumes_exactly(algo, kwargs, tmp_path):
+    """SARSA's waiting transitions and Double Q's two tables are part of the file."""
+    uninterrupted = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
+    saved = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
+    saved.save(tmp_path / "model.zip")
+    loaded = algo.load(tmp_path / "model.zip", env=saved.get_env(), force_reset=False)
+    uninterrupted.learn(2_000, reset_num_timesteps=False)
+    loaded.learn(2_000, reset_num_timesteps=False)
+    np.testing.assert_array_equal(loaded.q_table, uninterrupted.q_table)
+    for name in algo.extra_tables:
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(uninterrupted, name))
+
+
+def test_sarsa_saves_its_waiting_transition_unless_excluded(tmp_path):
+    model = TabularSARSA("CliffWalking-v1", seed=0).learn(101)
+    assert model._pending_updates is not None
+    model.save(tmp_path / "kept.zip")
+    assert TabularSARSA.load(tmp_path / "kept.zip")._pending_updates == model._pending_updates
+    model.save(tmp_path / "excluded.zip", exclude=["pending_updates"])
+    assert TabularSARSA.load(tmp_path / "excluded.zip")._pending_updates is None
+
+
+@pytest.mark.parametrize("algo", FAMILY)
+def test_a_file_of_one_algorithm_is_refused_by_another(algo, tmp_path):
+    algo("FrozenLake-v1", seed=0).learn(50).save(tmp_path / "model.zip")
+    with pytest.raises(ValueError, match=f"holds a '{algo.algorithm_name}' model; TabularQ.load cannot"):
+        TabularQ.load(tmp_path / "model.zip")
+    TabularQ("FrozenLake-v1").save(tmp_path / "tabular_q.zip")
+    with pytest.raises(ValueError, match=f"holds a 'tabular_q' model; {algo.__name__}.load cannot"):
+        algo.load(tmp_path / "tabular_q.zip")

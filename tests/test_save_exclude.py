@@ -57,7 +57,12 @@ def value_of(model: TabularQ, field: str) -> Any:
     if field in ("env_spec", "discretizer", "tile_coder"):
         value = getattr(model, field)
         return None if value is None else (value.to_json() if field == "env_spec" else value.config())
-    aliases = {"rng_state": "_rng", "pending_draws": "_pending_draws", "traces": "_traces"}
+    aliases = {
+        "rng_state": "_rng",
+        "pending_draws": "_pending_draws",
+        "traces": "_traces",
+        "pending_updates": "_pending_updates",
+    }
     value = getattr(model, aliases.get(field, field))
     if field == "rng_state":
         return value.bit_generator.state
@@ -102,7 +107,8 @@ def members(path: Any) -> dict[str, bytes]:
         return {name: archive.read(name) for name in archive.namelist()}
 
 
-COMPARED = sorted(EXCLUDABLE - {"system_info"})
+# TabularQ has no waiting updates (SARSA's; tests/test_family.py excludes them).
+COMPARED = sorted(EXCLUDABLE - {"system_info", "pending_updates"})
 
 
 @pytest.fixture(scope="module")

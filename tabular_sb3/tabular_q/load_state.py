@@ -212,6 +212,10 @@ def model_state_from_data(
     if "traces" in arrays:
         attributes["_traces"] = checks.check_traces(arrays["traces"], n_envs, arrays["q_table"].size)
     attributes.update({name: arrays[name] for name in extra_tables})
+    if present("pending_updates"):
+        rows, n_actions = arrays["q_table"].size // arrays["q_table"].shape[-1], arrays["q_table"].shape[-1]
+        waiting = _nullable(lambda n, v: checks.waiting_field(n, v, n_envs, rows, n_actions))
+        attributes["_pending_updates"] = field("pending_updates", waiting)
     return ModelState(
         constructor_arguments=arguments,
         observation_space=observation_space,

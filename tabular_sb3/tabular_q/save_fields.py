@@ -17,7 +17,14 @@ from tabular_sb3.common.archive import InvalidModelFile
 from tabular_sb3.common.checks import shown
 from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.common.env_ids import LoadedEnvSpec
-from tabular_sb3.common.file_fields import exact_keys, file_finite, file_int, file_object, from_file
+from tabular_sb3.common.file_fields import (
+    exact_keys,
+    file_finite,
+    file_int,
+    file_object,
+    file_unit,
+    from_file,
+)
 from tabular_sb3.common.presets import EnvSpec
 from tabular_sb3.common.schedules import check_step_size, schedule_bounds, schedule_from_json
 from tabular_sb3.common.tile_coding import TileCoder
@@ -36,6 +43,7 @@ __all__ = [
     "q_init_field",
     "rng_state_field",
     "tile_coder_field",
+    "waiting_field",
 ]
 
 #: The only ``policy_class`` a file may name; it is a label, never imported.
@@ -176,3 +184,32 @@ def check_pending_draws(pending: np.ndarray) -> list[float]:
     if pending.ndim != 1 or not np.all((pending >= 0.0) & (pending < 1.0)):
         raise InvalidModelFile("pending_draws must be a 1-D array of uniforms in [0, 1)")
     return pending.tolist()
+
+
+def waiting_field(name: str, value: Any, n_envs: int, rows: int, n_actions: int) -> list[Any]:
+    """SARSA's transitions waiting for their next action: one per env, null or a transition."""
+    if not isinstance(value, list) or len(value) != n_envs:
+        raise InvalidModelFile(f"{name} must be a list of {n_envs} entries, got {shown(value)}")
+    return [
+        None if entry is None else _waiting(f"{name}[{env}]", entry, rows, n_actions)
+        for env, entry in enumerate(value)
+    ]
+
+
+def _waiting(name: str, entry: Any, rows: int, n_actions: int) -> tuple[Any, ...]:
+    keys = {"rows", "action", "reward", "next_rows", "lr"}
+    if not isinstance(entry, dict) or set(entry) != keys:
+        raise InvalidModelFile(f"{name} must be an object with the keys {sorted(keys)}, got {shown(entry)}")
+    state, following = (
+        [file_int(f"{name}.{key}", row, low=0, high=rows - 1) for row in _list(f"{name}.{key}", entry[key])]
+        for key in ("rows", "next_rows")
+    )
+    action = file_int(f"{name}.action", entry["action"], low=0, high=n_actions - 1)
+    lr = file_unit(f"{name}.lr", entry["lr"])
+    return state, action, file_finite(f"{name}.reward", entry["reward"]), following, lr
+
+
+def _list(name: str, value: Any) -> list[Any]:
+    if not isinstance(value, list) or not value:
+        raise InvalidModelFile(f"{name} must be a non-empty list, got {shown(value)}")
+    return value

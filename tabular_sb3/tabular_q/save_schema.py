@@ -80,15 +80,20 @@ _NULLABLE = ("_last_obs", "ep_info_buffer", "ep_success_buffer")
 _STATE_FIELDS = frozenset({*_NULLABLE, "tile_coder", "rng_state", "system_info"})
 _DATA_FIELDS = frozenset(ARGUMENTS) | frozenset(ATTRIBUTES) | _STATE_FIELDS
 #: Everything ``save(exclude=...)`` may leave out: every hyperparameter and the optional state.
-EXCLUDABLE = _DATA_FIELDS | {"pending_draws", "traces"}
+EXCLUDABLE = _DATA_FIELDS | {"pending_draws", "traces", "pending_updates"}
 # The attribute names of fields stored under another name.
-_ALIASES = {"_rng": "rng_state", "_pending_draws": "pending_draws", "_traces": "traces"}
+_ALIASES = {
+    "_rng": "rng_state",
+    "_pending_draws": "pending_draws",
+    "_traces": "traces",
+    "_pending_updates": "pending_updates",
+}
 _TABLE_DATA = TABLE_FIELDS - {"q_table", "visits"}
 #: Format 1: the fields every file holds, and all those it may hold.
 FORMAT_1_REQUIRED = _DATA_FIELDS - OPTIONAL_FIELDS | _TABLE_DATA
 FORMAT_1_KNOWN = _DATA_FIELDS | _TABLE_DATA
 #: Format 2: the fields every file holds unless its ``excluded`` record names them.
-FORMAT_2_FIELDS = _DATA_FIELDS | _TABLE_DATA | {"algorithm", "excluded"}
+FORMAT_2_FIELDS = _DATA_FIELDS | _TABLE_DATA | {"algorithm", "excluded", "pending_updates"}
 _RESERVED_ARRAYS = frozenset({"q_table", "visits", "pending_draws", "traces"})
 
 
@@ -188,12 +193,21 @@ def model_to_data(
         "_last_obs": None if model._last_obs is None else observation_to_json(model._last_obs),
         "ep_info_buffer": _listed(model.ep_info_buffer, checks.episode_to_json),
         "ep_success_buffer": _listed(model.ep_success_buffer, bool),
+        "pending_updates": _listed(model._pending_updates, _waiting_to_json),
     }
     for name in exclude:
         data.pop(name, None)
         arrays.pop(name, None)
     data["excluded"] = sorted(exclude)
     return data, arrays
+
+
+def _waiting_to_json(transition: Any) -> dict[str, Any] | None:
+    """A transition waiting for its next action (SARSA's), as JSON."""
+    if transition is None:
+        return None
+    rows, action, reward, next_rows, lr = transition
+    return {"rows": rows, "action": action, "reward": reward, "next_rows": next_rows, "lr": lr}
 
 
 def _config(encoder: Any) -> Any:
