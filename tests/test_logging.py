@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import pathlib
 
+import numpy as np
 import pytest
 from conftest import TinyChain
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3 import DQN
+from stable_baselines3.common.callbacks import BaseCallback
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from tabular_sb3 import TabularQ
+from tabular_sb3 import DoubleQ, TabularQ, TabularSARSA
+from tabular_sb3.common.schedules import PerVisitStepSize
 
 TENSORBOARD_KEYS = {
     "rollout/ep_rew_mean",
@@ -66,3 +69,42 @@ def test_tabular_extras_and_a_new_run_per_learn_call(tmp_path):
     assert "tabular/visited_fraction" in _scalar_tags(tmp_path / "TabularQ_1")
     model.learn(200, reset_num_timesteps=False)
     assert not (tmp_path / "TabularQ_3").exists()  # continuing keeps the same run, as in SB3
+
+
+class _RolloutRates(BaseCallback):
+    """The ``train/learning_rate`` recorded at each rollout end (DQN's timing)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.rates: list[float] = []
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.rates.append(self.model.logger.name_to_value["train/learning_rate"])
+
+
+@pytest.mark.parametrize("algo", [TabularQ, TabularSARSA, DoubleQ])
+def test_per_visit_learning_rate_logs_the_mean_step_size_applied(algo):
+    step_size = PerVisitStepSize(0.5, power=1.0)
+    model = algo(TinyChain(), learning_rate=step_size, exploration_initial_eps=0.0, exploration_final_eps=0.0)
+    model.set_parameters(
+        {"policy": {"q_table": np.array([[0.2, 0.1], [0.0, 0.3], [0.0, 0.0]])}}, exact_match=False
+    )
+    if isinstance(model, DoubleQ):
+        model.q_table_a[...] = model.q_table_b[...] = model.q_table
+    rates = _RolloutRates()
+    model.learn(200, callback=rates, log_interval=None)
+    assert len(rates.rates) > 3
+    # Recomputed from the visit counts: an episode of n greedy steps applies at(count) at each step.
+    visits = model.policy.visits
+    assert rates.rates[-1] < rates.rates[0] <= step_size.at(1)
+    assert rates.rates[-1] >= step_size.at(int(visits.max()))
+    if algo is TabularQ:  # by hand: three first visits, then two second visits (see test_tabular_q)
+        assert rates.rates[:2] == [step_size.at(1), step_size.at(2)]
+
+
+def test_a_constant_learning_rate_is_logged_as_it_is():
+    model = TabularQ(TinyChain(), learning_rate=0.3).learn(50, log_interval=None)
+    assert model.logger.name_to_value["train/learning_rate"] == 0.3

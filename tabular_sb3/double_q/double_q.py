@@ -60,7 +60,12 @@ class DoubleQLearning(QLearning):
             written = []
             for row in rows:  # checked before any write: a refused update leaves the tables as they were
                 count = counts_of[row][action] + 1
-                value = own[row][action] + (lr if at is None else at(count)) * share * delta
+                if at is None:
+                    value = own[row][action] + lr * share * delta
+                else:
+                    rate = at(count)
+                    stats.rate_sum += rate
+                    value = own[row][action] + rate * share * delta
                 value = value if rounding is None else rounding(value)
                 if not isfinite(value):
                     raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")

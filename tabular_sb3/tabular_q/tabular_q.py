@@ -236,6 +236,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
         self._active_explorer: EpsilonGreedy | None = None  # learn's, while it runs
         self._td_stats = TDStats()
+        self._updates_at_rate_record = 0
+        self._applied_rate: float | None = None  # the last mean per-visit step size logged
         self._rng = np.random.default_rng(seed)
         self._pending_draws: list[float] = []
 
@@ -739,12 +741,28 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         """Record DQN's ``train/*`` keys, as DQN's ``train()`` does: at rollout ends, when
         ``learn`` returns and in :meth:`dump_logs`. ``train/n_updates`` counts TD updates, one a
         transition (DQN's counts gradient steps); ``train/loss`` is the mean Huber loss of the TD
-        errors since the last dump."""
-        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
+        errors since the last dump; ``train/learning_rate`` is the schedule's value, or with
+        per-visit step sizes the mean step size applied since the last record."""
+        self.logger.record("train/learning_rate", self._applied_learning_rate())
         loss = self._td_stats.mean_loss()
         if loss is not None:
             self.logger.record("train/loss", loss)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+
+    def _applied_learning_rate(self) -> float:
+        """The schedule's current value, or the mean per-visit step size applied since the last call."""
+        scheduled = float(self.lr_schedule(self._current_progress_remaining))
+        stats, updates = self._td_stats, self._n_updates - self._updates_at_rate_record
+        self._updates_at_rate_record = self._n_updates
+        rate_sum, stats.rate_sum = stats.rate_sum, 0.0
+        if step_size_parts(self.lr_schedule)[0] is None:
+            return scheduled
+        if updates > 0:
+            # Each update applies one step size per active row: n_tilings of them under tile coding.
+            self._applied_rate = rate_sum / (
+                updates * (self.policy.observation_sizes[0] if self.policy.tiled else 1)
+            )
+        return scheduled if self._applied_rate is None else self._applied_rate
 
     # ------------------------------------------------------------------ env changes
     def set_env(self, env: GymEnv | VectorEnv, force_reset: bool = True) -> None:

@@ -59,12 +59,14 @@ class TDStats:
     :meth:`add_array` takes a batch.
     """
 
-    __slots__ = ("count", "loss_sum", "pending")
+    __slots__ = ("count", "loss_sum", "pending", "rate_sum")
 
     def __init__(self) -> None:
         self.loss_sum = 0.0
         self.count = 0
         self.pending: list[float] = []
+        #: The per-visit step sizes applied since the model last logged them (one entry each).
+        self.rate_sum = 0.0
 
     def add(self, delta: float) -> None:
         """Record one TD error."""
@@ -192,24 +194,7 @@ class QLearning:
         bootstrap, stats, isfinite = self.bootstrap, self._stats, math.isfinite
         pending = stats.pending
 
-        def _update_tilings(
-            rows: list[int], action: int, delta: float, lr: float, reward: float, target: float
-        ) -> None:
-            share = 1.0 / len(rows)  # the step size is split across tilings
-            new_values, new_counts = [], []
-            for row in rows:  # checked before any write: a refused update leaves the table as it was
-                count = counts_of[row][action] + 1
-                value = cache[row][action] + (lr if at is None else at(count)) * share * delta
-                if rounding is not None:
-                    value = rounding(value)
-                if not isfinite(value):
-                    raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-                new_values.append(value)
-                new_counts.append(count)
-            for row, value, count in zip(rows, new_values, new_counts, strict=True):
-                cell = row * n_actions + action
-                cache[row][action] = flat_q[cell] = value
-                counts_of[row][action] = flat_visits[cell] = count
+        update_tilings = self._make_tilings_update(cache, counts_of)
 
         # Q-learning's own target on a grid is inlined: one call less per step.
         one_row = self._one_row
@@ -227,12 +212,17 @@ class QLearning:
                 target = reward + gamma * bootstrap(next_rows)
             if (
                 one_row or len(rows) == 1
-            ):  # one tiling, a grid: its entry is the value, and takes the whole step
+            ):  # a grid (one tiling): its entry is the value, and takes the whole step
                 row = rows[0]
                 entry, counts = cache[row], counts_of[row]
                 count = counts[action] + 1
                 delta = target - entry[action]
-                value = entry[action] + (lr if at is None else at(count)) * delta
+                if at is None:
+                    value = entry[action] + lr * delta
+                else:
+                    rate = at(count)
+                    stats.rate_sum += rate
+                    value = entry[action] + rate * delta
                 if rounding is not None:
                     value = rounding(value)
                 if not isfinite(value):
@@ -242,12 +232,45 @@ class QLearning:
                 counts[action] = flat_visits[cell] = count
             else:
                 delta = target - sum(cache[row][action] for row in rows)
-                _update_tilings(rows, action, delta, lr, reward, target)
+                update_tilings(rows, action, delta, lr, reward, target)
             pending.append(delta)
             if len(pending) >= LOSS_BLOCK:
                 stats.flush()
 
         return update
+
+    def _make_tilings_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
+        """``update_tilings(rows, action, delta, lr, reward, target)``: the step split across tilings."""
+        flat_q, flat_visits, n_actions = self._flat_q, self._flat_visits, self._n_actions
+        at = None if self._step_size is None else self._step_size.at
+        rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
+        stats, isfinite = self._stats, math.isfinite
+
+        def update_tilings(
+            rows: list[int], action: int, delta: float, lr: float, reward: float, target: float
+        ) -> None:
+            share = 1.0 / len(rows)  # the step size is split across tilings
+            new_values, new_counts = [], []
+            for row in rows:  # checked before any write: a refused update leaves the table as it was
+                count = counts_of[row][action] + 1
+                if at is None:
+                    value = cache[row][action] + lr * share * delta
+                else:
+                    rate = at(count)
+                    stats.rate_sum += rate
+                    value = cache[row][action] + rate * share * delta
+                if rounding is not None:
+                    value = rounding(value)
+                if not isfinite(value):
+                    raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+                new_values.append(value)
+                new_counts.append(count)
+            for row, value, count in zip(rows, new_values, new_counts, strict=True):
+                cell = row * n_actions + action
+                cache[row][action] = flat_q[cell] = value
+                counts_of[row][action] = flat_visits[cell] = count
+
+        return update_tilings
 
     def update_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float

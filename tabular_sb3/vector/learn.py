@@ -375,6 +375,7 @@ class BatchedQLearning:
         rate: Any = lr
         if self._step_size is not None:
             rate = self._step_size.at_array(self._flat_visits.take(cells) + 1)
+            self._stats.rate_sum += float(rate.sum())
         mean *= rate
         new_values = np.add(mean, q_before, dtype=np.float64)
         if not math.isfinite(float(new_values.sum())):
