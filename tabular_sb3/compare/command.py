@@ -11,10 +11,11 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from tabular_sb3.compare.config import LABELS, CompareConfig, RunSpec
+from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.extras import check_extra
 from tabular_sb3.compare.report import results_table, write_report
 from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, read_result, write_result
+from tabular_sb3.compare.settings import algorithm_label
 
 __all__ = ["CompareRun", "StepProgress", "run_compare"]
 
@@ -45,7 +46,7 @@ class CompareRun:
 
 
 def _describe(outcome: RunOutcome) -> str:
-    name = f"{LABELS[outcome.spec.algo]} seed {outcome.spec.seed}"
+    name = f"{algorithm_label(outcome.spec.algo)} seed {outcome.spec.seed}"
     if outcome.status != "finished" or outcome.result is None:
         where = escape(str(outcome.traceback_path))
         return f"[red]failed[/] {name}: {escape(str(outcome.error))} (traceback: {where})"

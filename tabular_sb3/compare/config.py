@@ -2,32 +2,35 @@
 
 A :class:`RunSpec` is one (algorithm, seed) training run, complete and JSON-serializable, so any
 backend can execute it. Its :attr:`RunSpec.key` hashes everything that can change its result, so a
-finished run is reused exactly when its configuration is unchanged.
+finished run is reused exactly when its configuration is unchanged. The algorithms' settings live
+in :mod:`tabular_sb3.compare.settings`, the option checks in :mod:`tabular_sb3.compare.options`;
+both are re-exported here.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib
 import json
-import math
 import os
 import pathlib
-import re
-import tempfile
-from collections.abc import Mapping
-from functools import cache
-from importlib import resources
 from typing import Any
 
-import gymnasium as gym
-import stable_baselines3
-import torch
-
-from tabular_sb3.presets import get_preset
-from tabular_sb3.schedules import SerializableSchedule, schedule_to_json
-from tabular_sb3.version import __version__
+from tabular_sb3.compare.options import check_env_id, check_out, default_out, parse_algos, parse_timesteps
+from tabular_sb3.compare.settings import (
+    ALGORITHMS,
+    DEFAULT_TIMESTEPS,
+    algorithm_label,
+    default_timesteps,
+    dqn_settings,
+    is_tabular,
+    known_algorithms,
+    package_versions,
+    tabular_q_settings,
+    tabular_settings,
+    zoo_entry,
+    zoo_source,
+)
 
 __all__ = [
     "ALGORITHMS",
@@ -37,20 +40,23 @@ __all__ = [
     "SOLVED_THRESHOLDS",
     "CompareConfig",
     "RunSpec",
+    "algorithm_label",
     "check_env_id",
     "check_out",
+    "default_out",
     "default_timesteps",
     "dqn_settings",
+    "is_tabular",
+    "known_algorithms",
     "package_versions",
     "parse_algos",
     "parse_timesteps",
     "tabular_q_settings",
+    "tabular_settings",
     "zoo_entry",
     "zoo_source",
 ]
 
-ALGORITHMS = ("tabular_q", "dqn")
-LABELS = {"tabular_q": "TabularQ", "dqn": "DQN"}
 # The env ids' reward_threshold in Gymnasium's registry; others have none unless --threshold.
 SOLVED_THRESHOLDS = {
     "MountainCar-v0": -110.0,
@@ -58,11 +64,10 @@ SOLVED_THRESHOLDS = {
     "CartPole-v0": 195.0,
     "Acrobot-v1": -100.0,
 }
-# Env ids without rl-zoo values train both algorithms this long.
-DEFAULT_TIMESTEPS = 100_000
 FINAL_EVAL_EPISODES = 100
-# --quick: a first look in about a minute on two cores (MountainCar: DQN ~10 s per 5k steps).
+# --quick: a first look in about a minute on two cores.
 QUICK = {"seeds": 2, "timesteps": 10_000, "eval_freq": 2_000, "n_eval_episodes": 5, "final_eval_episodes": 20}
+FULL = {"seeds": 5, "eval_freq": 5_000, "n_eval_episodes": 20, "final_eval_episodes": FINAL_EVAL_EPISODES}
 # The eval env is seeded at the start of training, and again before the final evaluation, so that
 # every algorithm of a seed is evaluated from the same start states. Offsets keep them apart from
 # the training env's seed.
@@ -71,173 +76,6 @@ FINAL_EVAL_SEED_OFFSET = 2_000_000
 # Bump when the runner changes what a run measures or writes: finished runs are then run again.
 # 2: TensorBoard runs named ALGO_seedK_1 under tb/, with TabularQ's maps and the final evaluation.
 PROTOCOL_VERSION = 2
-
-
-# ------------------------------------------------------------------------ rl-zoo hyperparameters
-@cache
-def _zoo() -> dict[str, Any]:
-    text = resources.files("tabular_sb3.compare").joinpath("zoo_dqn.json").read_text(encoding="utf-8")
-    return json.loads(text)
-
-
-def zoo_source() -> dict[str, str]:
-    """Where the DQN hyperparameters come from (repository, file, commit)."""
-    return dict(_zoo()["source"])
-
-
-def zoo_entry(env_id: str) -> dict[str, Any] | None:
-    """rl-baselines3-zoo's tuned DQN entry of an env id (``n_timesteps``, ``policy``,
-    ``hyperparameters``), or None if the zoo has none.
-
-    :param env_id: a Gymnasium id
-    """
-    entry = _zoo()["envs"].get(env_id)
-    return None if entry is None else json.loads(json.dumps(entry))  # a copy the caller may change
-
-
-def default_timesteps(env_id: str) -> int:
-    """The default budget of both algorithms: DQN's zoo ``n_timesteps``, else ``DEFAULT_TIMESTEPS``.
-
-    :param env_id: a Gymnasium id
-    """
-    entry = zoo_entry(env_id)
-    return DEFAULT_TIMESTEPS if entry is None else int(entry["n_timesteps"])
-
-
-def dqn_settings(env_id: str) -> dict[str, Any]:
-    """DQN's policy and keyword arguments for an env id, with where they come from.
-
-    :param env_id: a Gymnasium id
-    :return: ``{"source", "policy", "hyperparameters"}``; without zoo values the hyperparameters
-        are empty: SB3's defaults
-    """
-    entry = zoo_entry(env_id)
-    if entry is None:
-        return {
-            "source": (
-                f"stable-baselines3 {stable_baselines3.__version__} defaults (no rl-zoo entry for {env_id})"
-            ),
-            "policy": "MlpPolicy",
-            "hyperparameters": {},
-        }
-    source = zoo_source()
-    return {
-        "source": f"{source['repository']} {source['file']} at {source['commit'][:12]}",
-        "policy": entry["policy"],
-        "hyperparameters": entry["hyperparameters"],
-    }
-
-
-def tabular_q_settings(env_id: str) -> dict[str, Any]:
-    """TabularQ's preset for an env id, as data: its name, description, hyperparameters and the
-    full env description (discretizer grid included).
-
-    :param env_id: a Gymnasium id
-    :return: ``{"source", "preset", "description", "hyperparameters", "env_spec"}``
-    """
-    preset = get_preset(env_id)
-    if preset is None:
-        return {
-            "source": f"tabular_sb3 {__version__} defaults (no preset for {env_id})",
-            "preset": None,
-            "description": None,
-            "hyperparameters": {},
-            "env_spec": None,
-        }
-    return {
-        "source": f"tabular_sb3 {__version__} preset {preset.name!r}",
-        "preset": preset.name,
-        "description": preset.description,
-        # Through JSON, so tuples become lists as they will be in result files; schedules (e.g. a
-        # PerVisitStepSize) are described as in model files.
-        "hyperparameters": json.loads(json.dumps(_described(preset.hyperparameters))),
-        "env_spec": preset.env_spec().to_json(),
-    }
-
-
-def _described(hyperparameters: Mapping[str, Any]) -> dict[str, Any]:
-    return {
-        name: schedule_to_json(value) if isinstance(value, SerializableSchedule) else value
-        for name, value in hyperparameters.items()
-    }
-
-
-def package_versions() -> dict[str, str]:
-    """The versions that a run's result depends on; part of every run's key."""
-    return {
-        "tabular_sb3": __version__,
-        "stable_baselines3": stable_baselines3.__version__,
-        "gymnasium": gym.__version__,
-        "torch": torch.__version__,
-    }
-
-
-# ------------------------------------------------------------------------------- CLI parsing
-def parse_algos(text: str) -> tuple[str, ...]:
-    """``"tabular_q,dqn"`` to ``("tabular_q", "dqn")``, refusing unknown and repeated names.
-
-    :param text: comma-separated algorithm names
-    :raises ValueError: naming ``--algos``
-    """
-    names = tuple(name.strip() for name in text.split(",") if name.strip())
-    if not names:
-        raise ValueError(f"--algos needs at least one of {', '.join(ALGORITHMS)}")
-    unknown = [name for name in names if name not in ALGORITHMS]
-    if unknown:
-        raise ValueError(f"--algos: unknown {', '.join(unknown)}; choose from {', '.join(ALGORITHMS)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"--algos names an algorithm twice: {text}")
-    return names
-
-
-def _positive_int(text: str, name: str) -> int:
-    cleaned = text.strip().replace("_", "")
-    try:
-        value = float(cleaned) if re.fullmatch(r"[0-9.]+e[0-9]+", cleaned, re.IGNORECASE) else int(cleaned)
-    except ValueError:
-        raise ValueError(f"{name} must be a positive integer, got {text!r}") from None
-    if not math.isfinite(value) or value != int(value) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {text!r}")
-    return int(value)
-
-
-def parse_timesteps(text: str) -> dict[str, int]:
-    """``"50000"`` (every algorithm) or ``"tabular_q=300000,dqn=120000"`` (per algorithm).
-
-    :param text: the ``--timesteps`` value; ``1.2e5`` and ``120_000`` are accepted
-    :return: ``{"*": n}`` for one number, else ``{algo: n}``
-    :raises ValueError: naming ``--timesteps``
-    """
-    if "=" not in text:
-        return {"*": _positive_int(text, "--timesteps")}
-    budgets: dict[str, int] = {}
-    for part in text.split(","):
-        algo, sep, value = part.partition("=")
-        algo = algo.strip()
-        if not sep or algo not in ALGORITHMS:
-            raise ValueError(
-                f"--timesteps: {part.strip()!r} is not ALGO=N with ALGO one of {', '.join(ALGORITHMS)}"
-            )
-        if algo in budgets:
-            raise ValueError(f"--timesteps gives {algo} twice")
-        budgets[algo] = _positive_int(value, f"--timesteps {algo}")
-    return budgets
-
-
-def check_env_id(env_id: str) -> None:
-    """Refuse an env id Gymnasium does not know, before any run starts.
-
-    ``module:EnvId`` imports ``module`` first, as ``gym.make`` does.
-
-    :raises ValueError: naming ``ENV_ID``
-    """
-    module, _, name = env_id.rpartition(":")
-    try:
-        if module:
-            importlib.import_module(module)
-        gym.spec(name)
-    except (gym.error.Error, ImportError) as error:
-        raise ValueError(f"ENV_ID {env_id!r}: {error}") from None
 
 
 # ---------------------------------------------------------------------------------- run specs
@@ -254,14 +92,14 @@ class RunSpec:
     plain JSON types.
 
     :param env_id: the Gymnasium id
-    :param algo: ``"tabular_q"`` or ``"dqn"``
+    :param algo: a registry name (``"tabular_q"``, ...) or ``"dqn"``
     :param seed: the seed of the model and its training env
     :param timesteps: the training budget in env steps
     :param eval_freq: evaluate every this many env steps
     :param n_eval_episodes: episodes per periodic evaluation
     :param final_eval_episodes: episodes of the final evaluation
     :param settings: the algorithm's hyperparameters and their source (:func:`dqn_settings`,
-        :func:`tabular_q_settings`)
+        :func:`tabular_settings`)
     :param versions: :func:`package_versions`
     :param out: the comparison's output folder
     """
@@ -306,7 +144,7 @@ class RunSpec:
     @property
     def tb_log_name(self) -> str:
         """The run's name in TensorBoard, algorithm and seed: ``TabularQ_seed0``, ``DQN_seed0``."""
-        return f"{LABELS[self.algo]}_seed{self.seed}"
+        return f"{algorithm_label(self.algo)}_seed{self.seed}"
 
     @property
     def tensorboard_root(self) -> pathlib.Path:
@@ -325,6 +163,24 @@ class RunSpec:
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunSpec:
         return cls(**data)
+
+
+def _budgets(algos: tuple[str, ...], timesteps: dict[str, int], default: int) -> dict[str, int]:
+    """Each algorithm's budget: its own ``--timesteps``, else the one for all, else ``default``."""
+    given = dict(timesteps)
+    every = given.pop("*", None)
+    unused = set(given) - set(algos)
+    if unused:
+        raise ValueError(f"--timesteps gives {', '.join(sorted(unused))}, which --algos leaves out")
+    return {algo: given.get(algo, every or default) for algo in algos}
+
+
+def _threshold(env_id: str, threshold: float | None) -> tuple[float | None, str]:
+    """The solved threshold and where it comes from, for the report."""
+    if threshold is not None:
+        return threshold, "--threshold"
+    known = SOLVED_THRESHOLDS.get(env_id)
+    return known, "none" if known is None else f"{env_id}'s reward_threshold in Gymnasium"
 
 
 def _default_jobs() -> int:
@@ -390,42 +246,30 @@ class CompareConfig:
     ) -> CompareConfig:
         """Fill in the defaults: ``--quick``'s budgets, or the full ones; given values win over both.
 
+        :param env_id: the Gymnasium id
+        :param algos: registry names and ``"dqn"``, in the report's order
+        :param seeds: see the class (default 5; ``--quick``: 2)
         :param timesteps: :func:`parse_timesteps`'s output; missing algorithms get
             :func:`default_timesteps` (``--quick``: its budget)
+        :param eval_freq: see the class
+        :param n_eval_episodes: see the class
+        :param final_eval_episodes: see the class
+        :param threshold: see the class (default: :data:`SOLVED_THRESHOLDS`)
+        :param out: see the class (default: ``runs/compare/ENV_ID``)
+        :param jobs: see the class (default: the cores this process may use)
+        :param backend: see the class
+        :param quick: see the class
+        :param address: see the class
         :raises ValueError: naming the argument at fault
         """
-        base: dict[str, Any] = (
-            dict(QUICK)
-            if quick
-            else {
-                "seeds": 5,
-                "timesteps": default_timesteps(env_id),
-                "eval_freq": 5_000,
-                "n_eval_episodes": 20,
-                "final_eval_episodes": FINAL_EVAL_EPISODES,
-            }
-        )
-        given = dict(timesteps or {})
-        every = given.pop("*", None)
-        budgets = {algo: given.get(algo, every or base["timesteps"]) for algo in algos}
-        unused = set(given) - set(algos)
-        if unused:
-            raise ValueError(f"--timesteps gives {', '.join(sorted(unused))}, which --algos leaves out")
-        if threshold is None:
-            threshold = SOLVED_THRESHOLDS.get(env_id)
-            source = "none" if threshold is None else f"{env_id}'s reward_threshold in Gymnasium"
-        else:
-            source = "--threshold"
+        base: dict[str, Any] = dict(QUICK) if quick else {**FULL, "timesteps": default_timesteps(env_id)}
+        given = {"seeds": seeds, "eval_freq": eval_freq, "n_eval_episodes": n_eval_episodes}
+        given["final_eval_episodes"] = final_eval_episodes
+        threshold, source = _threshold(env_id, threshold)
         config = cls(
             env_id=env_id,
             algos=tuple(algos),
-            seeds=base["seeds"] if seeds is None else seeds,
-            timesteps=budgets,
-            eval_freq=base["eval_freq"] if eval_freq is None else eval_freq,
-            n_eval_episodes=base["n_eval_episodes"] if n_eval_episodes is None else n_eval_episodes,
-            final_eval_episodes=(
-                base["final_eval_episodes"] if final_eval_episodes is None else final_eval_episodes
-            ),
+            timesteps=_budgets(tuple(algos), timesteps or {}, base["timesteps"]),
             threshold=threshold,
             threshold_source=source,
             out=check_out(out) if out is not None else check_out(default_out(env_id)),
@@ -433,12 +277,19 @@ class CompareConfig:
             backend=backend,
             quick=quick,
             address=address,
+            **{name: base[name] if value is None else value for name, value in given.items()},
         )
         config.check()
         return config
 
     def check(self) -> None:
         """:raises ValueError: naming the argument at fault"""
+        known = known_algorithms()
+        unknown = [algo for algo in self.algos if algo not in known]
+        if unknown or not self.algos:
+            raise ValueError(
+                f"--algos: unknown {', '.join(unknown) or 'none given'}; choose from {', '.join(known)}"
+            )
         for name in ("seeds", "eval_freq", "n_eval_episodes", "final_eval_episodes", "jobs"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -454,7 +305,9 @@ class CompareConfig:
 
     def settings(self, algo: str) -> dict[str, Any]:
         """The hyperparameters of an algorithm here, with their source."""
-        return tabular_q_settings(self.env_id) if algo == "tabular_q" else dqn_settings(self.env_id)
+        if is_tabular(algo):
+            return tabular_settings(self.env_id, algo)
+        return dqn_settings(self.env_id)
 
     def run_specs(self) -> list[RunSpec]:
         """One spec per (algorithm, seed), seeds inner, in the report's order."""
@@ -478,36 +331,3 @@ class CompareConfig:
                     )
                 )
         return specs
-
-
-def check_out(out: str | os.PathLike[str]) -> pathlib.Path:
-    """Refuse an output folder that cannot be one, before any run starts: an empty path, a file
-    (or a path below one), or a place where this process cannot create and write files.
-
-    Nothing is left behind: writing is tried with a temporary folder, removed at once.
-
-    :param out: the ``--out`` value
-    :return: it as a path
-    :raises ValueError: naming ``--out`` and the reason
-    """
-    if not str(out).strip():
-        raise ValueError("--out must not be empty (give . for the current folder)")
-    path = pathlib.Path(out)
-    existing = path
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        where = "is a file" if existing == path else f"lies below {existing}, which is a file"
-        raise ValueError(f"--out {str(out)!r} {where}: give a folder")
-    try:
-        tempfile.TemporaryDirectory(dir=existing, prefix=".tabular-sb3-probe-").cleanup()
-    except OSError as error:
-        raise ValueError(
-            f"--out {str(out)!r}: cannot write in {existing} ({error.strerror or error})"
-        ) from None
-    return path
-
-
-def default_out(env_id: str) -> pathlib.Path:
-    """``runs/compare/ENV_ID``, with characters unsafe in a folder name replaced."""
-    return pathlib.Path("runs") / "compare" / re.sub(r"[^A-Za-z0-9._-]", "_", env_id)
