@@ -20,6 +20,7 @@ import pytest
 
 from tabular_sb3 import cli, tune
 from tabular_sb3.tile_coding import find_tile_coder
+from tabular_sb3.tune import study as tune_study
 from tabular_sb3.wrappers import find_discretizer
 
 ENV_ID = "FrozenLake-v1"
@@ -181,11 +182,11 @@ def test_a_trial_is_reported_at_every_evaluation_when_nothing_prunes(tmp_path):
 
 
 def test_the_median_pruner_waits_for_the_startup_trials_and_the_first_third(tmp_path):
-    pruner = tune._pruner(config(tmp_path, timesteps=9_000, eval_freq=1_000, startup_trials=3))
+    pruner = tune_study._pruner(config(tmp_path, timesteps=9_000, eval_freq=1_000, startup_trials=3))
     assert type(pruner).__name__ == "MedianPruner"
     assert pruner._n_startup_trials == 3
     assert pruner._n_warmup_steps == 3_000
-    assert type(tune._pruner(config(tmp_path, pruner="none"))).__name__ == "NopPruner"
+    assert type(tune_study._pruner(config(tmp_path, pruner="none"))).__name__ == "NopPruner"
 
 
 def test_a_worker_with_another_protocol_is_refused(tmp_path):
@@ -335,7 +336,7 @@ def test_reports_never_show_a_storage_password():
 
 
 def test_non_finite_values_are_written_as_null():
-    assert tune._plain({"a": [math.inf, 1.0], "b": (2,)}) == {"a": [None, 1.0], "b": [2]}
+    assert tune_study._plain({"a": [math.inf, 1.0], "b": (2,)}) == {"a": [None, 1.0], "b": [2]}
 
 
 def tune_args(*args: str) -> tune.TuneConfig:
