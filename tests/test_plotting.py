@@ -37,9 +37,14 @@ def test_the_core_package_never_imports_plotting_and_plotting_names_its_extra():
     # One interpreter for both checks: starting one costs seconds (torch).
     code = (
         "import sys, pkgutil, importlib, tabular_sb3\n"
-        "for info in pkgutil.walk_packages(tabular_sb3.__path__, 'tabular_sb3.'):\n"
-        "    if info.name != 'tabular_sb3.plotting':\n"
-        "        importlib.import_module(info.name)\n"
+        # Not walk_packages: it imports every package it descends into, tabular_sb3.plotting too.
+        "def walk(path, prefix):\n"
+        "    for info in pkgutil.iter_modules(path, prefix):\n"
+        "        if info.name != 'tabular_sb3.plotting':\n"
+        "            module = importlib.import_module(info.name)\n"
+        "            if info.ispkg:\n"
+        "                walk(module.__path__, info.name + '.')\n"
+        "walk(tabular_sb3.__path__, 'tabular_sb3.')\n"
         "tabular_sb3.TabularQ('MountainCar-v0').learn(300)\n"
         "print(sorted(m for m in sys.modules if m.startswith(('matplotlib', 'tabular_sb3.plotting'))))\n"
         "sys.modules['matplotlib'] = None  # as if it were not installed\n"
