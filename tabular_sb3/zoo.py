@@ -2,23 +2,27 @@
 
 rl-zoo3's scripts take their ``--algo`` choices from its algorithm table, ``rl_zoo3.utils.ALGOS``,
 when they parse their arguments, so ``--algo tabular_q`` is refused unless TabularQ is in that table
-first. This launcher puts it there (:func:`register`) and then runs rl-zoo3's own ``train``,
+first. This launcher puts every algorithm of the registry there under its name
+(:data:`~tabular_sb3.algorithms.TABULAR_ALGORITHMS`: ``--algo tabular_q``, and the others the
+registry holds, e.g. ``--algo sarsa``; :func:`register`) and then runs rl-zoo3's own ``train``,
 ``enjoy`` or ``record_video`` in the same process, with the remaining arguments. Everything else
 is rl-zoo3's: its options, its run folders (``logs/tabular_q/ENV_ID_1/``), its evaluation, its
 plots. It needs the ``zoo`` extra (rl-zoo3): ``pip install "tabular-sb3[zoo]"``.
 
-For ``--algo tabular_q`` the launcher also:
+For a registry algorithm the launcher also:
 
-- reads the hyperparameters from the package's ``tabular_sb3/hyperparams/tabular_q.yml`` unless
-  ``-conf``/``--conf-file`` names another file (rl-zoo3 would look for ``tabular_q.yml`` among its
-  own files);
+- reads the hyperparameters from the package's ``tabular_sb3/hyperparams/ALGO.yml`` unless
+  ``-conf``/``--conf-file`` names another file (rl-zoo3 would look for ``ALGO.yml`` among its
+  own files); an algorithm without a yml of its own takes ``tabular_q.yml``, as it takes
+  TabularQ's presets;
 - turns the yml's ``learning_rate`` into a schedule TabularQ can save (see
   :func:`learning_rate_from_yml`), before rl-zoo3 would turn it into one it cannot;
 - passes the yml's ``env_kwargs`` to the evaluation env as well as to the training env, as rl-zoo3
   means to (rl-zoo3 2.9.2 fixes the evaluation env's kwargs before it reads the yml, so a time
   limit given there, as CliffWalking's, would be missing during evaluation and a greedy
   evaluation could loop forever);
-- refuses ``-optimize``: rl-zoo3 has no search space for TabularQ; ``tabular-sb3 tune`` has one.
+- refuses ``-optimize``: rl-zoo3 has no search space for a table; ``tabular-sb3 tune --algo ALGO``
+  has one.
 
 Other ``--algo`` values run rl-zoo3 unchanged.
 """
@@ -40,6 +44,7 @@ from gymnasium.vector import VectorEnv
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
 
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
 from tabular_sb3.extras import MissingExtraError, require
 from tabular_sb3.schedules import ExponentialSchedule, PerVisitStepSize, schedule_from_json, schedule_to_json
 from tabular_sb3.tabular_q import TabularQ
@@ -53,10 +58,12 @@ __all__ = [
     "learning_rate_from_yml",
     "main",
     "register",
+    "zoo_algorithm",
 ]
 
 ALGO = "tabular_q"
-"""The name TabularQ has in rl-zoo3's algorithm table, its ``--algo`` value and run folders."""
+"""The name TabularQ has in rl-zoo3's algorithm table, its ``--algo`` value and run folders; the
+other registry algorithms have their registry names."""
 ENTRY_POINTS = ("train", "enjoy", "record_video")
 """The rl-zoo3 scripts the launcher runs."""
 YML_SCHEDULES: dict[str, Callable[..., Schedule]] = {
@@ -167,7 +174,7 @@ class ZooTabularQ(TabularQ):
         :param kwargs: as in ``TabularQ.load``, less ``q_init``
         :return: the model
         """
-        kept = {key: value for key, value in (custom_objects or {}).items() if key not in _ZOO_CUSTOM_OBJECTS}
+        kept = _kept_custom_objects(custom_objects)
         kwargs.pop("q_init", None)
         return super().load(
             path,
@@ -181,25 +188,72 @@ class ZooTabularQ(TabularQ):
         )
 
 
+def _kept_custom_objects(custom_objects: dict[str, Any] | None) -> dict[str, Any]:
+    """``custom_objects`` less what rl-zoo3 passes for SB3's pickled schedules (see ZooTabularQ.load)."""
+    return {key: value for key, value in (custom_objects or {}).items() if key not in _ZOO_CUSTOM_OBJECTS}
+
+
+_ZOO_CLASSES: dict[type[TabularQ], type[TabularQ]] = {TabularQ: ZooTabularQ}
+
+
+def zoo_algorithm(name: str) -> type[TabularQ]:
+    """The class the launcher puts in rl-zoo3's table for a registry algorithm.
+
+    ``tabular_q`` gets :class:`ZooTabularQ`; another algorithm ``Class`` gets ``ZooClass``, a
+    subclass whose ``load`` drops what ZooTabularQ's drops. Its files are ``Class`` files.
+
+    :param name: a registry name
+    :raises ValueError: for a name the registry does not hold
+    """
+    algorithm = get_algorithm(name)
+    if algorithm not in _ZOO_CLASSES:
+
+        def load(cls: type[TabularQ], path: Any, *args: Any, **kwargs: Any) -> TabularQ:
+            kwargs["custom_objects"] = _kept_custom_objects(kwargs.get("custom_objects"))
+            kwargs.pop("q_init", None)
+            # The algorithm's own load, given the subclass, as super().load would be.
+            return algorithm.load.__func__(cls, path, *args, **kwargs)  # type: ignore[attr-defined]
+
+        attributes = {
+            "load": classmethod(load),
+            "__module__": __name__,
+            "__doc__": f"{algorithm.__name__} for rl-zoo3.",
+        }
+        _ZOO_CLASSES[algorithm] = type(f"Zoo{algorithm.__name__}", (algorithm,), attributes)
+    return _ZOO_CLASSES[algorithm]
+
+
 def _zoo(module: str) -> Any:
     return require(module, "zoo", "python -m tabular_sb3.zoo")
 
 
 def register() -> None:
-    """Add TabularQ to rl-zoo3's algorithm table as ``tabular_q`` (:class:`ZooTabularQ`).
+    """Add every registry algorithm to rl-zoo3's algorithm table under its name (:func:`zoo_algorithm`:
+    ``tabular_q`` is :class:`ZooTabularQ`).
 
     ``rl_zoo3.ALGOS`` and ``rl_zoo3.utils.ALGOS`` are one dict, which every rl-zoo3 script reads
     when it parses its arguments, so this must run first.
 
     :raises MissingExtraError: without rl-zoo3 (the ``zoo`` extra)
     """
-    _zoo("rl_zoo3.utils").ALGOS[ALGO] = ZooTabularQ
+    table = _zoo("rl_zoo3.utils").ALGOS
+    for name in TABULAR_ALGORITHMS:
+        table[name] = zoo_algorithm(name)
 
 
 @contextlib.contextmanager
-def hyperparams_path() -> Iterator[pathlib.Path]:
-    """The package's ``tabular_q.yml`` as a file path, for rl-zoo3's ``--conf-file``."""
-    resource = importlib.resources.files("tabular_sb3") / "hyperparams" / f"{ALGO}.yml"
+def hyperparams_path(algo: str = ALGO) -> Iterator[pathlib.Path]:
+    """The package's ``ALGO.yml`` as a file path, for rl-zoo3's ``--conf-file``: ``tabular_q.yml``
+    for an algorithm without a yml of its own (it takes TabularQ's presets too).
+
+    :param algo: a registry name
+    :raises ValueError: for a name the registry does not hold
+    """
+    get_algorithm(algo)
+    folder = importlib.resources.files("tabular_sb3") / "hyperparams"
+    resource = folder / f"{algo}.yml"
+    if not resource.is_file():
+        resource = folder / f"{ALGO}.yml"
     with importlib.resources.as_file(resource) as path:
         yield path
 
@@ -207,7 +261,7 @@ def hyperparams_path() -> Iterator[pathlib.Path]:
 def _experiment_manager_class() -> type:
     """rl-zoo3's ``ExperimentManager``, converting TabularQ's yml values (see the module docstring).
 
-    Built on demand, since rl-zoo3 is optional; used for ``--algo tabular_q`` only.
+    Built on demand, since rl-zoo3 is optional; used for the registry's algorithms only.
     """
     manager: Any = _zoo("rl_zoo3.exp_manager").ExperimentManager
 
@@ -237,19 +291,20 @@ def _train_options(arguments: list[str]) -> argparse.Namespace:
 def _run_train(arguments: list[str]) -> int:
     train_module = _zoo("rl_zoo3.train")
     options = _train_options(arguments)
-    if options.algo != ALGO:
+    if options.algo not in TABULAR_ALGORITHMS:
         _with_argv("train", arguments, train_module.train)
         return 0
     if options.optimize_hyperparameters:
         print(
-            "error: rl-zoo3's -optimize has no search space for tabular_q; use tabular-sb3 tune ENV_ID "
-            "(see the guide's rl-zoo3 page)",
+            f"error: rl-zoo3's -optimize has no search space for {options.algo}; use tabular-sb3 tune "
+            f"ENV_ID --algo {options.algo} (see the guide's rl-zoo3 page)",
             file=sys.stderr,
         )
         return 2
     with contextlib.ExitStack() as stack:
         if options.conf_file is None:
-            arguments = [*arguments, "--conf-file", str(stack.enter_context(hyperparams_path()))]
+            conf = stack.enter_context(hyperparams_path(options.algo))
+            arguments = [*arguments, "--conf-file", str(conf)]
         # rl-zoo3's train() builds `ExperimentManager` by its name in rl_zoo3.train.
         original = train_module.ExperimentManager
         train_module.ExperimentManager = _experiment_manager_class()
@@ -271,13 +326,14 @@ def _with_argv(script: str, arguments: list[str], run: Callable[[], Any]) -> Non
 def _usage() -> str:
     return (
         "usage: python -m tabular_sb3.zoo {train,enjoy,record_video} --algo tabular_q --env ENV_ID [...]\n"
-        "Runs rl-zoo3's script of that name with TabularQ registered as --algo tabular_q; the other "
-        "options are rl-zoo3's (python -m tabular_sb3.zoo train --help lists them)."
+        f"Runs rl-zoo3's script of that name with the tabular algorithms registered as --algo "
+        f"{', '.join(TABULAR_ALGORITHMS)}; the other options are rl-zoo3's (python -m tabular_sb3.zoo "
+        "train --help lists them)."
     )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run an rl-zoo3 script with TabularQ registered.
+    """Run an rl-zoo3 script with the registry's algorithms registered.
 
     :param argv: the script's name (``train``, ``enjoy`` or ``record_video``), then its arguments
         (default: ``sys.argv[1:]``)

@@ -106,20 +106,13 @@ class TuneConfig:
         :raises ValueError: naming the option at fault
         """
         _check_counts(trials, timesteps, n_eval_episodes, startup_trials)
-        if eval_freq is None:
-            eval_freq = max(timesteps // DEFAULT_EVALUATIONS, 1)
-        _check_int("--eval-freq", eval_freq, 1)
-        if eval_freq > timesteps:
-            raise ValueError(
-                f"--eval-freq {eval_freq} exceeds --n-timesteps {timesteps}: no trial would be scored"
-            )
+        eval_freq = _eval_freq(eval_freq, timesteps)
         _check_choices(seed, sampler, pruner, algo)
         folder = pathlib.Path(out) if out is not None else pathlib.Path("runs", "tune", env_id)
         name = study_name if study_name is not None else f"{algo}-{env_id}"
-        if not name.strip():
-            raise ValueError("--study-name must not be empty")
-        if storage is not None and not storage.strip():
-            raise ValueError("--storage must not be empty")
+        for option, text in (("--study-name", name), ("--storage", storage)):
+            if text is not None and not text.strip():
+                raise ValueError(f"{option} must not be empty")
         return cls(
             env_id=env_id,
             trials=trials,
@@ -168,6 +161,18 @@ def _check_counts(trials: Any, timesteps: Any, n_eval_episodes: Any, startup_tri
         ("--n-startup-trials", startup_trials, 0),
     ):
         _check_int(name, value, low)
+
+
+def _eval_freq(eval_freq: Any, timesteps: int) -> int:
+    """``--eval-freq``, a tenth of the budget by default; at most the budget, so a trial is scored."""
+    if eval_freq is None:
+        eval_freq = max(timesteps // DEFAULT_EVALUATIONS, 1)
+    _check_int("--eval-freq", eval_freq, 1)
+    if eval_freq > timesteps:
+        raise ValueError(
+            f"--eval-freq {eval_freq} exceeds --n-timesteps {timesteps}: no trial would be scored"
+        )
+    return int(eval_freq)
 
 
 def _check_choices(seed: Any, sampler: Any, pruner: Any, algo: Any) -> None:

@@ -1,0 +1,61 @@
+"""``tabular-sb3 bench``: its arguments and its handler."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+Subparsers = Any  # argparse's _SubParsersAction, which it does not export
+
+__all__ = ["add_bench_parser"]
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from tabular_sb3.bench import bench_preset, format_report, run_bench
+
+    for name in ("steps", "repeats"):
+        if getattr(args, name) < 1:
+            args.parser.error(f"--{name} must be a positive int, got {getattr(args, name)}")
+    for name in args.envs.split(","):
+        try:
+            bench_preset(name)
+        except ValueError as error:
+            args.parser.error(f"--envs: {error}")
+    report = run_bench(
+        tuple(args.envs.split(",")), steps=args.steps, repeats=args.repeats, json_path=args.json
+    )
+    print(format_report(report))
+    if args.json:
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """Add ``bench``: TabularQ.learn against the bare env loop, measured in one run.
+
+    :param subparsers: the top-level parser's subparsers
+    :return: the subcommand's parser
+    """
+    from tabular_sb3.bench import BENCH_ENVS
+
+    parser = subparsers.add_parser(
+        "bench",
+        help="measure TabularQ.learn's steps/s against the bare env loop, the discretizer and memory",
+        description=(
+            "For each env: the bare VecEnv loop's steps/s, TabularQ.learn's steps/s on the same kind of "
+            "VecEnv and their ratio (interleaved 2,000-step chunks, medians), the discretizer's cost per "
+            "observation against the course lab's inline rounding, peak memory, and a per-step breakdown."
+        ),
+    )
+    parser.add_argument(
+        "--envs",
+        default=",".join(BENCH_ENVS),
+        help="comma-separated ENV_ID or ENV_ID:PRESET names (default: %(default)s)",
+    )
+    parser.add_argument("--steps", type=int, default=50_000, help="env steps per run (default 50000)")
+    parser.add_argument(
+        "--repeats", type=int, default=5, help="runs per env, fresh envs and model each (default 5)"
+    )
+    parser.add_argument("--json", default="bench.json", help="write the figures here (default bench.json)")
+    parser.set_defaults(handler=_bench, parser=parser)
+    return parser
