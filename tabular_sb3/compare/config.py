@@ -162,6 +162,7 @@ class RunSpec:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunSpec:
+        """:param data: :meth:`to_json`'s dict"""
         return cls(**data)
 
 
@@ -304,7 +305,10 @@ class CompareConfig:
                 )
 
     def settings(self, algo: str) -> dict[str, Any]:
-        """The hyperparameters of an algorithm here, with their source."""
+        """The hyperparameters of an algorithm here, with their source.
+
+        :param algo: a registry name or ``"dqn"``
+        """
         if is_tabular(algo):
             return tabular_settings(self.env_id, algo)
         return dqn_settings(self.env_id)

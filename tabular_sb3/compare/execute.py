@@ -270,6 +270,8 @@ def _result(
 def write_failure(spec: RunSpec, text: str) -> str:
     """Write a failure's traceback into the run's folder.
 
+    :param spec: the run
+    :param text: the traceback
     :return: the file's path
     """
     spec.run_dir.mkdir(parents=True, exist_ok=True)

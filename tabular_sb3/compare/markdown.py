@@ -154,7 +154,10 @@ def _markdown_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 def per_seed_table(summary: dict[str, Any]) -> str:
-    """One row per finished run: the values the statistics are computed from."""
+    """One row per finished run: the values the statistics are computed from.
+
+    :param summary: :func:`~tabular_sb3.compare.summary.build_summary`'s dict
+    """
     threshold = summary["protocol"]["threshold"]
     header = ["Algorithm", "Seed", "Final return", "Final success rate"]
     if threshold is not None:

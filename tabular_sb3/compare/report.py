@@ -54,6 +54,9 @@ CSV_FIELDS = ("algo", "seed", *RECORD_SCALARS)
 def write_results_csv(path: pathlib.Path, specs: Sequence[RunSpec], results: Results) -> int:
     """One row per evaluation point of every finished run.
 
+    :param path: the CSV file
+    :param specs: the comparison's run specs, in the report's order
+    :param results: the finished runs' results, by run id
     :return: the number of rows
     """
     count = 0
@@ -82,6 +85,12 @@ def write_report(
     command: str,
 ) -> dict[str, Any]:
     """Write ``results.csv``, ``summary.json``, ``summary.md`` and the figures into ``config.out``.
+
+    :param config: the comparison
+    :param specs: its run specs
+    :param results: the finished runs' results, by run id
+    :param failures: the runs that failed in this invocation
+    :param command: the command line, for the record
 
     :return: the summary (as in ``summary.json``, with ``inf`` not yet turned into null)
     """

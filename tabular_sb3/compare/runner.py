@@ -77,7 +77,13 @@ class Backend(Protocol):
 
     def run(
         self, specs: Sequence[RunSpec], on_outcome: OnOutcome, on_progress: OnProgress | None = None
-    ) -> list[RunOutcome]: ...
+    ) -> list[RunOutcome]:
+        """:param specs: the runs
+        :param on_outcome: called with each outcome as its run ends
+        :param on_progress: called with ``(run_id, steps)`` as the workers report their steps
+        :return: the outcomes, in the specs' order
+        """
+        ...
 
 
 # A worker's queue for its progress reports, set by its initializer (None: nobody listens).
@@ -141,7 +147,7 @@ def _terminate_workers(pool: ProcessPoolExecutor) -> None:
 
 def _context() -> Any:
     # Not fork: torch and a forked parent's threads do not mix. The forkserver imports torch and
-    # SB3 once, so each worker starts in milliseconds rather than seconds.
+    # SB3 once, so each worker starts without importing them again.
     if "forkserver" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload([__name__])

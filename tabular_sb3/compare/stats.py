@@ -198,7 +198,11 @@ def band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | 
 
 
 def ratio(numerator: float | None, denominator: float | None) -> float | None:
-    """``numerator / denominator``, or None when either is missing, infinite or the denominator 0."""
+    """``numerator / denominator``, or None when either is missing, infinite or the denominator 0.
+
+    :param numerator: the upper number
+    :param denominator: the lower number
+    """
     if numerator is None or denominator is None:
         return None
     if not (math.isfinite(numerator) and math.isfinite(denominator)) or denominator == 0:

@@ -25,7 +25,10 @@ Results = Mapping[str, dict[str, Any]]  # run_id -> result.json content
 
 
 def finite(value: Any) -> Any:
-    """JSON has no infinity: +inf (not reached) is written as null."""
+    """JSON has no infinity: +inf (not reached) is written as null.
+
+    :param value: a summary, or a part of it
+    """
     if isinstance(value, float) and math.isinf(value):
         return None
     if isinstance(value, dict):

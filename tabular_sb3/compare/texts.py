@@ -27,7 +27,10 @@ _VERSIONED = ("tabular-sb3", "stable-baselines3", "gymnasium", "torch", "numpy",
 
 
 def protocol_text(config: CompareConfig) -> str:
-    """The one evaluation protocol of both algorithms, in words, for the summary."""
+    """The one evaluation protocol of every algorithm, in words, for the summary.
+
+    :param config: the comparison
+    """
     threshold = (
         "No solved threshold"
         if config.threshold is None

@@ -204,7 +204,10 @@ class SearchSpace:
 
 def supports_traces(algorithm: type) -> bool:
     """Whether an algorithm takes ``trace_lambda > 0``; one that refuses it says so by a false
-    ``supports_trace_lambda`` class attribute (TabularQ and SARSA take it)."""
+    ``supports_trace_lambda`` class attribute.
+
+    :param algorithm: a registry class
+    """
     return bool(getattr(algorithm, "supports_trace_lambda", True))
 
 

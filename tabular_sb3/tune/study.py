@@ -181,6 +181,8 @@ def best_trial_report(study: Any, config: TuneConfig, space: SearchSpace) -> dic
 def redact_storage(storage: str) -> str:
     """The storage with any password in its URL replaced by ``***``, for logs and reports.
 
+    :param storage: an Optuna RDB URL or a journal file path
+
     >>> redact_storage("postgresql://optuna:secret@db.example/optuna")
     'postgresql://optuna:***@db.example/optuna'
     """
