@@ -1,6 +1,10 @@
 # TabularQ hyperparameters for rl-zoo3:
 #   python -m tabular_sb3.zoo train --algo tabular_q --env MountainCar-v0
 #
+# One file per algorithm, as rl-zoo3 keeps hyperparams/ALGO.yml: another algorithm of the registry
+# (--algo sarsa, ...) reads hyperparams/ALGO.yml beside this one, and this file while it has none
+# (it takes TabularQ's presets too).
+#
 # Each entry mirrors the env id's "default" preset in tabular_sb3/presets.py (tests/test_zoo.py
 # checks that they agree): the discretizer or tile coder as an env_wrapper, a time limit as
 # env_kwargs, and the preset's hyperparameters. rl-zoo3 builds the env itself, so the preset does not
