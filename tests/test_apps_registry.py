@@ -43,7 +43,7 @@ class ThrowawayQ(TabularQ):
 class NoTracesQ(ThrowawayQ):
     """An algorithm that says it takes no eligibility traces."""
 
-    supports_trace_lambda = False
+    supports_traces = False
 
 
 @pytest.fixture
@@ -78,6 +78,23 @@ def test_compare_takes_each_registry_algorithm_with_tabular_q_presets(algo, tmp_
     specs = config.run_specs()
     assert [spec.tb_log_name for spec in specs] == [f"{label}_seed0", "DQN_seed0"]
     assert type(build_model(specs[0])) is TABULAR_ALGORITHMS[algo]
+
+
+@pytest.mark.parametrize("algo", REGISTERED)
+def test_compare_builds_each_algorithm_from_the_traced_preset(algo, tmp_path):
+    # MountainCar's preset has trace_lambda 0.95: an algorithm without traces runs it without them.
+    config = CompareConfig.create("MountainCar-v0", algos=(algo,), seeds=1, out=tmp_path, quick=True)
+    settings = config.settings(algo)
+    preset = tabular_q_settings("MountainCar-v0")
+    assert preset["hyperparameters"]["trace_lambda"] == 0.95
+    takes_traces = TABULAR_ALGORITHMS[algo].supports_traces
+    assert ("trace_lambda" in settings["hyperparameters"]) is takes_traces
+    assert {key: value for key, value in settings["hyperparameters"].items() if key != "trace_lambda"} == {
+        key: value for key, value in preset["hyperparameters"].items() if key != "trace_lambda"
+    }
+    model = build_model(config.run_specs()[0])
+    assert type(model) is TABULAR_ALGORITHMS[algo]
+    assert model.trace_lambda == (0.95 if takes_traces else 0.0)
 
 
 def test_compare_refuses_an_unknown_algorithm_listing_the_registry(tmp_path):
@@ -134,6 +151,21 @@ def test_tune_records_the_algorithm_in_its_name_and_protocol(algo, tmp_path):
     assert config.protocol()["algo"] == algo
     parsed = cli.tune_config(cli.build_parser().parse_args(["tune", ENV_ID, "--algo", algo]))
     assert parsed.algo == algo
+
+
+@pytest.mark.parametrize("algo", REGISTERED)
+def test_tune_runs_each_registry_algorithm_with_the_traces_it_takes(algo, tmp_path):
+    algorithm = TABULAR_ALGORITHMS[algo]
+    space = tune.SearchSpace.for_env("CartPole-v1", algo)
+    assert space.trace_lambdas == (tune.TRACE_LAMBDAS if algorithm.supports_traces else (0.0,))
+    config = tune.TuneConfig.create(
+        ENV_ID, trials=2, out=tmp_path, timesteps=400, eval_freq=200, n_eval_episodes=2, seed=0, algo=algo
+    )
+    result = tune.run_tune(config)
+    assert result.report["algorithm"] == algorithm.__name__
+    assert result.report["trials"]["fail"] == 0
+    if not algorithm.supports_traces:
+        assert all(trial.params["trace_lambda"] == 0.0 for trial in result.study.trials)
 
 
 def test_tune_defaults_to_tabular_q_and_refuses_an_unknown_algorithm(tmp_path):
@@ -207,12 +239,17 @@ def test_register_puts_each_registry_algorithm_in_rl_zoo3s_table(algo, zoo_table
 
 
 @pytest.mark.parametrize("algo", REGISTERED)
-def test_each_registry_algorithm_has_hyperparameters_for_the_zoo(algo):
+def test_each_registry_algorithm_has_its_yml_of_tabular_qs_entries(algo):
+    # tests/test_zoo.py checks tabular_q.yml against the presets; the others agree with it.
+    with zoo.hyperparams_path() as path:
+        expected = yaml.safe_load(path.read_text())
+    if not TABULAR_ALGORITHMS[algo].supports_traces:
+        expected = {
+            env: {k: v for k, v in entry.items() if k != "trace_lambda"} for env, entry in expected.items()
+        }
     with zoo.hyperparams_path(algo) as path:
-        entries = yaml.safe_load(path.read_text())
-    assert path.name in (f"{algo}.yml", "tabular_q.yml")
-    assert {"FrozenLake-v1", "MountainCar-v0", "CartPole-v1"} <= set(entries)
-    assert all(entry["policy"] == "TabularPolicy" for entry in entries.values())
+        assert path.name == f"{algo}.yml"
+        assert yaml.safe_load(path.read_text()) == expected
 
 
 def test_a_newly_registered_algorithm_goes_to_the_zoo_under_its_name(throwaway, zoo_table, tmp_path):

@@ -156,7 +156,8 @@ def tabular_q_settings(env_id: str) -> dict[str, Any]:
 
 
 def tabular_settings(env_id: str, algo: str) -> dict[str, Any]:
-    """The settings of a registry algorithm on an env id: TabularQ's preset (:func:`tabular_q_settings`).
+    """The settings of a registry algorithm on an env id: TabularQ's preset (:func:`tabular_q_settings`),
+    less ``trace_lambda`` for an algorithm without eligibility traces (it refuses one above 0).
 
     :param env_id: a Gymnasium id
     :param algo: a registry name
@@ -166,7 +167,12 @@ def tabular_settings(env_id: str, algo: str) -> dict[str, Any]:
         raise ValueError(
             f"{algo!r} is not a tabular algorithm; the registry holds {', '.join(TABULAR_ALGORITHMS)}"
         )
-    return tabular_q_settings(env_id)
+    settings = tabular_q_settings(env_id)
+    algorithm = TABULAR_ALGORITHMS[algo]
+    if not getattr(algorithm, "supports_traces", True) and "trace_lambda" in settings["hyperparameters"]:
+        del settings["hyperparameters"]["trace_lambda"]
+        settings["source"] += f", less trace_lambda ({algorithm.__name__} has no eligibility traces)"
+    return settings
 
 
 def _described(hyperparameters: Mapping[str, Any]) -> dict[str, Any]:

@@ -203,12 +203,12 @@ class SearchSpace:
 
 
 def supports_traces(algorithm: type) -> bool:
-    """Whether an algorithm takes ``trace_lambda > 0``; one that refuses it says so by a false
-    ``supports_trace_lambda`` class attribute.
+    """Whether an algorithm takes ``trace_lambda > 0`` (its ``supports_traces`` class attribute:
+    TabularQ and TabularSARSA do, ExpectedSARSA and DoubleQ refuse it).
 
     :param algorithm: a registry class
     """
-    return bool(getattr(algorithm, "supports_trace_lambda", True))
+    return bool(getattr(algorithm, "supports_traces", True))
 
 
 def _largest(cap: int, entries: Callable[[int], int]) -> int:
