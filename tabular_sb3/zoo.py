@@ -45,8 +45,13 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
 
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
+from tabular_sb3.common.schedules import (
+    ExponentialSchedule,
+    PerVisitStepSize,
+    schedule_from_json,
+    schedule_to_json,
+)
 from tabular_sb3.extras import MissingExtraError, require
-from tabular_sb3.schedules import ExponentialSchedule, PerVisitStepSize, schedule_from_json, schedule_to_json
 from tabular_sb3.tabular_q import TabularQ
 
 __all__ = [

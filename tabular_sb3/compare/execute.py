@@ -22,12 +22,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.algorithms import get_algorithm
-from tabular_sb3.callbacks import RECORD_SCALARS, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import RECORD_SCALARS, PeriodicEvalCallback
+from tabular_sb3.common.schedules import schedule_from_json, schedule_to_json
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
 from tabular_sb3.compare.results import LOG_FILE, RESULT_FORMAT, TRACEBACK_FILE, RunOutcome, write_result
 from tabular_sb3.compare.settings import is_tabular
 from tabular_sb3.compare.tb_logging import EvalFigures, log_final_evaluation, remove_earlier_attempts
-from tabular_sb3.schedules import schedule_from_json, schedule_to_json
 
 __all__ = ["PROGRESS_REPORTS", "OnSteps", "build_model", "execute_run", "failure_outcome", "write_failure"]
 

@@ -15,7 +15,7 @@ import pathlib
 from collections.abc import Sequence
 from typing import Any
 
-from tabular_sb3.callbacks import RECORD_SCALARS
+from tabular_sb3.common.callbacks import RECORD_SCALARS
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.figures import plot_learning_curves
 from tabular_sb3.compare.markdown import per_seed_table, render_markdown, results_table

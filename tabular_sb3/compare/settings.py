@@ -18,8 +18,8 @@ import stable_baselines3
 import torch
 
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
-from tabular_sb3.presets import get_preset
-from tabular_sb3.schedules import SerializableSchedule, schedule_to_json
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.schedules import SerializableSchedule, schedule_to_json
 from tabular_sb3.version import __version__
 
 __all__ = [

@@ -10,11 +10,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Figure as LoggerFigure
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 
+from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.plotting.grid import (
     _grid_of,
 )
 from tabular_sb3.plotting.maps import plot_policy_map, plot_value_map, plot_visit_map
-from tabular_sb3.wrappers import Discretizer
 
 __all__ = ["TabularFigureCallback"]
 

@@ -10,8 +10,8 @@ from gymnasium import spaces
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from tabular_sb3.tile_coding import TileCoder
-from tabular_sb3.wrappers import Discretizer
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.tile_coding import TileCoder
 
 __all__ = ["grid_q_values"]
 

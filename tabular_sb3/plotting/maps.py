@@ -12,6 +12,7 @@ from matplotlib.axes import Axes
 from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm, Normalize
 from matplotlib.figure import Figure
 
+from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.plotting.grid import (
     _ACTION_NAMES,
     _axes,
@@ -26,7 +27,6 @@ from tabular_sb3.plotting.grid import (
     _visits,
     grid_q_values,
 )
-from tabular_sb3.wrappers import Discretizer
 
 __all__ = ["plot_policy_map", "plot_value_map", "plot_visit_map"]
 

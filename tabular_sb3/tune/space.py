@@ -10,9 +10,11 @@ import gymnasium as gym
 from gymnasium import spaces
 
 from tabular_sb3.algorithms import get_algorithm
-from tabular_sb3.presets import EnvSpec, get_preset
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.presets import EnvSpec, get_preset
+from tabular_sb3.common.tile_coding import TileCoding
+from tabular_sb3.common.wrappers import DiscretizeObservation
 from tabular_sb3.tabular_q.policies import check_spaces
-from tabular_sb3.tile_coding import TileCoding
 from tabular_sb3.tune.config import (
     FINAL_EPS_HIGH,
     GAMMAS,
@@ -23,7 +25,6 @@ from tabular_sb3.tune.config import (
     TABLE_ENTRIES_LIMIT,
     TRACE_LAMBDAS,
 )
-from tabular_sb3.wrappers import DiscretizeObservation, Discretizer
 
 __all__ = ["Candidate", "SearchSpace", "supports_traces"]
 
