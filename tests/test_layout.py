@@ -17,6 +17,8 @@ PACKAGE = pathlib.Path(tabular_sb3.__file__).parent
 COMMON_MODULES = sorted(path.stem for path in (PACKAGE / "common").glob("*.py"))
 # kernels.py is moving into common/ in its own change; until then the grid imports it from the top.
 NOT_YET_IN_COMMON = {"tabular_sb3.kernels"}
+# Leaves of the package that import nothing of it: the version string.
+LEAVES = {"tabular_sb3.version"}
 
 # Old import path -> the module that holds the code now.
 MOVED = {
@@ -58,7 +60,7 @@ def test_common_imports_only_common(name):
     ours = {module for module in imported if module.split(".")[0] == "tabular_sb3"}
     outside = {
         module
-        for module in ours - NOT_YET_IN_COMMON
+        for module in ours - NOT_YET_IN_COMMON - LEAVES
         if module != "tabular_sb3" and not module.startswith("tabular_sb3.common")
     }
     assert not outside, f"common/{name}.py imports {sorted(outside)}"
