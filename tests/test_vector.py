@@ -28,6 +28,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tabular_sb3 import DiscretizeObservation, TabularPolicy, TabularQ, kernels
 from tabular_sb3.callbacks import PeriodicEvalCallback
 from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.tabular_q import batched as vector_learn
+from tabular_sb3.tabular_q import batched_rule
 from tabular_sb3.tabular_q.updates import TDStats
 from tabular_sb3.tile_coding import TileSpace
 from tabular_sb3.vector import (
@@ -38,7 +40,6 @@ from tabular_sb3.vector import (
     VectorStep,
     make_vector_env,
 )
-from tabular_sb3.vector import learn as vector_learn
 
 # The CartPole grid and settings of the learning test: the cart's position and velocity matter over
 # 500 steps, and a step size annealed to 0.01 settles on a policy that balances (after 3M steps, 21
@@ -392,7 +393,7 @@ def test_batched_epsilon_greedy_takes_each_action_with_its_probability(compiled,
     q_rows = np.zeros((2, n_actions))
     q_rows[0, -1] = 1.0
     epsilon, n_envs, repeats = 0.3, 1_000, 100
-    explorer = vector_learn.BatchedEpsilonGreedy(q_rows, np.random.default_rng(0), n_envs, compiled=compiled)
+    explorer = batched_rule.BatchedEpsilonGreedy(q_rows, np.random.default_rng(0), n_envs, compiled=compiled)
     rows = np.repeat([0, 1], n_envs // 2)
     counts = np.zeros((2, n_actions))
     for _ in range(repeats):
@@ -413,7 +414,7 @@ def test_duplicates_move_by_the_mean_of_their_td_errors():
     policy = TabularPolicy(spaces.Discrete(3), spaces.Discrete(2))
     policy.q_table[:] = [[1.0, 0.0], [0.0, 4.0], [2.0, 2.0]]
     stats = TDStats()
-    learner = vector_learn.BatchedQLearning(policy, gamma=0.5, stats=stats, n_envs=5)
+    learner = batched_rule.BatchedQLearning(policy, gamma=0.5, stats=stats, n_envs=5)
     before = policy.q_table.copy()
     # Three envs take (0, 1), two take (1, 0); every TD error comes from the table before the batch.
     cells = np.array([1, 1, 2, 1, 2])
@@ -466,7 +467,7 @@ class SameStateVectorEnv(VectorEnv):
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_duplicates_on_a_tiny_env_do_not_multiply_the_step_size(monkeypatch, dense, dtype):
     if not dense:
-        monkeypatch.setattr(vector_learn, "_DENSE_CELLS", 0)
+        monkeypatch.setattr(batched_rule, "_DENSE_CELLS", 0)
     n_envs, lr = 8, 0.5
     model = TabularQ(SameStateVectorEnv(n_envs), learning_rate=lr, policy_kwargs={"dtype": dtype}, seed=0)
     model.learn(n_envs)  # one batch: all 8 envs take the one (state, action), and end there
@@ -486,7 +487,7 @@ def test_per_visit_step_size_uses_the_next_visit_of_each_entry():
 
 def test_non_finite_update_is_refused_and_leaves_the_table():
     policy = TabularPolicy(spaces.Discrete(2), spaces.Discrete(2))
-    learner = vector_learn.BatchedQLearning(policy, gamma=0.9, stats=TDStats(), n_envs=2)
+    learner = batched_rule.BatchedQLearning(policy, gamma=0.9, stats=TDStats(), n_envs=2)
     with pytest.raises(ValueError, match="non-finite TD update"):
         learner.update(np.array([0, 3]), np.array([1.0, np.inf]), np.array([1, 1]), np.zeros(2, bool), lr=0.1)
     assert not policy.q_table.any()

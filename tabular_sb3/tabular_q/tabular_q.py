@@ -36,13 +36,13 @@ from tabular_sb3.common.presets import EnvSpec, SuccessCriterion, get_preset
 from tabular_sb3.common.schedules import PerVisitStepSize, check_schedule, check_step_size, step_size_parts
 from tabular_sb3.common.tile_coding import TileCoder, find_tile_coder
 from tabular_sb3.common.wrappers import describe_grid_difference, find_discretizer
+from tabular_sb3.tabular_q import batched as vector
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.load_state import build_model, model_state_from_data, read_model_file
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
 from tabular_sb3.tabular_q.save_schema import excluded_fields, model_to_data
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
-from tabular_sb3.vector import learn as vector
-from tabular_sb3.vector.adapter import VectorEnvAdapter
+from tabular_sb3.tabular_q.vector_adapter import VectorEnvAdapter
 
 __all__ = ["TabularQ"]
 
