@@ -158,7 +158,7 @@ def add_compare_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from tabular_sb3.bench import bench_preset, format_report, run_bench
+    from tabular_sb3.bench import algorithm_names, bench_preset, format_report, run_bench
 
     for name in ("steps", "repeats"):
         if getattr(args, name) < 1:
@@ -168,8 +168,16 @@ def _bench(args: argparse.Namespace) -> int:
             bench_preset(name)
         except ValueError as error:
             args.parser.error(f"--envs: {error}")
+    try:
+        algorithms = algorithm_names(args.algos)
+    except ValueError as error:
+        args.parser.error(f"--algos: {error}")
     report = run_bench(
-        tuple(args.envs.split(",")), steps=args.steps, repeats=args.repeats, json_path=args.json
+        tuple(args.envs.split(",")),
+        steps=args.steps,
+        repeats=args.repeats,
+        json_path=args.json,
+        algorithms=algorithms,
     )
     print(format_report(report))
     if args.json:
@@ -202,6 +210,12 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per run (default 50000)")
     parser.add_argument(
         "--repeats", type=int, default=5, help="runs per env, fresh envs and model each (default 5)"
+    )
+    parser.add_argument(
+        "--algos",
+        default="",
+        help="comma-separated registered algorithms (or 'all') to add rows for, on Taxi-v4 and "
+        "CliffWalking-v1 (default: none)",
     )
     parser.add_argument("--json", default="bench.json", help="write the figures here (default bench.json)")
     parser.set_defaults(handler=_bench, parser=parser)

@@ -5,7 +5,11 @@ through either name is seen by every caller.
 """
 
 import sys
+from typing import TYPE_CHECKING
 
 from tabular_sb3.common import kernels as _kernels
+
+if TYPE_CHECKING:
+    from tabular_sb3.common.kernels import *  # noqa: F403
 
 sys.modules[__name__] = _kernels

@@ -44,7 +44,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.core import ActType, ObsType
 
-from tabular_sb3 import kernels
+from tabular_sb3.common import kernels
 from tabular_sb3.common.checks import is_int, is_real, shown
 
 __all__ = [

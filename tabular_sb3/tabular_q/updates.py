@@ -26,6 +26,8 @@ from tabular_sb3.schedules import PerVisitStepSize
 
 __all__ = ["QLearning", "RowCache", "TDStats", "WatkinsQLambda", "huber_loss_sum", "make_rule"]
 
+# The compiled trace update's rates with a constant step size.
+_NO_RATES = np.empty(0)
 # TD errors wait in a list until this many, then their Huber losses are summed in numpy.
 _LOSS_BLOCK = 4_096
 
@@ -255,15 +257,13 @@ class WatkinsQLambda(QLearning):
         self._rates = None if self._step_size is None else self._step_size.at_array(self._flat_visits + 1)
         self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
         self._float64 = self._q_rows.dtype == np.float64
-        self._compiled = self._compiled_arguments(trace_lambda) if kernels.AVAILABLE and self._float64 else None
-
-    def _compiled_arguments(self, trace_lambda: float) -> tuple[np.ndarray, np.ndarray]:
-        """The floats and the empty rates that :func:`~tabular_sb3.common.kernels.trace_update` takes."""
-        step = self._step_size
-        parts = (0.0, 0.0, 0.0, 0.0) if step is None else (step.initial, step.power, step.floor, step.offset)
-        # reward and lr change per call; target and TD error come back in the last two
-        floats = np.array([0.0, self._gamma, 0.0, self._gamma * trace_lambda, *parts, 0.0, 0.0])
-        return floats, np.empty(0)
+        # The floats that kernels.trace_update takes (None: the numpy code runs); reward and lr
+        # change per call, and the target and TD error come back in the last two.
+        self._kernel_floats: np.ndarray | None = None
+        if kernels.AVAILABLE and self._float64:
+            step = self._step_size
+            parts = (0.0,) * 4 if step is None else (step.initial, step.power, step.floor, step.offset)
+            self._kernel_floats = np.array([0.0, self._gamma, 0.0, self._decay, *parts, 0.0, 0.0])
 
     def _make_bootstrap(
         self, values: Callable[[list[int]], list[float]], cache: RowCache
@@ -285,8 +285,9 @@ class WatkinsQLambda(QLearning):
     ) -> None:
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
-        if self._compiled is not None and len(cells) <= 128:  # the kernel's sum is numpy's up to 128 terms
-            self._compiled_update(env, cells, reward, next_rows, lr)
+        floats = self._kernel_floats
+        if floats is not None and len(cells) <= 128:  # the kernel's sum is numpy's up to 128 terms
+            self._compiled_update(env, floats, cells, reward, next_rows, lr)
             return
         flat_q = self._flat_q
         current = float(flat_q[cells].sum())
@@ -323,15 +324,20 @@ class WatkinsQLambda(QLearning):
         self._stats.add(delta)
 
     def _compiled_update(
-        self, env: int, cells: list[int], reward: float, next_rows: list[int] | None, lr: float
+        self,
+        env: int,
+        floats: np.ndarray,
+        cells: list[int],
+        reward: float,
+        next_rows: list[int] | None,
+        lr: float,
     ) -> None:
         """:meth:`_trace_update` in one compiled pass, with the same results bit for bit."""
-        floats, no_rates = self._compiled
         floats[0], floats[2] = reward, lr
         status = kernels.trace_update(
             self._q_rows,
             self._traces[env],
-            no_rates if self._rates is None else self._rates,
+            _NO_RATES if self._rates is None else self._rates,
             self._flat_visits,
             np.array(cells),
             np.array(next_rows or (), dtype=np.int64),

@@ -35,7 +35,7 @@ from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from tabular_sb3 import kernels
+from tabular_sb3.common import kernels
 
 __all__ = ["VectorEnvAdapter", "VectorStep"]
 

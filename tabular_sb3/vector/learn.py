@@ -39,7 +39,7 @@ from stable_baselines3.common.callbacks import (
     StopTrainingOnRewardThreshold,
 )
 
-from tabular_sb3 import kernels
+from tabular_sb3.common import kernels
 from tabular_sb3.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.updates import TDStats
 from tabular_sb3.vector.adapter import VectorEnvAdapter

@@ -1,0 +1,221 @@
+"""The per-step cost of each part of ``TabularQ.learn``'s loop, against the whole, in one run.
+
+The whole is ``learn``'s time per step minus the bare loop's, in interleaved chunks. The parts
+are the calls ``TabularQ._steps`` and ``_learn_step`` make, each
+timed on its own over transitions recorded from the model's own training: the same states,
+actions, episode ends and time-limit bootstraps as in ``learn``, with the preset's real rule (its
+per-visit step sizes and traces) learning on a copy of the table.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from tabular_sb3.bench.timing import CHUNK_STEPS, bench_model, make_bench_env
+from tabular_sb3.schedules import step_size_parts
+from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.tabular_q import TabularQ
+from tabular_sb3.tabular_q.updates import TDStats, make_rule
+
+__all__ = ["ENV_EXTRA", "WHOLE", "step_breakdown"]
+
+#: The breakdown's key for the measured whole: learn's time per step minus the bare loop's.
+WHOLE = "(learn - bare loop, measured)"
+#: The env step costs more inside ``learn`` than in the bare loop: a learning agent's episodes are
+#: shorter (more resets), and the loop's own work leaves the env's code and data out of the caches.
+ENV_EXTRA = "env step inside learn, beyond the bare loop's"
+
+
+_RECORDED = ("actions", "new_obs", "rewards", "dones", "infos")
+
+
+class _Recorder(BaseCallback):
+    """Keeps the locals of each step's ``on_step`` call: what the loop hands its parts."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.steps: list[dict[str, Any]] = []
+
+    def _on_step(self) -> bool:
+        self.steps.append({key: self.locals[key] for key in _RECORDED})
+        return True
+
+
+def _median_us(function: Callable[[], Any], n_steps: int, repeat: int = 5) -> float:
+    """Median over ``repeat`` runs of ``function()`` (one pass over ``n_steps`` steps), per step."""
+    runs = []
+    for _ in range(repeat):
+        started = time.perf_counter()
+        function()
+        runs.append(time.perf_counter() - started)
+    return statistics.median(runs) / n_steps * 1e6
+
+
+def _record(model: TabularQ, n_steps: int) -> tuple[list[list[list[int]]], list[dict[str, Any]]]:
+    """``n_steps`` more steps of the model's training: each step's rows and ``on_step`` locals."""
+    first = model.policy.feature_rows(model._last_obs)
+    recorder = _Recorder()
+    model.learn(n_steps, callback=recorder, reset_num_timesteps=False)
+    rows = [first] + [model.policy.feature_rows(step["new_obs"]) for step in recorder.steps[:-1]]
+    return rows, recorder.steps
+
+
+def _rule_parts(
+    model: TabularQ, rows: list[Any], steps: list[dict[str, Any]]
+) -> dict[str, Callable[[], Any]]:
+    """Acting and learning over the recorded steps, with the preset's real rule on a table copy."""
+    policy, n = model.policy, len(steps)
+    step_size, constant_lr = step_size_parts(model.lr_schedule)
+    lr = constant_lr if constant_lr is not None else model.lr_schedule(0.5)
+    rule = make_rule(
+        policy.q_rows.copy(), policy.visits.copy(), model.gamma, TDStats(), model.trace_lambda, 1, step_size
+    )
+    explorer = EpsilonGreedy(policy.n_actions, np.random.default_rng(0), [])
+    epsilon, start = model.exploration_rate, policy.action_start
+    chosen = [[int(a) - start for a in step["actions"].tolist()] for step in steps]
+
+    def action_selection() -> None:
+        for k in range(n):
+            picked, greedy = explorer.choose_all(rows[k], epsilon, rule.values)
+            if rule.traces:
+                rule.after_actions(greedy)
+            np.array(picked) + start if start else np.array(picked)
+
+    def td_update() -> None:
+        for k in range(n):
+            step, done = steps[k], bool(steps[k]["dones"][0])
+            ahead = model._bootstrap_rows(step["infos"][0]) if done else rows[(k + 1) % n][0]
+            rule.update(0, rows[k][0], chosen[k][0], float(step["rewards"][0]), ahead, lr)
+            if done and rule.traces:
+                rule.end_episode(0)
+
+    def loop_statements() -> None:  # what _steps and _learn_step do besides calling the parts
+        for k in range(n):
+            step = steps[k]
+            model.num_timesteps += 0
+            model._last_obs = step["new_obs"]
+            progress = 1.0 - k / n
+            model._current_progress_remaining = progress
+            for i, (state, action, reward, done) in enumerate(
+                zip(rows[k], chosen[k], step["rewards"].tolist(), step["dones"].tolist(), strict=True)
+            ):
+                _ = (i, state, action, reward, done, lr)
+            model._n_updates += 0
+
+    return {
+        "action selection": action_selection,
+        "observation to row": lambda: [policy.feature_rows(step["new_obs"]) for step in steps],
+        "TD update": td_update,
+        "loop statements (the rest of _steps and _learn_step)": loop_statements,
+    }
+
+
+def _sb3_parts(model: TabularQ, steps: list[dict[str, Any]]) -> dict[str, Callable[[], Any]]:
+    """SB3's per-step obligations over the recorded steps: callbacks, schedules, episode ends."""
+    n, per_visit = len(steps), step_size_parts(model.lr_schedule)[1] is None
+    callback = model._init_callback(None)
+    step_locals: dict[str, Any] = {"self": model}
+    ends = [k for k in range(n) if steps[k]["dones"].any()]
+
+    def callbacks() -> None:
+        for step in steps:
+            step_locals.update(step)
+            callback.update_locals(step_locals)
+            callback.on_step()
+
+    def info_handling() -> None:
+        for step in steps:
+            done_list = step["dones"].tolist()
+            if done_list.count(True):
+                model._update_info_buffer(step["infos"], step["dones"])
+            step["rewards"].tolist()
+
+    def schedules() -> None:
+        for k in range(n):
+            progress = 1.0 - k / n
+            model.exploration_schedule(progress)
+            if per_visit:
+                model.lr_schedule(progress)
+
+    def episode_ends() -> None:
+        for _ in ends:
+            model._episodes_ended(1, 4)
+            model._record_train()
+            callback.on_rollout_end()
+            callback.on_rollout_start()
+
+    return {
+        "callbacks": callbacks,
+        "exploration schedule": schedules,
+        "info handling": info_handling,
+        "episode ends (counts, logs, rollout callbacks)": episode_ends,
+    }
+
+
+def step_breakdown(
+    name: str, steps: int = 20_000, seed: int = 0, algorithm: type[TabularQ] = TabularQ
+) -> dict[str, float]:
+    """Microseconds per step of each part of the learn loop, and of the whole they should add up to.
+
+    The model trains ``steps`` steps first (a typical table and episodes), then 2,000 more are
+    recorded and each part is timed over them (median of 5 passes). ``learn``'s per-call setup
+    counts per step of a :data:`~.timing.CHUNK_STEPS` chunk, as the bench resumes it. The env step
+    inside ``learn`` (:data:`ENV_EXTRA`) and the whole (:data:`WHOLE`, ``learn`` minus the bare
+    loop) are medians over chunks of the same model's training, interleaved with the bare loop.
+
+    :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"``
+    :param steps: training before the parts are timed
+    :param seed: the seed of the model and the envs
+    :param algorithm: TabularQ or another registered tabular algorithm's class
+    :return: ``{part: microseconds per step}``, the whole under :data:`WHOLE`
+    """
+    model = bench_model(name, seed, algorithm)
+    model.learn(steps)
+    rows, recorded = _record(model, 2_000)
+    runs = {**_rule_parts(model, rows, recorded), **_sb3_parts(model, recorded)}
+    parts = {part: _median_us(run, len(recorded)) for part, run in runs.items()}
+    parts["learn() call setup, per step of a chunk"] = (
+        _median_us(lambda: model.learn(1, reset_num_timesteps=False), 1) / CHUNK_STEPS
+    )
+    parts[ENV_EXTRA], parts[WHOLE] = _interleaved_whole(model, name, seed)
+    return parts
+
+
+def _interleaved_whole(model: TabularQ, name: str, seed: int, chunks: int = 5) -> tuple[float, float]:
+    """Microseconds per step of the env step inside ``learn`` beyond the bare loop's, and of the
+    whole (``learn`` minus the bare loop): medians over interleaved chunks, ``learn`` resumed."""
+    bare_env = make_bench_env(name, seed)
+    bare_env.reset()
+    n_actions = int(bare_env.action_space.n)  # type: ignore[attr-defined]
+    actions = np.random.default_rng(seed).integers(n_actions, size=(CHUNK_STEPS, 1))
+    env: Any = model.get_env()
+    env_step, inside = env.step, [0.0]
+
+    def timed_step(chosen: np.ndarray) -> Any:
+        started = time.perf_counter()
+        out = env_step(chosen)
+        inside[0] += time.perf_counter() - started
+        return out
+
+    extra, whole = [], []
+    env.step = timed_step  # an instance attribute over the class's method, removed below
+    try:
+        for _ in range(chunks):
+            started = time.perf_counter()
+            for action in actions:
+                bare_env.step(action)
+            bare = time.perf_counter() - started
+            inside[0] = 0.0
+            started = time.perf_counter()
+            model.learn(CHUNK_STEPS, reset_num_timesteps=False)
+            whole.append(time.perf_counter() - started - bare)
+            extra.append(inside[0] - bare)
+    finally:
+        del env.step
+    return statistics.median(extra) / CHUNK_STEPS * 1e6, statistics.median(whole) / CHUNK_STEPS * 1e6
