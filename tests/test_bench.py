@@ -6,8 +6,19 @@ import json
 
 import pytest
 
-from tabular_sb3 import kernels
-from tabular_sb3.bench import bench_env, bench_vector, discretizer_costs, format_report, make_bench_env
+from tabular_sb3 import TabularQ, kernels
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS
+from tabular_sb3.bench import (
+    ALGORITHM_ENVS,
+    algorithm_names,
+    algorithm_rows,
+    bench_env,
+    bench_vector,
+    discretizer_costs,
+    format_report,
+    make_bench_env,
+)
+from tabular_sb3.bench.breakdown import ENV_EXTRA, WHOLE
 from tabular_sb3.cli import main
 
 
@@ -88,3 +99,46 @@ def test_the_vector_bench_interleaves_its_sides_in_chunks():
     report = {"date": "d", "machine": {"platform": "p", "cpus": 2}, "envs": [taxi], "vector": [result]}
     title = "compiled kernels (numba)" if kernels.AVAILABLE else "numpy"
     assert f"vector path, N=8, {title}" in format_report(report)
+
+
+def test_the_breakdown_sets_its_parts_against_the_measured_whole():
+    result = bench_env("Taxi-v4", steps=500, repeats=1)
+    assert set(result["breakdown_whole_us"]) == {ENV_EXTRA, WHOLE}
+    assert "loop statements (the rest of _steps and _learn_step)" in result["breakdown_us"]
+    report = {"date": "d", "machine": {"platform": "p", "cpus": 2}, "envs": [result]}
+    printed = format_report(report)
+    share = sum(result["breakdown_us"].values()) + result["breakdown_whole_us"][ENV_EXTRA]
+    assert f"| (parts / whole) | {share / result['breakdown_whole_us'][WHOLE]:.0%} |" in printed
+    assert f"| {WHOLE} | {result['breakdown_whole_us'][WHOLE]:.2f} |" in printed
+
+
+def test_algorithm_rows_follow_the_registry(monkeypatch):
+    registered = list(TABULAR_ALGORITHMS.values())
+    assert TabularQ in registered
+    assert algorithm_rows() == [(env_id, cls) for env_id in ALGORITHM_ENVS for cls in registered]
+    assert algorithm_rows(()) == []
+
+    class Other(TabularQ):
+        algorithm_name = "other"
+
+    monkeypatch.setitem(TABULAR_ALGORITHMS, "other", Other)
+    assert [cls for env_id, cls in algorithm_rows() if env_id == "CliffWalking-v1"] == [*registered, Other]
+    assert algorithm_names("all") == (*(cls.algorithm_name for cls in registered), "other")
+    assert algorithm_names("other,") == ("other",)
+    assert algorithm_names("") == ()
+
+
+def test_an_algorithm_row_is_labelled_with_its_algorithm(monkeypatch):
+    monkeypatch.setitem(TABULAR_ALGORITHMS, "copy", TabularQ)
+    result = bench_env("CliffWalking-v1", steps=300, repeats=1, algorithm="copy")
+    assert result["algorithm"] == "copy"
+    report = {"date": "d", "machine": {"platform": "p", "cpus": 2}, "envs": [result]}
+    assert "| CliffWalking-v1, copy |" in format_report(report)
+
+
+def test_bench_command_refuses_unknown_algorithms(capsys):
+    with pytest.raises(ValueError, match="unknown tabular algorithm 'nope'"):
+        algorithm_names("tabular_q,nope")
+    with pytest.raises(SystemExit):
+        main(["bench", "--algos", "nope"])
+    assert "--algos: unknown tabular algorithm 'nope'" in capsys.readouterr().err
