@@ -174,31 +174,28 @@ def vector_breakdown(
     adapter = model.env
     if not isinstance(adapter, VectorEnvAdapter):
         raise TypeError(f"the vector bench's model must have a VectorEnvAdapter env, got {adapter!r}")
-    wrapper: Any = adapter.venv
-    bare = wrapper.env
     policy = model.policy
-    n_actions = policy.n_actions
     explorer = vector_learn.BatchedEpsilonGreedy(policy.q_rows, np.random.default_rng(seed), n_envs)
     learner = vector_learn.BatchedQLearning(policy, model.gamma, model._td_stats, n_envs=n_envs)
     epsilon = model.exploration_rate
 
-    raw_steps, replayed, rows_seen, chosen_seen = _record_vector_steps(
-        model, explorer, epsilon, recorded_steps
-    )
-    replay = _ReplayVectorEnv(wrapper, replayed[0])
-    replay_adapter = VectorEnvAdapter(replay)
-    replay_adapter.reset()
-    steps = []
-    for recorded in replayed:
-        replay._step = recorded
-        steps.append(replay_adapter.step_batch(chosen_seen[0]))
+    recorded = _record_vector_steps(model, explorer, epsilon, recorded_steps)
+    parts = _vector_parts(model, explorer, learner, recorded, seed)
+    return {name: _cpu_us_per_step(function, recorded_steps) for name, function in parts.items()}
+
+
+def _vector_parts(
+    model: TabularQ, explorer: Any, learner: Any, recorded: tuple[Any, ...], seed: int
+) -> dict[str, Callable[[int], Any]]:
+    """Each part of a vector step, as a function of the recorded step's index."""
+    raw_steps, replayed, rows_seen, chosen_seen = recorded
+    wrapper: Any = model.env.venv  # type: ignore[union-attr]
+    n_envs, n_actions, epsilon = model.n_envs, model.policy.n_actions, model.exploration_rate
+    replay, replay_adapter, steps = _replay(wrapper, replayed, chosen_seen[0])
     cells_seen = [r * n_actions + c for r, c in zip(rows_seen, chosen_seen, strict=True)]
     callback = model._init_callback(None)
     step_locals: dict[str, Any] = {"self": model}
-    actions = np.random.default_rng(seed).integers(n_actions, size=(recorded_steps, n_envs))
-
-    def per_step(function: Callable[[int], Any]) -> float:
-        return _cpu_us_per_step(function, recorded_steps)
+    actions = np.random.default_rng(seed).integers(n_actions, size=(len(replayed), n_envs))
 
     def adapter_step(k: int) -> Any:
         replay._step = replayed[k]
@@ -216,15 +213,27 @@ def vector_breakdown(
         return callback.on_step()
 
     return {
-        "env step (native vector env)": per_step(lambda k: bare.step(actions[k])),
-        "discretizer (index_batch)": per_step(lambda k: wrapper.discretizer.index_batch(raw_steps[k][0])),
-        "adapter (autoreset, episode stats)": per_step(adapter_step),
-        "action selection": per_step(lambda k: explorer.select(rows_seen[k], epsilon)),
-        "TD update": per_step(update),
-        "callbacks (default)": per_step(callbacks),
-        "SB3 info dicts (only for callbacks that read them)": per_step(lambda k: steps[k].infos(n_envs)),
-        "schedules": per_step(lambda k: model.exploration_schedule(0.5)),
+        "env step (native vector env)": lambda k: wrapper.env.step(actions[k]),
+        "discretizer (index_batch)": lambda k: wrapper.discretizer.index_batch(raw_steps[k][0]),
+        "adapter (autoreset, episode stats)": adapter_step,
+        "action selection": lambda k: explorer.select(rows_seen[k], epsilon),
+        "TD update": update,
+        "callbacks (default)": callbacks,
+        "SB3 info dicts (only for callbacks that read them)": lambda k: steps[k].infos(n_envs),
+        "schedules": lambda k: model.exploration_schedule(0.5),
     }
+
+
+def _replay(wrapper: Any, replayed: list[tuple[Any, ...]], chosen: np.ndarray) -> tuple[Any, Any, list[Any]]:
+    """A replay env of the recorded steps, its adapter, and the adapter's step of each."""
+    replay = _ReplayVectorEnv(wrapper, replayed[0])
+    replay_adapter = VectorEnvAdapter(replay)
+    replay_adapter.reset()
+    steps = []
+    for recorded in replayed:
+        replay._step = recorded
+        steps.append(replay_adapter.step_batch(chosen))
+    return replay, replay_adapter, steps
 
 
 def _record_vector_steps(

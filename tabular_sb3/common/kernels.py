@@ -172,8 +172,7 @@ def td_update(
     delta: np.ndarray,
 ) -> int:  # pragma: no cover
     """One batch of Q-learning with the duplicate rule, in place: each entry moves once, by ``lr``
-    times the mean TD error of the real transitions that took it; TD errors use the table as it was
-    before the batch.
+    times the mean TD error of the real transitions that took it (TD errors from the table before).
 
     ``sums`` and ``counts`` are zeros of the table's size, and are zeros again on return. ``delta``
     receives the TD errors, 0 for the transitions that are not real (the numpy code's loss buffer).
