@@ -314,13 +314,13 @@ def trace_update(
     trace: np.ndarray,
     rates: np.ndarray,
     visits: np.ndarray,
-    cells: np.ndarray,
+    rows: np.ndarray,
+    action: int,
     next_rows: np.ndarray,
     floats: np.ndarray,
     new: np.ndarray,
 ) -> int:  # pragma: no cover
-    """One transition of Watkins's Q(lambda) with replacing traces, in place, operation for
-    operation as ``WatkinsQLambda``'s numpy code.
+    """One transition of Watkins's Q(lambda), in place, operation for operation as the numpy code.
 
     ``floats`` holds ``reward, gamma, lr, decay``, the per-visit step size's ``initial, power,
     floor, offset`` (``rates`` is empty for a constant ``lr``), and receives the target and the TD
@@ -331,6 +331,7 @@ def trace_update(
         was written)
     """
     flat_q, flat_visits = q_rows.reshape(-1), visits.reshape(-1)
+    cells = rows * q_rows.shape[1] + action  # the taken entries, one per active row
     delta = _trace_target(q_rows, next_rows, floats) - _pairwise_sum(flat_q, cells)
     floats[9] = delta  # for the caller's loss and error message
     scale = (1.0 / cells.shape[0]) * delta

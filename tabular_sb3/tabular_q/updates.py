@@ -26,8 +26,9 @@ from tabular_sb3.schedules import PerVisitStepSize
 
 __all__ = ["QLearning", "RowCache", "TDStats", "WatkinsQLambda", "huber_loss_sum", "make_rule"]
 
-# The compiled trace update's rates with a constant step size.
+# The compiled trace update's rates with a constant step size, and its next rows at an episode's end.
 _NO_RATES = np.empty(0)
+_NO_ROWS = np.empty(0, dtype=np.int64)
 # TD errors wait in a list until this many, then their Huber losses are summed in numpy.
 _LOSS_BLOCK = 4_096
 
@@ -260,6 +261,8 @@ class WatkinsQLambda(QLearning):
         # The floats that kernels.trace_update takes (None: the numpy code runs); reward and lr
         # change per call, and the target and TD error come back in the last two.
         self._kernel_floats: np.ndarray | None = None
+        self._kernel_rates = _NO_RATES if self._rates is None else self._rates
+        self._trace_rows = list(self._traces)  # one view per env, made once
         if kernels.AVAILABLE and self._float64:
             step = self._step_size
             parts = (0.0,) * 4 if step is None else (step.initial, step.power, step.floor, step.offset)
@@ -283,12 +286,18 @@ class WatkinsQLambda(QLearning):
     def _trace_update(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
+        floats = self._kernel_floats
+        if floats is not None and len(rows) <= 128:  # the kernel's sum is numpy's up to 128 terms
+            floats[0], floats[2] = reward, lr
+            next_array = _NO_ROWS if next_rows is None else np.array(next_rows)
+            args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, np.array(rows), action)
+            if kernels.trace_update(self._q_rows, *args, next_array, floats, self._change):
+                target, delta = float(floats[8]), float(floats[9])
+                raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+            self._stats.add(float(floats[9]))
+            return
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
-        floats = self._kernel_floats
-        if floats is not None and len(cells) <= 128:  # the kernel's sum is numpy's up to 128 terms
-            self._compiled_update(env, floats, cells, reward, next_rows, lr)
-            return
         flat_q = self._flat_q
         current = float(flat_q[cells].sum())
         target = reward if next_rows is None else reward + self._gamma * self.bootstrap(next_rows)
@@ -322,32 +331,6 @@ class WatkinsQLambda(QLearning):
             self._rates[cells] = [at(count + 1) for count in counts.tolist()]  # for the next update
         trace *= self._decay
         self._stats.add(delta)
-
-    def _compiled_update(
-        self,
-        env: int,
-        floats: np.ndarray,
-        cells: list[int],
-        reward: float,
-        next_rows: list[int] | None,
-        lr: float,
-    ) -> None:
-        """:meth:`_trace_update` in one compiled pass, with the same results bit for bit."""
-        floats[0], floats[2] = reward, lr
-        status = kernels.trace_update(
-            self._q_rows,
-            self._traces[env],
-            _NO_RATES if self._rates is None else self._rates,
-            self._flat_visits,
-            np.array(cells),
-            np.array(next_rows or (), dtype=np.int64),
-            floats,
-            self._change,
-        )
-        if status:
-            target, delta = float(floats[8]), float(floats[9])
-            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        self._stats.add(float(floats[9]))
 
     def after_actions(self, greedy: list[bool]) -> None:
         for env, was_greedy in enumerate(greedy):
