@@ -1,10 +1,10 @@
 """The per-step cost of each part of ``TabularQ.learn``'s loop, against the whole, in one run.
 
-The whole is ``learn``'s time per step minus the bare loop's, in interleaved chunks. The parts
-are the calls ``TabularQ._steps`` and ``_learn_step`` make, each
-timed on its own over transitions recorded from the model's own training: the same states,
-actions, episode ends and time-limit bootstraps as in ``learn``, with the preset's real rule (its
-per-visit step sizes and traces) learning on a copy of the table.
+The whole is ``learn``'s time per step minus the bare loop's, in chunks interleaved with the
+parts' timings. The parts are the calls ``TabularQ._steps`` and ``_learn_step`` make, each timed
+on its own over transitions recorded from the model's own training: the same states, actions,
+episode ends and time-limit bootstraps as in ``learn``, with the preset's real rule (its per-visit
+step sizes and traces) learning on a copy of the table.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ WHOLE = "(learn - bare loop, measured)"
 #: The env step costs more inside ``learn`` than in the bare loop: a learning agent's episodes are
 #: shorter (more resets), and the loop's own work leaves the env's code and data out of the caches.
 ENV_EXTRA = "env step inside learn, beyond the bare loop's"
+SETUP = "learn() call setup, per step of a chunk"
 
 
 _RECORDED = ("actions", "new_obs", "rewards", "dones", "infos")
@@ -48,7 +49,12 @@ class _Recorder(BaseCallback):
 
 
 def _median_us(function: Callable[[], Any], n_steps: int, repeat: int = 5) -> float:
-    """Median over ``repeat`` runs of ``function()`` (one pass over ``n_steps`` steps), per step."""
+    """Median over ``repeat`` runs of ``function()`` (one pass over ``n_steps`` steps), per step.
+
+    :param function: one pass
+    :param n_steps: the steps a pass covers
+    :param repeat: how many passes
+    """
     runs = []
     for _ in range(repeat):
         started = time.perf_counter()
@@ -164,10 +170,11 @@ def step_breakdown(
     """Microseconds per step of each part of the learn loop, and of the whole they should add up to.
 
     The model trains ``steps`` steps first (a typical table and episodes), then 2,000 more are
-    recorded and each part is timed over them (median of 5 passes). ``learn``'s per-call setup
-    counts per step of a :data:`~.timing.CHUNK_STEPS` chunk, as the bench resumes it. The env step
-    inside ``learn`` (:data:`ENV_EXTRA`) and the whole (:data:`WHOLE`, ``learn`` minus the bare
-    loop) are medians over chunks of the same model's training, interleaved with the bare loop.
+    recorded. Five rounds follow, each timing every part once over the recorded steps, then a
+    :data:`~.timing.CHUNK_STEPS` chunk of the bare loop and one of the model's training, so that
+    the parts and the whole see the same moments of the machine; each figure is the median of its
+    five. ``learn``'s per-call setup counts per step of a chunk, as the bench resumes it. The env
+    step inside ``learn`` (:data:`ENV_EXTRA`) is timed around each of its calls in the training chunk.
 
     :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"``
     :param steps: training before the parts are timed
@@ -179,17 +186,15 @@ def step_breakdown(
     model.learn(steps)
     rows, recorded = _record(model, 2_000)
     runs = {**_rule_parts(model, rows, recorded), **_sb3_parts(model, recorded)}
-    parts = {part: _median_us(run, len(recorded)) for part, run in runs.items()}
-    parts["learn() call setup, per step of a chunk"] = (
-        _median_us(lambda: model.learn(1, reset_num_timesteps=False), 1) / CHUNK_STEPS
-    )
-    parts[ENV_EXTRA], parts[WHOLE] = _interleaved_whole(model, name, seed)
-    return parts
+    rounds = _rounds(model, name, seed, runs, len(recorded))
+    return {part: statistics.median(figures) for part, figures in rounds.items()}
 
 
-def _interleaved_whole(model: TabularQ, name: str, seed: int, chunks: int = 5) -> tuple[float, float]:
-    """Microseconds per step of the env step inside ``learn`` beyond the bare loop's, and of the
-    whole (``learn`` minus the bare loop): medians over interleaved chunks, ``learn`` resumed."""
+def _rounds(
+    model: TabularQ, name: str, seed: int, runs: dict[str, Callable[[], Any]], n_recorded: int, count: int = 5
+) -> dict[str, list[float]]:
+    """Each part's microseconds per step in each round, then the env step inside ``learn`` beyond
+    the bare loop's and the whole (``learn`` minus the bare loop), from interleaved chunks."""
     bare_env = make_bench_env(name, seed)
     bare_env.reset()
     n_actions = int(bare_env.action_space.n)  # type: ignore[attr-defined]
@@ -203,10 +208,15 @@ def _interleaved_whole(model: TabularQ, name: str, seed: int, chunks: int = 5) -
         inside[0] += time.perf_counter() - started
         return out
 
-    extra, whole = [], []
+    figures: dict[str, list[float]] = {part: [] for part in [*runs, SETUP, ENV_EXTRA, WHOLE]}
     env.step = timed_step  # an instance attribute over the class's method, removed below
     try:
-        for _ in range(chunks):
+        for _ in range(count):
+            for part, run in runs.items():
+                figures[part].append(_median_us(run, n_recorded, repeat=1))
+            figures[SETUP].append(
+                _median_us(lambda: model.learn(1, reset_num_timesteps=False), CHUNK_STEPS, 1)
+            )
             started = time.perf_counter()
             for action in actions:
                 bare_env.step(action)
@@ -214,8 +224,8 @@ def _interleaved_whole(model: TabularQ, name: str, seed: int, chunks: int = 5) -
             inside[0] = 0.0
             started = time.perf_counter()
             model.learn(CHUNK_STEPS, reset_num_timesteps=False)
-            whole.append(time.perf_counter() - started - bare)
-            extra.append(inside[0] - bare)
+            figures[WHOLE].append((time.perf_counter() - started - bare) / CHUNK_STEPS * 1e6)
+            figures[ENV_EXTRA].append((inside[0] - bare) / CHUNK_STEPS * 1e6)
     finally:
         del env.step
-    return statistics.median(extra) / CHUNK_STEPS * 1e6, statistics.median(whole) / CHUNK_STEPS * 1e6
+    return figures
