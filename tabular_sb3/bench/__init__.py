@@ -27,11 +27,10 @@ The modules: :mod:`~tabular_sb3.bench.timing` (the harness), :mod:`~tabular_sb3.
 
 from __future__ import annotations
 
+from tabular_sb3.bench import rows, timing, vector
 from tabular_sb3.bench.report import format_report
-from tabular_sb3.bench.rows import ALGORITHM_ENVS, algorithm_names, algorithm_rows, bench_env, run_bench
+from tabular_sb3.bench.rows import algorithm_names, algorithm_rows, bench_env, run_bench
 from tabular_sb3.bench.timing import (
-    BENCH_ENVS,
-    CHUNK_STEPS,
     bench_model,
     bench_preset,
     discretizer_costs,
@@ -39,13 +38,22 @@ from tabular_sb3.bench.timing import (
     paired_seconds,
     rollout_observations,
 )
-from tabular_sb3.bench.vector import (
-    VECTOR_BENCH_ENVS,
-    VECTOR_CHUNK_STEPS,
-    VECTOR_HYPERPARAMETERS,
-    bench_vector,
-    vector_breakdown,
-)
+from tabular_sb3.bench.vector import bench_vector, vector_breakdown
+
+# The constants again, each with its doc comment here, where the API page reads them.
+#: ``ENV_ID`` or ``ENV_ID:PRESET``. MountainCar's ``grid`` row is the SB3-path target's loop (a
+#: ``DiscretizeObservation`` grid); its default preset tile-codes and keeps eligibility traces.
+BENCH_ENVS = timing.BENCH_ENVS
+#: The bare loop and ``learn`` alternate in chunks of this many steps.
+CHUNK_STEPS = timing.CHUNK_STEPS
+#: The envs on which ``--algos`` adds a row per registered tabular algorithm.
+ALGORITHM_ENVS = rows.ALGORITHM_ENVS
+#: The vector bench's envs.
+VECTOR_BENCH_ENVS = vector.VECTOR_BENCH_ENVS
+#: The vector bench's chunk, in vector steps.
+VECTOR_CHUNK_STEPS = vector.VECTOR_CHUNK_STEPS
+#: The vector bench's hyperparameters.
+VECTOR_HYPERPARAMETERS = vector.VECTOR_HYPERPARAMETERS
 
 __all__ = [
     "ALGORITHM_ENVS",
