@@ -16,7 +16,7 @@ from tabular_sb3.envs import registration
 PACKAGE = pathlib.Path(tabular_sb3.__file__).parent
 COMMON_MODULES = sorted(path.stem for path in (PACKAGE / "common").glob("*.py"))
 # kernels.py is moving into common/ in its own change; until then the grid imports it from the top.
-NOT_YET_IN_COMMON = {"tabular_sb3.kernels"}
+NOT_YET_IN_COMMON: set[str] = set()
 # Leaves of the package that import nothing of it: the version string.
 LEAVES = {"tabular_sb3.version"}
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from tabular_sb3 import kernels
+from tabular_sb3.common import kernels
 from tabular_sb3.common.checks import shown
 from tabular_sb3.common.grid import (
     MAX_STATES,

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from tabular_sb3 import kernels
+from tabular_sb3.common import kernels
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.updates import TDStats
 

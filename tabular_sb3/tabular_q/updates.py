@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from tabular_sb3.common import kernels
 from tabular_sb3.common.schedules import PerVisitStepSize
 
 __all__ = [
@@ -35,6 +36,9 @@ __all__ = [
     "round_to_float32",
 ]
 
+# The compiled trace update's rates with a constant step size, and its next rows at an episode's end.
+_NO_RATES = np.empty(0)
+_NO_ROWS = np.empty(0, dtype=np.int64)
 # TD errors wait in a list until this many, then their Huber losses are summed in numpy.
 LOSS_BLOCK = 4_096
 
@@ -321,6 +325,15 @@ class WatkinsQLambda(QLearning):
         self._rates = None if self._step_size is None else self._step_size.at_array(self._flat_visits + 1)
         self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
         self._float64 = self._q_rows.dtype == np.float64
+        # The floats that kernels.trace_update takes (None: the numpy code runs); reward and lr
+        # change per call, and the target and TD error come back in the last two.
+        self._kernel_floats: np.ndarray | None = None
+        self._kernel_rates = _NO_RATES if self._rates is None else self._rates
+        self._trace_rows = list(self._traces)  # one view per env, made once
+        if kernels.AVAILABLE and self._float64:
+            step = self._step_size
+            parts = (0.0,) * 4 if step is None else (step.initial, step.power, step.floor, step.offset)
+            self._kernel_floats = np.array([0.0, self._gamma, 0.0, self._decay, *parts, 0.0, 0.0])
 
     def _make_bootstrap(
         self, values: Callable[[list[int]], list[float]], cache: RowCache
@@ -340,6 +353,16 @@ class WatkinsQLambda(QLearning):
     def _trace_update(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
+        floats = self._kernel_floats
+        if floats is not None and len(rows) <= 128:  # the kernel's sum is numpy's up to 128 terms
+            floats[0], floats[2] = reward, lr
+            next_array = _NO_ROWS if next_rows is None else np.array(next_rows)
+            args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, np.array(rows), action)
+            if kernels.trace_update(self._q_rows, *args, next_array, floats, self._change):
+                target, delta = float(floats[8]), float(floats[9])
+                raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+            self._stats.add(float(floats[9]))
+            return
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
         flat_q = self._flat_q
