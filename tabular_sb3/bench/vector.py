@@ -27,10 +27,10 @@ from stable_baselines3.common.callbacks import (
 from stable_baselines3.common.logger import configure
 
 from tabular_sb3.common import kernels
+from tabular_sb3.envs.registration import VECTOR_IDS
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.vector import VectorEnvAdapter, make_vector_env
 from tabular_sb3.vector import learn as vector_learn
-from tabular_sb3.envs.registration import VECTOR_IDS
 
 __all__ = [
     "VECTOR_BENCH_ENVS",
