@@ -67,7 +67,7 @@ def test_the_compiled_trace_update_is_the_numpy_code_bit_for_bit(monkeypatch, st
             if k % 23 == 22:
                 rule.end_episode(env)
             if k % 11 == 10:
-                rule.after_actions([True, False])
+                rule.after_actions([0, 1], [True, False])
         for mine, theirs in zip(fast[1:3], slow[1:3], strict=True):
             assert mine.tobytes() == theirs.tobytes(), f"after transition {k}"
         assert fast[0].trace_state().tobytes() == slow[0].trace_state().tobytes()
