@@ -119,3 +119,18 @@ def test_golden_trace_tables_without_numba(monkeypatch, tmp_path, case):
         for array in (model.q_table, model.policy.visits)
     )
     assert digests == GOLDEN[case]
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_sarsa_lambda_is_the_same_with_and_without_the_kernel(monkeypatch, compiled):
+    """SARSA(lambda) passes its own target to the kernel: the numpy code's, bit for bit."""
+    from tabular_sb3 import TabularSARSA
+
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled)
+    model = TabularSARSA("MountainCar-v0", seed=0).learn(1_500)
+    monkeypatch.setattr(kernels, "AVAILABLE", not compiled)
+    other = TabularSARSA("MountainCar-v0", seed=0).learn(1_500)
+    assert model.q_table.tobytes() == other.q_table.tobytes()
+    assert (
+        model.logger.name_to_value["train/learning_rate"] == other.logger.name_to_value["train/learning_rate"]
+    )

@@ -323,9 +323,9 @@ def trace_update(
     """One transition of Watkins's Q(lambda), in place, operation for operation as the numpy code.
 
     ``floats`` holds ``reward, gamma, lr, decay``, the per-visit step size's ``initial, power,
-    floor, offset`` (``rates`` is empty for a constant ``lr``), and receives the target and the TD
-    error in ``floats[8:10]``. ``next_rows`` is empty when there is no bootstrap. The new values go
-    to ``new`` (float64, the table's size) before any write.
+    floor, offset`` (``rates`` is empty for a constant ``lr``), and receives the target, the TD
+    error and the sum of the step sizes applied in ``floats[8:11]``. ``next_rows`` is empty when
+    there is no bootstrap. The new values go to ``new`` (float64, the table's size) before any write.
 
     :return: 0, or 1 if the TD error is not finite, 2 if a new value is not finite (then nothing
         was written)
@@ -341,8 +341,11 @@ def trace_update(
     step = scale * floats[2]
     for i in range(flat_q.shape[0]):
         new[i] = flat_q[i] + (rates[i] * scale * trace[i] if per_visit else trace[i] * step)
+    applied = 0.0
     for cell in cells:  # the taken entries' traces count as replaced by 1 already
         new[cell] = flat_q[cell] + (rates[cell] * scale if per_visit else step)
+        applied += rates[cell] if per_visit else 0.0
+    floats[10] = applied  # the per-visit step sizes applied, for train/learning_rate
     for i in range(flat_q.shape[0]):
         if not np.isfinite(new[i]):
             return 2

@@ -333,7 +333,9 @@ class WatkinsQLambda(QLearning):
         if kernels.AVAILABLE and self._float64:
             step = self._step_size
             parts = (0.0,) * 4 if step is None else (step.initial, step.power, step.floor, step.offset)
-            self._kernel_floats = np.array([0.0, self._gamma, 0.0, self._decay, *parts, 0.0, 0.0])
+            self._kernel_floats = np.array([0.0, self._gamma, 0.0, self._decay, *parts, 0.0, 0.0, 0.0])
+        # The kernel bootstraps as Watkins does; another rule of the family passes its target.
+        self._kernel_bootstraps = type(self)._make_bootstrap is WatkinsQLambda._make_bootstrap
 
     def _make_bootstrap(
         self, values: Callable[[list[int]], list[float]], cache: RowCache
@@ -355,13 +357,18 @@ class WatkinsQLambda(QLearning):
     ) -> None:
         floats = self._kernel_floats
         if floats is not None and len(rows) <= 128:  # the kernel's sum is numpy's up to 128 terms
-            floats[0], floats[2] = reward, lr
-            next_array = _NO_ROWS if next_rows is None else np.array(next_rows)
+            floats[2] = lr
+            if next_rows is None or self._kernel_bootstraps:
+                floats[0] = reward
+                next_array = _NO_ROWS if next_rows is None else np.array(next_rows)
+            else:  # the target as the numpy code computes it, given as a reward without bootstrap
+                floats[0], next_array = reward + self._gamma * self.bootstrap(next_rows), _NO_ROWS
             args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, np.array(rows), action)
             if kernels.trace_update(self._q_rows, *args, next_array, floats, self._change):
                 target, delta = float(floats[8]), float(floats[9])
                 raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
             self._stats.add(float(floats[9]))
+            self._stats.rate_sum += floats[10]
             return
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
@@ -382,7 +389,9 @@ class WatkinsQLambda(QLearning):
         else:
             np.multiply(self._rates, scale, out=change)
             change *= trace
-            change[cells] = self._rates[cells] * scale
+            applied = self._rates[cells]
+            change[cells] = applied * scale
+            self._stats.rate_sum += sum(applied.tolist())  # in order, as the kernel adds them
         # Checked as stored: a float32 table overflows long before the float64 arithmetic does.
         new_q = (
             np.add(flat_q, change, out=change) if self._float64 else (flat_q + change).astype(flat_q.dtype)
