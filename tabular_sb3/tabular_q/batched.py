@@ -32,6 +32,7 @@ from stable_baselines3.common.callbacks import (
     StopTrainingOnNoModelImprovement,
     StopTrainingOnRewardThreshold,
 )
+from stable_baselines3.common.type_aliases import MaybeCallback
 
 from tabular_sb3.common.schedules import step_size_parts
 from tabular_sb3.common.vector_wrappers import DiscretizeVectorObservation
@@ -161,6 +162,17 @@ class BatchedLearning:
     ``infos``, SB3's per-env info dicts, is in them only for callbacks that may read it
     (:func:`reads_infos`).
     """
+
+    def _init_callback(self: Any, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        if progress_bar and isinstance(self.env, VectorEnvAdapter):
+            # SB3's bar advances n_envs per step; a NEXT_STEP reset step is no timestep here.
+            if isinstance(callback, list):
+                callback = CallbackList(callback)
+            elif not isinstance(callback, BaseCallback):
+                callback = ConvertCallback(callback)
+            callback = CallbackList([callback, TimestepProgressBar()])
+            progress_bar = False
+        return super()._init_callback(callback, progress_bar)  # type: ignore[misc]  # BaseAlgorithm's
 
     def _learn_batched(
         self: Any, callback: BaseCallback, total_timesteps: int, log_interval: int | None

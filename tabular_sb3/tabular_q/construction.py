@@ -1,0 +1,248 @@
+"""What TabularQ's constructor and ``learn`` check and resolve before anything of the model changes:
+the arguments, the env (a preset builds an env id's), and the hyperparameters' defaults.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import VectorEnv
+from stable_baselines3.common.base_class import maybe_make_env
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
+
+from tabular_sb3.common.checks import check_int, check_range, shown
+from tabular_sb3.common.presets import EnvSpec, get_preset
+from tabular_sb3.common.schedules import check_schedule, check_step_size
+from tabular_sb3.tabular_q.batched import vector_env_for_table
+from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
+
+__all__ = [
+    "DEFAULTS",
+    "EXPLORATION_ARGUMENTS",
+    "LOAD_OVERRIDES",
+    "check_learn_arguments",
+    "check_plain_arguments",
+    "exploration_schedule",
+    "hyperparameters",
+    "refuse_extra_arguments",
+    "resolve_env",
+    "split_policy_and_env",
+]
+
+# DQN arguments that only make sense with a replay buffer or a network.
+DQN_ONLY_ARGUMENTS = frozenset(
+    {
+        "buffer_size",
+        "learning_starts",
+        "batch_size",
+        "tau",
+        "train_freq",
+        "gradient_steps",
+        "replay_buffer_class",
+        "replay_buffer_kwargs",
+        "optimize_memory_usage",
+        "n_steps",
+        "target_update_interval",
+        "max_grad_norm",
+    }
+)
+EXPLORATION_ARGUMENTS = frozenset(
+    {"exploration_fraction", "exploration_initial_eps", "exploration_final_eps"}
+)
+# What load(**kwargs) may change: the constructor's hyperparameters, checked by the constructor.
+LOAD_OVERRIDES = EXPLORATION_ARGUMENTS | {
+    "learning_rate",
+    "gamma",
+    "trace_lambda",
+    "verbose",
+    "tensorboard_log",
+    "seed",
+}
+# Library defaults; an env id's preset overrides them, and explicit arguments override both.
+DEFAULTS: dict[str, Any] = {
+    "learning_rate": 0.1,
+    "gamma": 0.99,
+    "exploration_fraction": 0.1,
+    "exploration_initial_eps": 1.0,
+    "exploration_final_eps": 0.05,
+    "q_init": 0.0,
+    "trace_lambda": 0.0,
+}
+NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
+
+
+def split_policy_and_env(policy: Any, env: Any, aliases: Any) -> tuple[Any, Any]:
+    """Apply the dispatch rule: the first argument is a policy only if it names one.
+
+    :param policy: the constructor's first argument
+    :param env: its ``env`` argument
+    :param aliases: the class's ``policy_aliases``
+    :return: the policy and the env
+    """
+    if isinstance(policy, type):
+        if not issubclass(policy, TabularPolicy):
+            raise TypeError(f"policy must be TabularPolicy or a subclass of it, got {policy.__name__}")
+        return policy, env
+    if isinstance(policy, str) and policy in aliases:
+        return policy, env
+    if isinstance(policy, str) and policy in NETWORK_POLICIES:
+        raise TypeError(
+            f"{policy!r} is a neural-network policy; TabularQ's policy is 'TabularPolicy', "
+            "and it can be left out: TabularQ(env)"
+        )
+    if env is not None:
+        raise TypeError(
+            f"TabularQ got an env twice: {policy!r} as its first argument (it is not a policy) "
+            f"and env={env!r}"
+        )
+    return "TabularPolicy", policy
+
+
+def resolve_env(
+    env: GymEnv | VectorEnv | str | None, preset: str | None, verbose: int
+) -> tuple[GymEnv | None, EnvSpec | None, dict[str, Any]]:
+    """Build the env, and find its spec and preset hyperparameters.
+
+    An env id with a preset is built by the preset (discretizer and all); an id without one goes
+    through ``gym.make`` as in SB3; an env object is used as it is.
+
+    :param env: the constructor's env: an env, a vector env, an env id or None
+    :param preset: the preset's name, only with an env id
+    :param verbose: print the preset's description from 1
+    :return: the env, its spec (for an env id) and the preset's hyperparameters
+    """
+    if env is None or not isinstance(env, str):
+        if preset is not None:
+            raise TypeError(f"preset={preset!r} needs an env id, e.g. TabularQ('MountainCar-v0', preset=...)")
+        if env is None:
+            return None, None, {}
+        adapted: GymEnv = vector_env_for_table(env)
+        check_spaces(adapted.observation_space, adapted.action_space)
+        return adapted, None, {}
+    found = get_preset(env, preset or "default")
+    if found is None:
+        if preset is not None:
+            raise ValueError(f"{env} has no presets, so preset={preset!r} cannot apply")
+        made = maybe_make_env(env, verbose)
+        if not isinstance(made.action_space, spaces.Discrete):
+            raise TypeError(f"TabularQ needs a Discrete action space, and {env} has {made.action_space}")
+        if isinstance(made.observation_space, spaces.Box):
+            raise TypeError(
+                f"{env} has a Box observation space ({made.observation_space}) and no preset: "
+                f"discretize it, e.g. TabularQ(DiscretizeObservation(gym.make({env!r}), bins=10))"
+            )
+        check_spaces(made.observation_space, made.action_space)
+        return made, EnvSpec(env_id=env), {}
+    spec = found.env_spec()
+    if verbose >= 1:
+        print(f"Creating {env} with its {found.name!r} preset: {found.description}")
+    try:
+        made = spec.make_env(render_mode="rgb_array")
+    except TypeError:
+        made = spec.make_env()
+    return made, spec, dict(found.hyperparameters)
+
+
+def hyperparameters(
+    given: dict[str, Any], preset_values: dict[str, Any], algorithm: str, supports_traces: bool
+) -> dict[str, Any]:
+    """The constructor's hyperparameters: explicit ones over the preset's over the library's, checked.
+
+    :param given: the constructor's arguments (None: not given)
+    :param preset_values: the preset's hyperparameters
+    :param algorithm: the class name, for the messages
+    :param supports_traces: whether ``trace_lambda > 0`` is allowed (else a preset's is dropped)
+    :return: every hyperparameter of :data:`DEFAULTS`, ``q_init`` as :func:`check_q_init` returns it
+    """
+    values = {**DEFAULTS, **preset_values, **{k: v for k, v in given.items() if v is not None}}
+    if not supports_traces:
+        values["trace_lambda"] = no_traces(algorithm, given.get("trace_lambda"))
+    check_schedule("learning_rate", values["learning_rate"])
+    check_step_size("learning_rate", values["learning_rate"])
+    check_range("gamma", values["gamma"], 0.0, 1.0)
+    for name in ("exploration_fraction", "exploration_initial_eps", "exploration_final_eps", "trace_lambda"):
+        check_range(name, values[name], 0.0, 1.0)
+    values["q_init"] = check_q_init(values["q_init"])
+    return values
+
+
+def check_plain_arguments(
+    verbose: Any, seed: Any, tensorboard_log: Any, policy_kwargs: Any, stats_window_size: Any
+) -> None:
+    """Refuse the constructor's bad arguments that no preset sets, before anything is built."""
+    check_int("verbose", verbose, low=0)
+    if seed is not None:
+        # SB3's set_random_seed seeds numpy's legacy generator, which takes 32-bit seeds.
+        check_int("seed", seed, low=0, high=2**32 - 1)
+    if tensorboard_log is not None and not isinstance(tensorboard_log, (str, os.PathLike)):
+        raise TypeError(f"tensorboard_log must be a folder path or None, got {tensorboard_log!r}")
+    if policy_kwargs is not None and not isinstance(policy_kwargs, dict):
+        raise TypeError(f"policy_kwargs must be a dict or None, got {policy_kwargs!r}")
+    check_int("stats_window_size", stats_window_size, low=1)
+
+
+def exploration_schedule(initial: float, final: float, fraction: float) -> Schedule:
+    # SB3's LinearSchedule divides by end_fraction, so a zero fraction means "final from the start".
+    if fraction == 0.0:
+        return ConstantSchedule(final)
+    return LinearSchedule(initial, final, fraction)
+
+
+def refuse_extra_arguments(kwargs: dict[str, Any]) -> None:
+    if not kwargs:
+        return
+    dqn_only = sorted(set(kwargs) & DQN_ONLY_ARGUMENTS)
+    if dqn_only:
+        raise TypeError(
+            f"TabularQ has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}"
+        )
+    raise TypeError(f"TabularQ got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
+
+
+def check_learn_arguments(
+    callback: Any, tb_log_name: Any, reset_num_timesteps: Any, progress_bar: Any
+) -> None:
+    """Refuse ``learn``'s bad arguments before anything of the model changes."""
+    callbacks = callback if isinstance(callback, list) else [callback]
+    for item in callbacks:
+        if item is not None and not isinstance(item, BaseCallback) and not callable(item):
+            raise TypeError(
+                "callback must be a BaseCallback, a list of them, a callable(locals, globals) or None, "
+                f"got {type(item).__name__} {shown(item)}"
+            )
+    if not isinstance(tb_log_name, str):
+        raise TypeError(f"tb_log_name must be a str, got {type(tb_log_name).__name__} {shown(tb_log_name)}")
+    for name, value in (("reset_num_timesteps", reset_num_timesteps), ("progress_bar", progress_bar)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{name} must be a bool, got {type(value).__name__} {shown(value)}")
+
+
+def no_traces(algorithm: str, trace_lambda: Any) -> float:
+    """0.0 for an algorithm without eligibility traces, refusing an explicit lambda above 0."""
+    if trace_lambda is not None:
+        check_range("trace_lambda", trace_lambda, 0.0, 1.0)
+        if trace_lambda > 0.0:
+            raise ValueError(
+                f"{algorithm} has no eligibility traces: trace_lambda must be 0, got {trace_lambda} "
+                "(TabularQ and TabularSARSA take trace_lambda > 0)"
+            )
+    return 0.0
+
+
+def check_q_init(q_init: Any) -> float | tuple[float, float]:
+    if isinstance(q_init, (tuple, list)):
+        if len(q_init) != 2:
+            raise ValueError(f"q_init must be a number or a (low, high) pair, got {q_init!r}")
+        low, high = q_init
+        check_range("q_init low", low, -np.inf, None)
+        check_range("q_init high", high, -np.inf, None)
+        if low > high:
+            raise ValueError(f"q_init must have low <= high, got ({low}, {high})")
+        return float(low), float(high)
+    check_range("q_init", q_init, -np.inf, None)
+    return float(q_init)
