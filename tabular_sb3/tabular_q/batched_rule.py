@@ -202,27 +202,7 @@ class BatchedQLearning:
         elif n_real is None:
             n_real = int(np.count_nonzero(real))
         if self.compiled:
-            # The kernel writes the TD errors straight into the loss buffer.
-            delta = self._loss_block(len(cells))
-            bad = kernels.td_update(
-                self._flat_q,
-                self._flat_visits,
-                self._q_rows.shape[1],
-                cells,
-                rewards,
-                next_rows,
-                terminated,
-                self._all_real[: len(cells)] if real is None else real,
-                self._gamma,
-                lr,
-                self._sums,
-                self._counts,
-                delta,
-            )
-            if bad >= 0:
-                raise _refusal(cells, bad, delta, rewards)
-            self._n_losses += len(cells)
-            self._loss_count += n_real
+            self._update_compiled(cells, rewards, next_rows, terminated, lr, real, n_real)
             return
         q_before = self._flat_q.take(cells)
         next_best = _row_max(self._q_rows.take(next_rows, axis=0))
@@ -242,6 +222,39 @@ class BatchedQLearning:
                 cells, delta, q_before, rewards = cells[real], delta[real], q_before[real], rewards[real]
             self._update_entries(cells, delta, q_before, lr, rewards)
             self._add_losses(delta, None, n_real)
+
+    def _update_compiled(
+        self,
+        cells: np.ndarray,
+        rewards: np.ndarray,
+        next_rows: np.ndarray,
+        terminated: np.ndarray,
+        lr: float,
+        real: np.ndarray | None,
+        n_real: int,
+    ) -> None:
+        """:meth:`update` through :func:`~tabular_sb3.kernels.td_update`, the same rule bit for bit."""
+        # The kernel writes the TD errors straight into the loss buffer.
+        delta = self._loss_block(len(cells))
+        bad = kernels.td_update(
+            self._flat_q,
+            self._flat_visits,
+            self._q_rows.shape[1],
+            cells,
+            rewards,
+            next_rows,
+            terminated,
+            self._all_real[: len(cells)] if real is None else real,
+            self._gamma,
+            lr,
+            self._sums,
+            self._counts,
+            delta,
+        )
+        if bad >= 0:
+            raise _refusal(cells, bad, delta, rewards)
+        self._n_losses += len(cells)
+        self._loss_count += n_real
 
     def _update_table(
         self, cells: np.ndarray, delta: np.ndarray, lr: float, real: np.ndarray | None, rewards: np.ndarray

@@ -36,101 +36,12 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from tabular_sb3.common import kernels
+from tabular_sb3.tabular_q.vector_step import VectorStep
 
 __all__ = ["VectorEnvAdapter", "VectorStep"]
 
 _NO_ENVS = np.zeros(0, dtype=np.intp)
 _NO_ENVS.flags.writeable = False
-
-
-class VectorStep:
-    """One step of all envs, as :meth:`VectorEnvAdapter.step_batch` returns it.
-
-    :param obs: the observations to act on next: after an autoreset where the mode gives one
-    :param rewards: the rewards, float32 (0 for a no-transition step)
-    :param terminated: whether each env's episode terminated at this step
-    :param truncated: whether it was truncated (by a time limit)
-    :param dones: whether each env's episode ended at this step (SB3's ``dones``)
-    :param real: which envs made a transition (False for a ``NEXT_STEP`` reset step), or None if all did
-    :param n_real: how many did
-    :param done_index: the envs whose episode ended at this step
-    :param terminal_obs: the last observations of those envs, or None when they are ``obs``'s
-        (``NEXT_STEP``)
-    :param episodes: their ``{"r", "l", "t"}`` statistics, in ``done_index``'s order
-    :param env_infos: the infos the vector env gave, per env (only envs with something to say)
-    """
-
-    __slots__ = (
-        "done_index",
-        "dones",
-        "env_infos",
-        "episodes",
-        "n_real",
-        "obs",
-        "real",
-        "rewards",
-        "terminal_obs",
-        "terminated",
-        "truncated",
-    )
-
-    def __init__(
-        self,
-        obs: Any,
-        rewards: np.ndarray,
-        terminated: np.ndarray,
-        truncated: np.ndarray,
-        dones: np.ndarray,
-        real: np.ndarray | None,
-        n_real: int,
-        done_index: np.ndarray,
-        terminal_obs: Any,
-        episodes: list[dict[str, Any]],
-        env_infos: dict[int, dict[str, Any]],
-    ) -> None:
-        self.obs = obs
-        self.rewards = rewards
-        self.terminated = terminated
-        self.truncated = truncated
-        self.dones = dones
-        self.real = real
-        self.n_real = n_real
-        self.done_index = done_index
-        self.terminal_obs = terminal_obs
-        self.episodes = episodes
-        self.env_infos = env_infos
-
-    def infos(self, n_envs: int) -> list[dict[str, Any]]:
-        """SB3's per-env info dicts: ``episode``, ``terminal_observation`` and ``TimeLimit.truncated``
-        where an episode ended, ``autoreset_step`` where an env only reset, and the env's own infos.
-
-        :param n_envs: the number of envs
-        """
-        infos: list[dict[str, Any]] = [{} for _ in range(n_envs)]
-        for i, info in self.env_infos.items():
-            infos[i].update(info)
-        if self.real is not None:
-            for i in np.flatnonzero(~self.real).tolist():
-                infos[i]["autoreset_step"] = True
-        if len(self.done_index):
-            self.done_infos(infos)
-        return infos
-
-    def done_infos(self, infos: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
-        """The info dicts of the envs whose episode ended, in ``done_index``'s order (filled into
-        ``infos`` when given, else new ones)."""
-        terminal = self.obs if self.terminal_obs is None else None
-        out = []
-        for position, i in enumerate(self.done_index.tolist()):
-            info = infos[i] if infos is not None else dict(self.env_infos.get(i, {}))
-            info["episode"] = self.episodes[position]
-            # SB3's rule: truncated and not terminated (a terminal state does not bootstrap).
-            info["TimeLimit.truncated"] = bool(self.truncated[i] and not self.terminated[i])
-            info["terminal_observation"] = (
-                terminal[i] if terminal is not None else self.terminal_obs[position]
-            )
-            out.append(info)
-        return out
 
 
 class VectorEnvAdapter(VecEnv):
@@ -250,32 +161,8 @@ class VectorEnvAdapter(VecEnv):
             )
 
         done_index = dones.nonzero()[0]
-        now = round(time.time() - self._started, 6)
-        steps = self._steps
-        # An episode's length counts the steps after its start; under NEXT_STEP the reset step
-        # that follows is not one of the next episode's steps, so that episode starts one later.
-        next_start = steps + (self.autoreset_mode is AutoresetMode.NEXT_STEP)
-        returns, starts = self._returns, self._starts
-        episodes = []
-        # A few episodes end per step: scalar access costs less than four numpy calls here.
-        for i in done_index.tolist():
-            episodes.append({"r": round(returns.item(i), 6), "l": steps - starts.item(i), "t": now})
-            returns[i] = 0.0
-            starts[i] = next_start
-        terminal_obs = None
-        if self.autoreset_mode is AutoresetMode.SAME_STEP:
-            terminal_obs = _final_observations(info, done_index)
-            for i in done_index.tolist():
-                env_infos.get(i, {}).pop("final_obs", None)
-                final_info = env_infos.get(i, {}).pop("final_info", None)
-                if final_info:  # the episode's last step's info, as SB3 reports it
-                    env_infos[i] = {**env_infos.get(i, {}), **final_info}
-        elif self.autoreset_mode is AutoresetMode.DISABLED:
-            terminal_obs = _take(obs, done_index)
-            obs, reset_info = self.venv.reset(options={"reset_mask": dones.copy()})
-            for i, extra in _split_infos(reset_info, self.num_envs).items():
-                if dones[i]:
-                    self.reset_infos[i] = extra
+        episodes = self._finish_episodes(done_index)
+        obs, terminal_obs = self._terminal_observations(obs, info, dones, done_index, env_infos)
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._pending_reset = dones
         return VectorStep(
@@ -291,6 +178,42 @@ class VectorEnvAdapter(VecEnv):
             episodes,
             env_infos,
         )
+
+    def _finish_episodes(self, done_index: np.ndarray) -> list[dict[str, Any]]:
+        """The Monitor-style records of the episodes that just ended, and their counters reset."""
+        now = round(time.time() - self._started, 6)
+        steps = self._steps
+        # An episode's length counts the steps after its start; under NEXT_STEP the reset step
+        # that follows is not one of the next episode's steps, so that episode starts one later.
+        next_start = steps + (self.autoreset_mode is AutoresetMode.NEXT_STEP)
+        returns, starts = self._returns, self._starts
+        episodes = []
+        # A few episodes end per step: scalar access costs less than four numpy calls here.
+        for i in done_index.tolist():
+            episodes.append({"r": round(returns.item(i), 6), "l": steps - starts.item(i), "t": now})
+            returns[i] = 0.0
+            starts[i] = next_start
+        return episodes
+
+    def _terminal_observations(
+        self, obs: Any, info: dict[str, Any], dones: np.ndarray, done_index: np.ndarray, env_infos: dict
+    ) -> tuple[Any, Any]:
+        """The observations to go on from, and the ended episodes' last ones (None under NEXT_STEP)."""
+        terminal_obs = None
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            terminal_obs = _final_observations(info, done_index)
+            for i in done_index.tolist():
+                env_infos.get(i, {}).pop("final_obs", None)
+                final_info = env_infos.get(i, {}).pop("final_info", None)
+                if final_info:  # the episode's last step's info, as SB3 reports it
+                    env_infos[i] = {**env_infos.get(i, {}), **final_info}
+        elif self.autoreset_mode is AutoresetMode.DISABLED:
+            terminal_obs = _take(obs, done_index)
+            obs, reset_info = self.venv.reset(options={"reset_mask": dones.copy()})
+            for i, extra in _split_infos(reset_info, self.num_envs).items():
+                if dones[i]:
+                    self.reset_infos[i] = extra
+        return obs, terminal_obs
 
     def _flags(
         self, terminated: np.ndarray, truncated: np.ndarray, rewards: np.ndarray
