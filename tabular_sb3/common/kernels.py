@@ -1,18 +1,10 @@
-"""Compiled kernels for the vector path, with numba (the ``fast`` extra).
-
-The vector loop's work per step is a few dozen numpy calls on arrays of a few hundred entries, and
-at that size each call costs more in numpy's dispatch than in its arithmetic. These kernels do the
-same work in one compiled pass each, with the same results, bit for bit: the same actions from the
-same random draws (:func:`epsilon_greedy`, :func:`break_ties`) and the same table,
-visit counts and TD errors (:func:`td_update`), and the same grid indices and clip counts
-(:func:`grid_index`), the adapter's per-step flags (:func:`step_flags`), and on the SB3 path
-Watkins's Q(lambda) with dense traces (:func:`trace_update`).
-:mod:`tabular_sb3.vector.learn`, ``VectorEnvAdapter`` and ``Discretizer.index_batch`` use them when
-numba is installed (``pip install "tabular-sb3[fast]"``) and their numpy code otherwise; the tests
-run both and compare them.
-
-Nothing here draws random numbers: the callers draw them from the model's generator, exactly as
-the numpy code does, and pass them in.
+"""Compiled kernels, with numba (the ``fast`` extra): each does a few dozen numpy calls' work in one
+pass, with the same results bit for bit: the vector path's actions from the same draws
+(:func:`epsilon_greedy`, :func:`break_ties`), table updates (:func:`td_update`), grid indices
+(:func:`grid_index`) and adapter flags (:func:`step_flags`), and the SB3 path's Watkins's Q(lambda)
+with dense traces (:func:`trace_update`). Callers use them when numba is installed and their numpy
+code otherwise; the tests run both and compare them. Nothing here draws random numbers: the
+callers draw from the model's generator, as the numpy code does, and pass the draws in.
 """
 
 from __future__ import annotations
