@@ -135,7 +135,7 @@ class OnlineLearning:
             self.exploration_rate = self.exploration_schedule(progress)
             if n_done:
                 self._episodes_ended(n_done, log_interval)
-                self._record_train()
+                self._record_train(exact=False)
                 callback.on_rollout_end()
                 in_rollout = False
         return in_rollout
@@ -229,14 +229,15 @@ class OnlineLearning:
         )
         self.logger.dump(step=self.num_timesteps)
 
-    def _record_train(self: Any) -> None:
+    def _record_train(self: Any, exact: bool = True) -> None:
         """Record DQN's ``train/*`` keys, as DQN's ``train()`` does: at rollout ends, when
         ``learn`` returns and in :meth:`dump_logs`. ``train/n_updates`` counts TD updates, one a
         transition (DQN's counts gradient steps); ``train/loss`` is the mean Huber loss of the TD
-        errors since the last dump; ``train/learning_rate`` is the schedule's value, or with
-        per-visit step sizes the mean step size applied since the last record."""
+        errors since the last dump (at rollout ends, of those summed so far, in blocks:
+        ``exact=False``); ``train/learning_rate`` is the schedule's value, or with per-visit step
+        sizes the mean step size applied since the last record."""
         self.logger.record("train/learning_rate", self._applied_learning_rate())
-        loss = self._td_stats.mean_loss()
+        loss = self._td_stats.mean_loss(exact)
         if loss is not None:
             self.logger.record("train/loss", loss)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

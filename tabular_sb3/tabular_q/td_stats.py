@@ -57,9 +57,14 @@ class TDStats:
             self.add_array(np.array(self.pending), len(self.pending))
             self.pending.clear()
 
-    def mean_loss(self) -> float | None:
-        """The mean loss since the last :meth:`reset` (None without any TD error)."""
-        self.flush()
+    def mean_loss(self, exact: bool = True) -> float | None:
+        """The mean loss since the last :meth:`reset` (None without any TD error).
+
+        :param exact: include the pending TD errors; otherwise only the blocks already summed (if
+            any), which costs nothing
+        """
+        if exact or not self.count:
+            self.flush()
         return self.loss_sum / self.count if self.count else None
 
     def reset(self) -> None:
