@@ -1,0 +1,314 @@
+"""The exact optimum of a small env: value iteration on its transition table ``P``.
+
+Gymnasium's toy-text envs (FrozenLake, Taxi, CliffWalking) expose their dynamics as
+``env.unwrapped.P[s][a] = [(probability, next_state, reward, terminated), ...]``. From it,
+:func:`value_iteration` computes Q*, V* and the optimal actions of every state, and
+:meth:`Optimum.policy_values` evaluates any deterministic policy exactly, so a learned table can be
+compared with the truth rather than with another run.
+
+>>> import gymnasium as gym
+>>> from tabular_sb3.common.optimum import value_iteration
+>>> optimum = value_iteration(gym.make("CliffWalking-v1"), gamma=1.0)
+>>> float(optimum.v[36])  # the start: 13 steps along the cliff's edge
+-13.0
+
+This module depends on numpy, Gymnasium's spaces and the standard library only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from tabular_sb3.common.checks import check_int, check_range, is_real
+
+__all__ = ["MAX_EVALUATED_STATES", "Optimum", "Transitions", "initial_state_distribution", "value_iteration"]
+
+#: The most states :meth:`Optimum.policy_values` evaluates: it solves a dense linear system.
+MAX_EVALUATED_STATES = 4096
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """An env's ``P`` as flat arrays: transition ``i`` leaves pair ``pair[i] = s * n_actions + a``.
+
+    :param n_states: the number of states (``observation_space.n``)
+    :param n_actions: the number of actions (``action_space.n``)
+    :param pair: the state-action pair each transition leaves
+    :param prob: its probability
+    :param next_state: the state it enters
+    :param reward: its reward
+    :param terminated: whether it ends the episode (nothing is bootstrapped after it)
+    """
+
+    n_states: int
+    n_actions: int
+    pair: np.ndarray
+    prob: np.ndarray
+    next_state: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+
+    @classmethod
+    def from_env(cls, env: Any) -> Transitions:
+        """Read ``env.unwrapped.P``, checking its shape against the env's spaces.
+
+        :param env: a Gymnasium env (wrappers allowed) whose unwrapped env has ``P``
+        :raises TypeError: for an env without ``P``, or without Discrete spaces
+        :raises ValueError: for a ``P`` that does not match the spaces or holds bad transitions
+        """
+        base = getattr(env, "unwrapped", env)
+        table = getattr(base, "P", None)
+        if table is None:
+            raise TypeError(
+                f"{type(base).__name__} has no transition table P; value iteration needs an env in "
+                "Gymnasium's toy-text format (FrozenLake, Taxi, CliffWalking)"
+            )
+        n_states = _discrete_size("observation_space", env.observation_space)
+        n_actions = _discrete_size("action_space", env.action_space)
+        if len(table) != n_states or any(s not in table for s in range(n_states)):
+            raise ValueError(f"P must have an entry for each of the {n_states} states 0..{n_states - 1}")
+        rows: list[tuple[int, float, int, float, bool]] = []
+        for s in range(n_states):
+            if len(table[s]) != n_actions or any(a not in table[s] for a in range(n_actions)):
+                raise ValueError(f"P[{s}] must have an entry for each of the {n_actions} actions")
+            for a in range(n_actions):
+                rows.extend(_read_outcomes(s, a, table[s][a], n_states, s * n_actions + a))
+        pair, prob, next_state, reward, terminated = zip(*rows, strict=True)
+        return cls(
+            n_states=n_states,
+            n_actions=n_actions,
+            pair=np.asarray(pair, dtype=np.int64),
+            prob=np.asarray(prob, dtype=np.float64),
+            next_state=np.asarray(next_state, dtype=np.int64),
+            reward=np.asarray(reward, dtype=np.float64),
+            terminated=np.asarray(terminated, dtype=bool),
+        )
+
+    def backup(self, v: np.ndarray, gamma: float) -> np.ndarray:
+        """One Bellman backup: ``Q(s, a) = sum p * (r + gamma * V(s'))``, with no ``V(s')`` after an end.
+
+        :param v: a value per state
+        :param gamma: the discount factor
+        :return: the action values, shape ``(n_states, n_actions)``
+        """
+        continued = np.where(self.terminated, 0.0, gamma * v[self.next_state])
+        q = np.bincount(self.pair, self.prob * (self.reward + continued), self.n_states * self.n_actions)
+        return q.reshape(self.n_states, self.n_actions)
+
+    def terminal_states(self) -> np.ndarray:
+        """A mask of the states entered only by transitions that end the episode (a goal, a hole)."""
+        entered_ending = np.zeros(self.n_states, dtype=bool)
+        entered_going_on = np.zeros(self.n_states, dtype=bool)
+        entered_ending[self.next_state[self.terminated]] = True
+        entered_going_on[self.next_state[~self.terminated]] = True
+        return entered_ending & ~entered_going_on
+
+
+def _discrete_size(name: str, space: Any) -> int:
+    if not isinstance(space, spaces.Discrete):
+        raise TypeError(f"value iteration needs a Discrete {name}, got {space}")
+    if int(space.start) != 0:
+        raise ValueError(f"value iteration needs a Discrete {name} starting at 0, got start={space.start}")
+    return int(space.n)
+
+
+def _read_outcomes(s: int, a: int, outcomes: Any, n_states: int, pair: int) -> list[tuple[Any, ...]]:
+    """Check the outcomes ``P[s][a]`` and return them as rows of :class:`Transitions`."""
+    where = f"P[{s}][{a}]"
+    if not isinstance(outcomes, (list, tuple)) or not outcomes:
+        raise ValueError(f"{where} must be a non-empty list of (prob, next_state, reward, terminated)")
+    rows = []
+    for outcome in outcomes:
+        if not isinstance(outcome, (list, tuple)) or len(outcome) != 4:
+            raise ValueError(f"{where} holds {outcome!r}, not a (prob, next_state, reward, terminated)")
+        prob, next_state, reward, terminated = outcome
+        if not (is_real(prob) and 0.0 <= float(prob) <= 1.0):
+            raise ValueError(f"{where} has a probability {prob!r} outside [0, 1]")
+        check_int(f"the next state in {where}", next_state, low=0, high=n_states - 1)
+        if not (is_real(reward) and np.isfinite(float(reward))):
+            raise ValueError(f"{where} has a reward {reward!r} that is not a finite number")
+        rows.append((pair, float(prob), int(next_state), float(reward), bool(terminated)))
+    total = sum(row[1] for row in rows)
+    if abs(total - 1.0) > 1e-9:
+        raise ValueError(f"the probabilities of {where} sum to {total}, not 1")
+    return rows
+
+
+def initial_state_distribution(env: Any) -> np.ndarray | None:
+    """The env's start-state probabilities, from ``env.unwrapped.initial_state_distrib``.
+
+    FrozenLake, Taxi and CliffWalking expose it (Taxi's start is random over 300 states).
+
+    :param env: a Gymnasium env (wrappers allowed)
+    :return: a probability per state, or None when the env does not expose it
+    :raises ValueError: if it does not sum to 1 or does not match the observation space
+    """
+    base = getattr(env, "unwrapped", env)
+    found = getattr(base, "initial_state_distrib", None)
+    if found is None:
+        return None
+    distribution = np.asarray(found, dtype=np.float64)
+    n_states = _discrete_size("observation_space", env.observation_space)
+    if distribution.shape != (n_states,) or np.any(distribution < 0) or abs(distribution.sum() - 1) > 1e-9:
+        raise ValueError(
+            f"initial_state_distrib must be {n_states} non-negative probabilities summing to 1, "
+            f"got shape {distribution.shape} summing to {distribution.sum()}"
+        )
+    return distribution
+
+
+@dataclass(frozen=True)
+class Optimum:
+    """What :func:`value_iteration` found.
+
+    :param q: Q*, shape ``(n_states, n_actions)``
+    :param v: V*, the row maxima of ``q``
+    :param optimal: a mask of the optimal actions: within ``action_tolerance`` of V*
+    :param gamma: the discount factor it was computed for
+    :param iterations: the sweeps value iteration took
+    :param transitions: the env's dynamics, for :meth:`policy_values`
+    :param initial: the start-state distribution, or None when the env does not expose it
+    :param terminal: a mask of the terminal states (entered only by episode-ending transitions)
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    optimal: np.ndarray
+    gamma: float
+    iterations: int
+    transitions: Transitions
+    initial: np.ndarray | None
+    terminal: np.ndarray
+
+    def policy_values(self, actions: Any) -> np.ndarray:
+        """The exact value of each state under the deterministic policy ``actions[s]``.
+
+        It solves the Bellman equation of the policy. With gamma 1, a state from which the policy
+        may never end the episode and still collects reward has no finite value: it is NaN, as is
+        any state that reaches such a state with positive probability.
+
+        :param actions: an action per state
+        :return: a value per state
+        :raises ValueError: for actions of the wrong shape or out of range, or too many states
+        """
+        t = self.transitions
+        actions = np.asarray(actions)
+        if actions.shape != (t.n_states,) or not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(
+                f"actions must be {t.n_states} integers, got shape {actions.shape} of {actions.dtype}"
+            )
+        if np.any(actions < 0) or np.any(actions >= t.n_actions):
+            raise ValueError(f"actions must lie in 0..{t.n_actions - 1}")
+        if t.n_states > MAX_EVALUATED_STATES:
+            raise ValueError(
+                f"exact policy evaluation solves a dense system: at most {MAX_EVALUATED_STATES} states"
+            )
+        chosen = actions[t.pair // t.n_actions] == t.pair % t.n_actions
+        source = t.pair[chosen] // t.n_actions
+        prob, nxt, going_on = t.prob[chosen], t.next_state[chosen], ~t.terminated[chosen]
+        reward = np.bincount(source, prob * t.reward[chosen], t.n_states)
+        matrix = np.zeros((t.n_states, t.n_states))
+        np.add.at(matrix, (source[going_on], nxt[going_on]), prob[going_on])
+        if self.gamma < 1.0:
+            return np.linalg.solve(np.eye(t.n_states) - self.gamma * matrix, reward)
+        return _undiscounted_values(matrix, reward, source[~going_on], t.n_states)
+
+    def value_gap(self, actions: Any) -> float:
+        """V* minus the policy's value, averaged over the start states.
+
+        :param actions: an action per state
+        :return: the gap (``inf`` when the policy's value is not finite from a start state); over
+            the non-terminal states, uniformly, when the env exposes no start distribution
+        """
+        values = self.policy_values(actions)
+        weights = self.initial
+        if weights is None:
+            weights = (~self.terminal).astype(np.float64) / max(1, int(np.count_nonzero(~self.terminal)))
+        used = weights > 0
+        if np.any(np.isnan(values[used])):
+            return float("inf")
+        return float(np.dot(weights[used], self.v[used] - values[used]))
+
+
+def _reaching(matrix: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """A mask of the states from which ``targets`` are reached with positive probability."""
+    reached = targets.copy()
+    while True:
+        grown = reached | (matrix[:, reached] > 0).any(axis=1)
+        if np.array_equal(grown, reached):
+            return reached
+        reached = grown
+
+
+def _undiscounted_values(matrix: np.ndarray, reward: np.ndarray, ending: np.ndarray, n: int) -> np.ndarray:
+    """Policy values with gamma 1: solved on the states that end the episode surely or collect nothing."""
+    ends = np.zeros(n, dtype=bool)
+    ends[ending] = True
+    ends = _reaching(matrix, ends)
+    # A state that may never end keeps a finite value only if no reward is reachable from it.
+    endless_reward = ~ends & _reaching(matrix, ~ends & (reward != 0))
+    unbounded = _reaching(matrix, endless_reward)
+    values = np.full(n, np.nan)
+    values[~ends & ~unbounded] = 0.0
+    solved = ends & ~unbounded
+    # From these states the policy leaves the set surely (an end, or the zero-value states): nonsingular.
+    inner = matrix[np.ix_(solved, solved)]
+    values[solved] = np.linalg.solve(np.eye(int(solved.sum())) - inner, reward[solved])
+    return values
+
+
+def value_iteration(
+    env: Any,
+    gamma: float,
+    tolerance: float = 1e-12,
+    max_iterations: int = 100_000,
+    action_tolerance: float = 1e-6,
+) -> Optimum:
+    """Q*, V* and the optimal actions of an env exposing ``P``, by value iteration.
+
+    It sweeps ``V(s) = max_a sum p * (r + gamma * V(s'))`` from ``V = 0`` until no value moves by
+    more than ``tolerance``. A terminating transition bootstraps nothing, as in TabularQ.
+
+    :param env: a Gymnasium env with Discrete spaces whose unwrapped env has ``P`` in the toy-text
+        format ``P[s][a] = [(prob, next_state, reward, terminated), ...]`` (wrappers allowed)
+    :param gamma: the discount factor, in [0, 1]; use the model's ``gamma`` to compare with it
+    :param tolerance: the largest change of a value in the last sweep, > 0
+    :param max_iterations: the most sweeps before giving up
+    :param action_tolerance: an action is optimal when its Q* is within this of V*
+    :return: the :class:`Optimum`
+    :raises TypeError: for an env without ``P`` or without Discrete spaces
+    :raises ValueError: for bad arguments, a malformed ``P``, or values that do not converge (e.g.
+        gamma 1 with a cycle that never ends and earns reward)
+
+    >>> import gymnasium as gym
+    >>> optimum = value_iteration(gym.make("FrozenLake-v1"), gamma=0.99)
+    >>> bool(optimum.optimal[0, 0])  # from the start, "left" pushes against the wall: safest
+    True
+    """
+    gamma = check_range("gamma", gamma, 0.0, 1.0)
+    tolerance = check_range("tolerance", tolerance, 0.0, low_open=True)
+    max_iterations = check_int("max_iterations", max_iterations, low=1)
+    action_tolerance = check_range("action_tolerance", action_tolerance, 0.0)
+    transitions = Transitions.from_env(env)
+    initial = initial_state_distribution(env)
+    v = np.zeros(transitions.n_states)
+    for iteration in range(1, max_iterations + 1):
+        q = transitions.backup(v, gamma)
+        new_v = q.max(axis=1)
+        change = float(np.max(np.abs(new_v - v)))
+        v = new_v
+        if not np.isfinite(change):
+            break
+        if change <= tolerance:
+            optimal = q >= v[:, None] - action_tolerance
+            terminal = transitions.terminal_states()
+            return Optimum(q, v, optimal, gamma, iteration, transitions, initial, terminal)
+    raise ValueError(
+        f"value iteration did not converge in {max_iterations} sweeps (last change {change:.3g} > "
+        f"tolerance {tolerance:g}); with gamma={gamma}, a cycle that never ends the episode may "
+        "earn reward forever: lower gamma, or raise max_iterations"
+    )
