@@ -1,5 +1,6 @@
 """Tabular Q-learning as a first-class Stable-Baselines3 algorithm."""
 
+from tabular_sb3 import envs as _envs  # noqa: F401  (registers the package's env ids)
 from tabular_sb3.tabular_q import TabularPolicy, TabularQ
 from tabular_sb3.version import __version__
 from tabular_sb3.wrappers import DiscretizeObservation, Discretizer, EarlyTerminationPenalty

@@ -1,0 +1,88 @@
+"""Sutton & Barto's maximization-bias MDP (Example 6.7), as a Gymnasium env.
+
+Two non-terminal states: A (observation 0), where each episode starts, and B (observation 1).
+From A, "right" ends the episode with reward 0 and "left" moves to B with reward 0; from B, every
+action ends the episode with a reward drawn from a normal distribution of mean -0.1 and variance 1.
+"Left" is therefore worse by 0.1 in expectation, yet Q-learning's max over B's noisy estimates
+makes it look better at first.
+
+Gymnasium gives every state the same action space, while A has two actions and B ten. The env
+uses ten actions everywhere; **in A, actions 0-4 mean "left" and 5-9 mean "right"**. A uniform
+random action is then "left" with probability 5/10, as a random choice between the book's two
+actions is, so the optimal epsilon-greedy agent (greedy "right", a random action with
+probability epsilon) goes left with probability ``epsilon * 5 / 10``: 5% at the book's
+epsilon 0.1. Each of A's ten actions has its own table entry, so a learner holds five estimates of
+"left" where the book's holds one.
+
+The episode ends in observation 2, which is never acted from. The step from A reports
+``info["left"]``, whether it went left, to count the share of left actions per episode.
+``reset(seed=...)`` seeds the reward draws.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+from gymnasium import spaces
+
+from tabular_sb3.common.checks import check_finite, check_range
+
+__all__ = ["LEFT_ACTIONS", "MAXIMIZATION_BIAS_ID", "MaximizationBiasEnv", "optimal_left_share"]
+
+#: The id :func:`register` gives the env.
+MAXIMIZATION_BIAS_ID = "tabular_sb3/MaximizationBias-v0"
+#: The actions that mean "left" in state A; the others mean "right".
+LEFT_ACTIONS = range(5)
+
+STATE_A, STATE_B, END = 0, 1, 2
+
+
+def optimal_left_share(epsilon: float) -> float:
+    """The share of episodes in which the optimal epsilon-greedy agent goes left from A.
+
+    :param epsilon: the probability of a uniform random action
+    :return: ``epsilon * 5 / 10``
+    """
+    return epsilon * len(LEFT_ACTIONS) / 10
+
+
+class MaximizationBiasEnv(gym.Env[int, int]):
+    """The MDP of Sutton & Barto's Example 6.7 (see the module docstring for the action mapping).
+
+    :param mean: the mean of B's rewards (the book's -0.1)
+    :param std: their standard deviation (the book's 1)
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, mean: float = -0.1, std: float = 1.0) -> None:
+        self.mean = check_finite("mean", mean)
+        self.std = check_range("std", std, 0.0)
+        self.observation_space = spaces.Discrete(3)
+        self.action_space = spaces.Discrete(10)
+        self._state = STATE_A
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict]:
+        super().reset(seed=seed)
+        self._state = STATE_A
+        return STATE_A, {}
+
+    def step(self, action: Any) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be one of 0..9, got {action!r}")
+        if self._state == END:
+            raise ValueError("the episode has ended: call reset() first")
+        if self._state == STATE_A:
+            left = int(action) in LEFT_ACTIONS
+            self._state = STATE_B if left else END
+            return self._state, 0.0, not left, False, {"left": left}
+        self._state = END
+        reward = float(self.np_random.normal(self.mean, self.std))
+        return END, reward, True, False, {}
+
+
+def register() -> None:
+    """Register :data:`MAXIMIZATION_BIAS_ID` with Gymnasium (once)."""
+    if MAXIMIZATION_BIAS_ID not in gym.registry:
+        gym.register(id=MAXIMIZATION_BIAS_ID, entry_point=f"{__name__}:MaximizationBiasEnv")
