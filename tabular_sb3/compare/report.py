@@ -17,7 +17,7 @@ from importlib import metadata
 from typing import Any
 
 from tabular_sb3.callbacks import RECORD_SCALARS
-from tabular_sb3.compare import stats
+from tabular_sb3.compare import optimality, stats
 from tabular_sb3.compare.config import (
     EVAL_SEED_OFFSET,
     FINAL_EVAL_SEED_OFFSET,
@@ -203,6 +203,7 @@ def algorithm_summary(
         "steps_per_second": _iqm_metric(seeds, [run["steps_per_second"] for run in runs]),
         "train_seconds": _iqm_metric(seeds, [run["train_seconds"] for run in runs]),
         "wall_seconds": _iqm_metric(seeds, [run["wall_seconds"] for run in runs]),
+        "optimality": optimality.summarize(runs),
     }
     successes = [run["final"]["success_rate"] for run in runs]
     summary["final_success_rate"] = _iqm_metric(seeds, successes) if runs and None not in successes else None
@@ -517,6 +518,7 @@ def render_markdown(summary: dict[str, Any]) -> str:
         "",
         per_seed_table(summary),
         "",
+        *optimality.markdown_lines(summary),
         "## Evaluation protocol",
         "",
         summary["protocol"]["text"],

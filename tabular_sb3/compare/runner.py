@@ -34,6 +34,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.callbacks import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, CompareConfig, RunSpec
+from tabular_sb3.compare.optimality import final_figures
 from tabular_sb3.compare.tb_logging import EvalFigures, log_final_evaluation, remove_earlier_attempts
 from tabular_sb3.compare.validate import result_problem
 from tabular_sb3.schedules import schedule_from_json, schedule_to_json
@@ -258,6 +259,7 @@ def _train_and_evaluate(spec: RunSpec, progress: OnSteps | None = None) -> dict[
     # The final evaluation: same callback, same rule, from the same start states for every algorithm.
     evaluation.eval_env.seed(spec.seed + FINAL_EVAL_SEED_OFFSET)
     final = evaluation.evaluate_once(spec.final_eval_episodes)
+    optimality = final_figures(spec.env_id, model)  # Q* for envs with P; logged with the final eval
     tensorboard_run = pathlib.Path(model.logger.get_dir() or spec.tensorboard_dir)
     log_final_evaluation(model, final)
     return {
@@ -288,6 +290,7 @@ def _train_and_evaluate(spec: RunSpec, progress: OnSteps | None = None) -> dict[
             )
         },
         "effective_hyperparameters": _effective_hyperparameters(spec, model),
+        "optimality": optimality,
         "tensorboard": [str(tensorboard_run)],
         "worker": {
             "pid": os.getpid(),

@@ -47,7 +47,7 @@ def optimal_left_share(epsilon: float) -> float:
     return epsilon * len(LEFT_ACTIONS) / 10
 
 
-class MaximizationBiasEnv(gym.Env[int, int]):
+class MaximizationBiasEnv(gym.Env[Any, Any]):
     """The MDP of Sutton & Barto's Example 6.7 (see the module docstring for the action mapping).
 
     :param mean: the mean of B's rewards (the book's -0.1)
