@@ -64,11 +64,24 @@ class MaximizationBiasEnv(gym.Env[Any, Any]):
         self._state = STATE_A
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict]:
+        """Start an episode in A.
+
+        :param seed: seeds the reward draws of B (None: keep the current generator)
+        :param options: unused
+        :return: observation 0 (A) and an empty info
+        """
         super().reset(seed=seed)
         self._state = STATE_A
         return STATE_A, {}
 
     def step(self, action: Any) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        """Take an action: in A, 0-4 go left to B and 5-9 go right and end; in B, each ends.
+
+        :param action: an action in 0..9
+        :return: observation, reward, terminated, truncated (always False) and info (``"left"``
+            at the step from A)
+        :raises ValueError: for an action out of range, or a step after the episode's end
+        """
         if not self.action_space.contains(action):
             raise ValueError(f"action must be one of 0..9, got {action!r}")
         if self._state == END:
