@@ -80,7 +80,7 @@ def spread(values: np.ndarray) -> dict[str, float]:
     """Mean, standard deviation and standard error over runs."""
     values = np.asarray(values, dtype=np.float64)
     std = float(values.std(ddof=1)) if values.size > 1 else 0.0
-    return {"mean": float(values.mean()), "std": std, "sem": std / np.sqrt(max(1, values.size))}
+    return {"mean": float(values.mean()), "std": std, "sem": float(std / np.sqrt(max(1, values.size)))}
 
 
 def write_json(path: pathlib.Path, data: dict[str, Any]) -> None:

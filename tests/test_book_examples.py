@@ -140,7 +140,7 @@ def combined_sem(first: dict[str, float], second: dict[str, float]) -> float:
 
 def test_sarsa_settles_above_q_learning_on_cliff_walking() -> None:
     # The quick settings (4 runs of 150 episodes, settled = the last 100): the book's gap is about
-    # 25; the test asks for 10 and for three standard errors of the difference.
+    # 25, these runs give -31 against -48; the test asks for 10 and three standard errors (10).
     results = cliff_walking.cliff_experiment(["tabular_q", "sarsa"], runs=4, episodes=150)["algorithms"]
     q_learning, sarsa = results["tabular_q"]["settled_return"], results["sarsa"]["settled_return"]
     gap = sarsa["mean"] - q_learning["mean"]
@@ -150,8 +150,9 @@ def test_sarsa_settles_above_q_learning_on_cliff_walking() -> None:
 
 
 def test_double_q_goes_left_less_than_q_learning_early() -> None:
-    # 200 runs of the first 100 episodes: Q-learning goes left about 80% of the time there
-    # (the book's single "left" estimate gives less), Double Q near the optimal 5%.
+    # 200 runs of the first 100 episodes: Q-learning goes left 82% of the time there, Double Q
+    # 32% (both above the book's: A holds five "left" estimates, see the docs page). The test asks
+    # for a gap of 10 points and three standard errors (6 points).
     results = maximization_bias.bias_experiment(["tabular_q", "double_q"], runs=200, episodes=100)[
         "algorithms"
     ]
