@@ -68,6 +68,22 @@ def test_policy_values_solve_the_bellman_equation_of_the_policy() -> None:
     assert optimum.value_gap(optimum.q.argmax(axis=1)) == pytest.approx(0.0, abs=1e-11)
 
 
+def test_epsilon_greedy_values_match_the_hand_computed_ones() -> None:
+    # epsilon 1/2 with two actions: V(s) = 3/4 max + 1/4 min. With gamma 1/2 that gives
+    # V(1) = 454/103 and V(0) = 196/103 (state 0 still prefers going to 1, state 1 ending).
+    optimum = value_iteration(TinyMDP(), gamma=0.5, epsilon=0.5)
+    v0, v1 = 196 / 103, 454 / 103
+    expected = np.array([[0.5 * v1, 1.0], [5 + 0.25 * v0, -1 + 0.5 * v1], [0.0, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(optimum.q, expected, atol=1e-11)
+    np.testing.assert_allclose(optimum.v[:2], [v0, v1], atol=1e-11)
+    assert optimum.optimal[:2].tolist() == [[True, False], [True, False]]
+    # Epsilon-greedy around the greedy actions is the best epsilon-greedy policy: its values are V.
+    np.testing.assert_allclose(optimum.policy_values(optimum.q.argmax(axis=1)), optimum.v, atol=1e-11)
+    assert optimum.value_gap(optimum.q.argmax(axis=1)) == pytest.approx(0.0, abs=1e-11)
+    with pytest.raises(ValueError, match="epsilon must lie in"):
+        value_iteration(TinyMDP(), gamma=0.5, epsilon=1.5)
+
+
 def test_undiscounted_values_of_looping_policies() -> None:
     optimum = value_iteration(TinyMDP(), gamma=1.0)
     # With gamma 1: V(1) = 5 + V(0) / 2 and V(0) = V(1), so both are 10.
@@ -218,10 +234,23 @@ def test_q_learning_with_step_size_one_reaches_q_star_on_deterministic_envs(
     np.testing.assert_allclose(model.q_table[often], q_star[often], rtol=0, atol=1e-9)
 
 
+# At a constant epsilon the on-policy rules learn the values of the epsilon-greedy policy they
+# follow, whose best greedy action can differ from Q*'s (FrozenLake's state 2); the off-policy
+# ones learn Q* itself.
+ON_POLICY = {"sarsa": 0.1, "expected_sarsa": 0.1}
+OFF_POLICY = {"tabular_q": 0.0, "double_q": 0.0}
+
+
+def test_every_registered_algorithm_has_its_frozen_lake_oracle() -> None:
+    assert set(TABULAR_ALGORITHMS) == set(ON_POLICY) | set(OFF_POLICY)
+
+
 @pytest.mark.parametrize("name", sorted(TABULAR_ALGORITHMS))
 def test_greedy_action_is_optimal_on_slippery_frozen_lake(name: str) -> None:
-    # Budget: 200k steps, epsilon from 1 to 0.1 over the first half, and a per-entry step size
-    # 0.5 * (100 / (99 + n)) ** 0.8 after the n-th update. Exact ties count as optimal.
+    # Budget: 200k steps, epsilon from 1 to 0.1 over the first half then held, and a per-entry
+    # step size 0.5 * (100 / (99 + n)) ** 0.8 after the n-th update. Exact ties count as optimal.
+    # The oracle: Q* for the off-policy rules, the best 0.1-greedy policy's values for the others.
+    epsilon = {**ON_POLICY, **OFF_POLICY}[name]
     env = gym.make("FrozenLake-v1")
     model = TABULAR_ALGORITHMS[name](
         env,
@@ -232,13 +261,14 @@ def test_greedy_action_is_optimal_on_slippery_frozen_lake(name: str) -> None:
         exploration_fraction=0.5,
         seed=0,
     ).learn(200_000)
-    optimum = value_iteration(env, gamma=0.99)
+    optimum = value_iteration(env, gamma=0.99, epsilon=epsilon)
     visited = (model.policy.visits > 0).any(axis=1) & ~optimum.terminal
     greedy, _ = model.predict(np.arange(16), deterministic=True)
     assert np.count_nonzero(visited) == 11  # every non-terminal state of the 4x4 lake but the goal's
-    best = reference_q_star(env, 0.99, 3_000).max(axis=1)
-    chosen = reference_q_star(env, 0.99, 3_000)[np.arange(16), greedy]
-    assert np.all(chosen[visited] >= best[visited] - 1e-6)
+    assert optimum.optimal[np.arange(16), greedy][visited].all()
+    if epsilon == 0.0:  # and against the independent Q*
+        q_star = reference_q_star(env, 0.99, 3_000)
+        assert np.all(q_star[np.arange(16), greedy][visited] >= q_star.max(axis=1)[visited] - 1e-6)
 
 
 def test_callback_logs_the_figures_in_learn(tmp_path: Any) -> None:

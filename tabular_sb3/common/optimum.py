@@ -166,13 +166,15 @@ class Optimum:
     """What :func:`value_iteration` found.
 
     :param q: Q*, shape ``(n_states, n_actions)``
-    :param v: V*, the row maxima of ``q``
-    :param optimal: a mask of the optimal actions: within ``action_tolerance`` of V*
+    :param v: V*, the row maxima of ``q`` (with ``epsilon``, the epsilon-greedy values)
+    :param optimal: a mask of the optimal actions: within ``action_tolerance`` of their row's max
     :param gamma: the discount factor it was computed for
     :param iterations: the sweeps value iteration took
     :param transitions: the env's dynamics, for :meth:`policy_values`
     :param initial: the start-state distribution, or None when the env does not expose it
     :param terminal: a mask of the terminal states (entered only by episode-ending transitions)
+    :param epsilon: the exploration the values include: 0 for Q*, else the best epsilon-greedy
+        policy's (see :func:`value_iteration`)
     """
 
     q: np.ndarray
@@ -183,9 +185,11 @@ class Optimum:
     transitions: Transitions
     initial: np.ndarray | None
     terminal: np.ndarray
+    epsilon: float = 0.0
 
     def policy_values(self, actions: Any) -> np.ndarray:
-        """The exact value of each state under the deterministic policy ``actions[s]``.
+        """The exact value of each state under the policy ``actions[s]`` (epsilon-greedy around
+        it when the optimum's ``epsilon`` is above 0).
 
         It solves the Bellman equation of the policy. With gamma 1, a state from which the policy
         may never end the episode and still collects reward has no finite value: it is NaN, as is
@@ -207,15 +211,17 @@ class Optimum:
             raise ValueError(
                 f"exact policy evaluation solves a dense system: at most {MAX_EVALUATED_STATES} states"
             )
-        chosen = actions[t.pair // t.n_actions] == t.pair % t.n_actions
-        source = t.pair[chosen] // t.n_actions
-        prob, nxt, going_on = t.prob[chosen], t.next_state[chosen], ~t.terminated[chosen]
-        reward = np.bincount(source, prob * t.reward[chosen], t.n_states)
+        source = t.pair // t.n_actions
+        chosen = actions[source] == t.pair % t.n_actions
+        # Each transition weighs by the probability that the policy takes its action.
+        weight = np.where(chosen, 1.0 - self.epsilon, 0.0) + self.epsilon / t.n_actions
+        prob, nxt, going_on = t.prob * weight, t.next_state, ~t.terminated
+        reward = np.bincount(source, prob * t.reward, t.n_states)
         matrix = np.zeros((t.n_states, t.n_states))
         np.add.at(matrix, (source[going_on], nxt[going_on]), prob[going_on])
         if self.gamma < 1.0:
             return np.linalg.solve(np.eye(t.n_states) - self.gamma * matrix, reward)
-        return _undiscounted_values(matrix, reward, source[~going_on], t.n_states)
+        return _undiscounted_values(matrix, reward, source[~going_on & (prob > 0)], t.n_states)
 
     def value_gap(self, actions: Any) -> float:
         """V* minus the policy's value, averaged over the start states.
@@ -267,6 +273,7 @@ def value_iteration(
     tolerance: float = 1e-12,
     max_iterations: int = 100_000,
     action_tolerance: float = 1e-6,
+    epsilon: float = 0.0,
 ) -> Optimum:
     """Q*, V* and the optimal actions of an env exposing ``P``, by value iteration.
 
@@ -278,7 +285,10 @@ def value_iteration(
     :param gamma: the discount factor, in [0, 1]; use the model's ``gamma`` to compare with it
     :param tolerance: the largest change of a value in the last sweep, > 0
     :param max_iterations: the most sweeps before giving up
-    :param action_tolerance: an action is optimal when its Q* is within this of V*
+    :param action_tolerance: an action is optimal when its Q* is within this of its state's best
+    :param epsilon: 0 (the default) for Q*; above 0, the action values of the best epsilon-greedy
+        policy, ``V(s) = (1 - epsilon) * max_a Q(s, a) + epsilon * mean_a Q(s, a)``: what SARSA and
+        Expected SARSA learn at a constant epsilon
     :return: the :class:`Optimum`
     :raises TypeError: for an env without ``P`` or without Discrete spaces
     :raises ValueError: for bad arguments, a malformed ``P``, or values that do not converge (e.g.
@@ -291,6 +301,7 @@ def value_iteration(
     """
     gamma = check_range("gamma", gamma, 0.0, 1.0)
     tolerance = check_range("tolerance", tolerance, 0.0, low_open=True)
+    epsilon = check_range("epsilon", epsilon, 0.0, 1.0)
     max_iterations = check_int("max_iterations", max_iterations, low=1)
     action_tolerance = check_range("action_tolerance", action_tolerance, 0.0)
     transitions = Transitions.from_env(env)
@@ -298,15 +309,16 @@ def value_iteration(
     v = np.zeros(transitions.n_states)
     for iteration in range(1, max_iterations + 1):
         q = transitions.backup(v, gamma)
-        new_v = q.max(axis=1)
+        best = q.max(axis=1)
+        new_v = best if epsilon == 0.0 else (1.0 - epsilon) * best + epsilon * q.mean(axis=1)
         change = float(np.max(np.abs(new_v - v)))
         v = new_v
         if not np.isfinite(change):
             break
         if change <= tolerance:
-            optimal = q >= v[:, None] - action_tolerance
+            optimal = q >= q.max(axis=1, keepdims=True) - action_tolerance
             terminal = transitions.terminal_states()
-            return Optimum(q, v, optimal, gamma, iteration, transitions, initial, terminal)
+            return Optimum(q, v, optimal, gamma, iteration, transitions, initial, terminal, epsilon)
     raise ValueError(
         f"value iteration did not converge in {max_iterations} sweeps (last change {change:.3g} > "
         f"tolerance {tolerance:g}); with gamma={gamma}, a cycle that never ends the episode may "
