@@ -9,7 +9,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import LOSS_BLOCK, QLearning, RowCache, round_to_float32
@@ -60,7 +60,12 @@ class DoubleQLearning(QLearning):
             written = []
             for row in rows:  # checked before any write: a refused update leaves the tables as they were
                 count = counts_of[row][action] + 1
-                value = own[row][action] + (lr if at is None else at(count)) * share * delta
+                if at is None:
+                    value = own[row][action] + lr * share * delta
+                else:
+                    rate = at(count)
+                    stats.rate_sum += rate
+                    value = own[row][action] + rate * share * delta
                 value = value if rounding is None else rounding(value)
                 if not isfinite(value):
                     raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
@@ -110,18 +115,9 @@ class DoubleQ(TabularQ):
     def _make_rule(
         self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
     ) -> QLearning:
-        policy = self.policy
-        shape = policy.q_rows.shape
+        shape = self.policy.q_rows.shape
         tables = np.stack([self.q_table_a.reshape(shape), self.q_table_b.reshape(shape)])
-        rule = DoubleQLearning(
-            policy.q_rows,
-            policy.visits,
-            self.gamma,
-            self._td_stats,
-            step_size,
-            tables=tables,
-            draw=explorer.draw,
-        )
+        rule = DoubleQLearning(**self._rule_arguments(step_size), tables=tables, draw=explorer.draw)
         # The rule writes the stacked copy; these views make the model's attributes that copy.
         self.q_table_a = tables[0].reshape(self.q_table_a.shape)
         self.q_table_b = tables[1].reshape(self.q_table_b.shape)

@@ -1,8 +1,19 @@
-"""The package's own Gymnasium envs; importing this package registers their ids."""
+"""The package's own Gymnasium envs; ``import tabular_sb3`` registers their ids.
 
-from tabular_sb3.envs import maximization_bias
+Adding an env: its class in a module here, an entry in
+:data:`~tabular_sb3.envs.registration.ENV_SPECS`, and its name exported below.
+"""
+
 from tabular_sb3.envs.maximization_bias import MAXIMIZATION_BIAS_ID, MaximizationBiasEnv
+from tabular_sb3.envs.mountain_car import MountainCarVectorEnv
+from tabular_sb3.envs.registration import ENV_SPECS, MOUNTAIN_CAR_ID, VECTOR_IDS, register_envs
 
-__all__ = ["MAXIMIZATION_BIAS_ID", "MaximizationBiasEnv"]
-
-maximization_bias.register()
+__all__ = [
+    "ENV_SPECS",
+    "MAXIMIZATION_BIAS_ID",
+    "MOUNTAIN_CAR_ID",
+    "VECTOR_IDS",
+    "MaximizationBiasEnv",
+    "MountainCarVectorEnv",
+    "register_envs",
+]

@@ -30,7 +30,7 @@ from tabular_sb3.common.checks import check_finite, check_range
 
 __all__ = ["LEFT_ACTIONS", "MAXIMIZATION_BIAS_ID", "MaximizationBiasEnv", "optimal_left_share"]
 
-#: The id :func:`register` gives the env.
+#: The id the env is registered under (by ``import tabular_sb3``).
 MAXIMIZATION_BIAS_ID = "tabular_sb3/MaximizationBias-v0"
 #: The actions that mean "left" in state A; the others mean "right".
 LEFT_ACTIONS = range(5)
@@ -94,8 +94,3 @@ class MaximizationBiasEnv(gym.Env[Any, Any]):
         reward = float(self.np_random.normal(self.mean, self.std))
         return END, reward, True, False, {}
 
-
-def register() -> None:
-    """Register :data:`MAXIMIZATION_BIAS_ID` with Gymnasium (once)."""
-    if MAXIMIZATION_BIAS_ID not in gym.registry:
-        gym.register(id=MAXIMIZATION_BIAS_ID, entry_point=f"{__name__}:MaximizationBiasEnv")

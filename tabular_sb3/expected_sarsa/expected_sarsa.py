@@ -7,7 +7,7 @@ from typing import Any, ClassVar, TypeVar
 
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import QLearning, RowCache, expected_value
@@ -60,15 +60,7 @@ class ExpectedSARSA(TabularQ):
     def _make_rule(
         self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
     ) -> QLearning:
-        policy = self.policy
-        return ExpectedSARSARule(
-            policy.q_rows,
-            policy.visits,
-            self.gamma,
-            self._td_stats,
-            step_size,
-            epsilon=lambda: self.exploration_rate,
-        )
+        return ExpectedSARSARule(**self._rule_arguments(step_size), epsilon=lambda: self.exploration_rate)
 
     def learn(
         self: SelfExpectedSARSA,

@@ -12,9 +12,11 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
-from tabular_sb3 import serialization
+from tabular_sb3.common.archive import read_archive, write_archive
 from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_positive_int, check_table_size
-from tabular_sb3.tile_coding import TileSpace
+from tabular_sb3.common.spaces import space_to_json
+from tabular_sb3.common.table_file import policy_arguments_from_data, policy_limits
+from tabular_sb3.common.tile_coding import TileSpace
 
 __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
 
@@ -235,15 +237,15 @@ class TabularPolicy(BasePolicy):
         :param observation: a batch of observations, or one observation
         :return: one list of rows per observation (one element for a single observation)
         """
+        if self._single_discrete and type(observation) is np.ndarray and observation.size == 1:
+            value = observation.item()  # SB3's usual single env: a float or bool is no int here
+            if type(value) is int and 0 <= value - self._first_start < self.n_states:
+                return [[value - self._first_start]]
         if type(observation) is np.ndarray and observation.dtype.kind in "iu":
             values: list[Any] = observation.tolist()
             if self._single_discrete and observation.ndim == 1:
                 low = self._first_start
-                if len(values) == 1:  # SB3's usual single env: no min, max or comprehension
-                    row = values[0] - low
-                    if 0 <= row < self.n_states:
-                        return [[row]]
-                elif values and low <= min(values) and max(values) < low + self.n_states:
+                if values and low <= min(values) and max(values) < low + self.n_states:
                     return [[value - low] for value in values]
             elif self.tiled and observation.ndim == 2 and values:
                 tiles, offsets = self.observation_sizes[1], self._tile_offset_list
@@ -366,14 +368,12 @@ class TabularPolicy(BasePolicy):
         :param path: a path or a writable binary file object
         """
         data = {
-            "observation_space": serialization.space_to_json(self.observation_space),
-            "action_space": serialization.space_to_json(self.action_space),
+            "observation_space": space_to_json(self.observation_space),
+            "action_space": space_to_json(self.action_space),
             "dtype": self.dtype,
             "max_table_bytes": self.max_table_bytes,
         }
-        serialization.write_archive(
-            path, data, {"q_table": self.q_table, "visits": self.visits}, kind="policy"
-        )
+        write_archive(path, data, {"q_table": self.q_table, "visits": self.visits}, kind="policy")
 
     @classmethod
     def load(
@@ -385,8 +385,8 @@ class TabularPolicy(BasePolicy):
         :param device: accepted for SB3's signature; tables live in numpy on the CPU
         :return: the policy
         """
-        data, arrays = serialization.read_archive(path, kind="policy")
-        policy = cls(**serialization.policy_arguments_from_data(data, arrays))
+        data, arrays = read_archive(path, "policy", lambda data: policy_limits(data, table_shape))
+        policy = cls(**policy_arguments_from_data(data, arrays, table_shape))
         policy.set_arrays(arrays)
         return policy
 

@@ -28,17 +28,21 @@ from stable_baselines3.common.utils import (
 )
 from stable_baselines3.common.vec_env import VecEnv
 
-from tabular_sb3 import serialization
+from tabular_sb3.common.archive import system_info, write_archive
 from tabular_sb3.common.checks import check_int, check_range, shown
-from tabular_sb3.presets import EnvSpec, SuccessCriterion, get_preset
-from tabular_sb3.schedules import PerVisitStepSize, check_schedule, check_step_size, step_size_parts
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.env_ids import LoadedEnvSpec
+from tabular_sb3.common.presets import EnvSpec, SuccessCriterion, get_preset
+from tabular_sb3.common.schedules import PerVisitStepSize, check_schedule, check_step_size, step_size_parts
+from tabular_sb3.common.tile_coding import TileCoder, find_tile_coder
+from tabular_sb3.common.wrappers import describe_grid_difference, find_discretizer
+from tabular_sb3.tabular_q import batched as vector
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.load_state import build_model, model_state_from_data, read_model_file
 from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
+from tabular_sb3.tabular_q.save_schema import excluded_fields, model_to_data
 from tabular_sb3.tabular_q.updates import QLearning, TDStats, make_rule
-from tabular_sb3.tile_coding import TileCoder, find_tile_coder
-from tabular_sb3.vector import learn as vector
-from tabular_sb3.vector.adapter import VectorEnvAdapter
-from tabular_sb3.wrappers import Discretizer, describe_grid_difference, find_discretizer
+from tabular_sb3.tabular_q.vector_adapter import VectorEnvAdapter
 
 __all__ = ["TabularQ"]
 
@@ -142,6 +146,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
     supports_traces: ClassVar[bool] = True
     #: Whether the vector path (a Gymnasium VectorEnv) has a batched form of the update rule.
     batched_rule: ClassVar[bool] = True
+    #: arrays of ``q_table``'s shape and dtype, attributes of the model, saved and loaded beside it
+    extra_tables: ClassVar[tuple[str, ...]] = ()
     policy: TabularPolicy
     exploration_schedule: Schedule
 
@@ -230,6 +236,8 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
         self._active_explorer: EpsilonGreedy | None = None  # learn's, while it runs
         self._td_stats = TDStats()
+        self._updates_at_rate_record = 0
+        self._applied_rate: float | None = None  # the last mean per-visit step size logged
         self._rng = np.random.default_rng(seed)
         self._pending_draws: list[float] = []
 
@@ -323,7 +331,7 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
                 "this model was built from an env object, not an env id, so it cannot rebuild its env; "
                 "build it yourself, with the same DiscretizeObservation"
             )
-        if isinstance(self.env_spec, serialization.LoadedEnvSpec):
+        if isinstance(self.env_spec, LoadedEnvSpec):
             return self.env_spec.make_env(allow_import=allow_import, **make_kwargs)
         return self.env_spec.make_env(**make_kwargs)
 
@@ -568,17 +576,24 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         :param step_size: per-visit step sizes, or None for the loop's ``lr``
         :param explorer: the call's explorer (its draws are the model's random stream)
         """
-        policy = self.policy
         return make_rule(
-            policy.q_rows,
-            policy.visits,
-            self.gamma,
-            self._td_stats,
+            **self._rule_arguments(step_size),
             trace_lambda=self.trace_lambda,
             n_envs=n_envs,
-            step_size=step_size,
             traces=self._traces,
         )
+
+    def _rule_arguments(self, step_size: PerVisitStepSize | None) -> dict[str, Any]:
+        """The arguments every rule of the family takes: the table, its counts and the loss record."""
+        policy = self.policy
+        return {
+            "q_rows": policy.q_rows,
+            "visits": policy.visits,
+            "gamma": self.gamma,
+            "stats": self._td_stats,
+            "step_size": step_size,
+            "one_row": not policy.tiled,
+        }
 
     def _steps(
         self,
@@ -645,6 +660,13 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         lr: float,
     ) -> int:
         """Learn one VecEnv step's transitions; returns how many episodes ended in it."""
+        if len(rows) == 1 and not dones.item():  # SB3's usual single env, mid-episode: no lists
+            try:
+                rule.update(0, rows[0], chosen[0], rewards.item(), next_rows[0], lr)
+            except FloatingPointError as error:
+                raise self._non_finite_update(error, 0) from None
+            self._n_updates += 1
+            return 0
         done_list = dones.tolist()
         n_done = done_list.count(True)
         if n_done:
@@ -719,12 +741,28 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         """Record DQN's ``train/*`` keys, as DQN's ``train()`` does: at rollout ends, when
         ``learn`` returns and in :meth:`dump_logs`. ``train/n_updates`` counts TD updates, one a
         transition (DQN's counts gradient steps); ``train/loss`` is the mean Huber loss of the TD
-        errors since the last dump."""
-        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
+        errors since the last dump; ``train/learning_rate`` is the schedule's value, or with
+        per-visit step sizes the mean step size applied since the last record."""
+        self.logger.record("train/learning_rate", self._applied_learning_rate())
         loss = self._td_stats.mean_loss()
         if loss is not None:
             self.logger.record("train/loss", loss)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+
+    def _applied_learning_rate(self) -> float:
+        """The schedule's current value, or the mean per-visit step size applied since the last call."""
+        scheduled = float(self.lr_schedule(self._current_progress_remaining))
+        stats, updates = self._td_stats, self._n_updates - self._updates_at_rate_record
+        self._updates_at_rate_record = self._n_updates
+        rate_sum, stats.rate_sum = stats.rate_sum, 0.0
+        if step_size_parts(self.lr_schedule)[0] is None:
+            return scheduled
+        if updates > 0:
+            # Each update applies one step size per active row: n_tilings of them under tile coding.
+            self._applied_rate = rate_sum / (
+                updates * (self.policy.observation_sizes[0] if self.policy.tiled else 1)
+            )
+        return scheduled if self._applied_rate is None else self._applied_rate
 
     # ------------------------------------------------------------------ env changes
     def set_env(self, env: GymEnv | VectorEnv, force_reset: bool = True) -> None:
@@ -764,11 +802,9 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             params = load_path_or_dict
         else:
-            data, arrays = serialization.read_archive(
-                load_path_or_dict, kind="model", max_table_bytes=self.policy.max_table_bytes
-            )
+            data, arrays = read_model_file(load_path_or_dict, type(self), self.policy.max_table_bytes)
             # The whole file is checked, so a file that load() refuses is refused here too.
-            serialization.model_state_from_data(data, arrays, {})
+            model_state_from_data(data, arrays, {}, self.extra_tables)
             params = {"policy": {"q_table": arrays["q_table"], "visits": arrays["visits"]}}
         if set(params) != {"policy"} or not isinstance(params["policy"], dict):
             raise ValueError(
@@ -794,20 +830,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
         the previous file stays intact if saving fails.
 
         :param path: a path or a writable binary file object
-        :param exclude: optional fields to leave out (see ``serialization.OPTIONAL_FIELDS``)
-        :param include: accepted for SB3's signature; nothing is excluded by default
+        :param exclude: saved attributes to leave out, as in SB3: any hyperparameter or state field
+            (``gamma``, ``_rng``, ``_traces``, ...); names the file does not hold are ignored, and the
+            table's own fields (``q_table``, the spaces, ...) are refused. ``load`` gives an excluded
+            field the preset's value if the file names a preset, the constructor's default otherwise
+        :param include: names to keep even if ``exclude`` lists them; nothing is excluded by default
         """
-        data, arrays = serialization.model_to_data(self)
-        for name in exclude or ():
-            if name not in serialization.OPTIONAL_FIELDS:
-                raise ValueError(
-                    f"cannot exclude {name!r}: only {sorted(serialization.OPTIONAL_FIELDS)} are optional"
-                )
-            data.pop(name, None)
-        for name in include or ():
-            if name not in data:
-                raise ValueError(f"cannot include {name!r}: it cannot be stored without pickling")
-        serialization.write_archive(path, data, arrays, kind="model")
+        excluded = excluded_fields(type(self), exclude, include)
+        data, arrays = model_to_data(self, excluded)
+        write_archive(path, data, arrays, kind="model")
 
     @classmethod
     def load(
@@ -839,43 +870,15 @@ class TabularQ(vector.BatchedLearning, BaseAlgorithm):
             raise TypeError(
                 f"load() cannot change {sorted(unknown)}; it can change {sorted(_LOAD_OVERRIDES)}"
             )
-        data, arrays = serialization.read_archive(path, kind="model", max_table_bytes=max_table_bytes)
-        state = serialization.model_state_from_data(data, arrays, custom_objects or {})
+        data, arrays = read_model_file(path, cls, max_table_bytes)
+        state = model_state_from_data(data, arrays, custom_objects or {}, cls.extra_tables)
         if print_system_info:
             print("== SAVED SYSTEM INFO ==")
             print(data.get("system_info", "(not stored)"))
             print("== CURRENT SYSTEM INFO ==")
-            print(serialization.system_info())
-        stored_kwargs = state.constructor_arguments["policy_kwargs"]
-        if "policy_kwargs" in kwargs and kwargs.pop("policy_kwargs") != stored_kwargs:
-            raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
-        arguments = {**state.constructor_arguments, **kwargs}
-        learning_rate = arguments.pop("learning_rate")
-        # A file's step size was checked as stored (one above 1 from an older version loads with a
-        # warning); one given here is checked by the constructor.
-        model = cls(
-            policy=TabularPolicy,
-            env=None,
-            device=device,
-            _init_setup_model=False,
-            learning_rate=learning_rate if "learning_rate" in kwargs else 0.0,
-            **arguments,
-        )
-        model.learning_rate = learning_rate
-        model.observation_space = state.observation_space
-        model.action_space = state.action_space
-        model.n_envs = state.n_envs
-        # No seed while the model is built: loading leaves the global generators alone, and the
-        # model's own generator comes back from the file.
-        seed, model.seed = model.seed, None
-        model._setup_model()
-        model.seed = seed
-        model.policy.set_arrays(arrays)
-        rebuilt_schedule = model.exploration_schedule
-        state.apply(model)
-        model._sync_encoder()
-        if _EXPLORATION_ARGUMENTS & set(kwargs):
-            model.exploration_schedule = rebuilt_schedule
+            print(system_info())
+        rebuild_exploration = bool(_EXPLORATION_ARGUMENTS & set(kwargs))
+        model = build_model(cls, state, arrays, kwargs, device, rebuild_exploration)
         if env is not None:
             wrapped = cls._wrap_env(env, model.verbose)
             check_for_correct_spaces(wrapped, model.observation_space, model.action_space)

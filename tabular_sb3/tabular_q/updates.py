@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common import kernels
+from tabular_sb3.common.schedules import PerVisitStepSize
 
 __all__ = [
     "LOSS_BLOCK",
@@ -35,6 +36,9 @@ __all__ = [
     "round_to_float32",
 ]
 
+# The compiled trace update's rates with a constant step size, and its next rows at an episode's end.
+_NO_RATES = np.empty(0)
+_NO_ROWS = np.empty(0, dtype=np.int64)
 # TD errors wait in a list until this many, then their Huber losses are summed in numpy.
 LOSS_BLOCK = 4_096
 
@@ -59,12 +63,14 @@ class TDStats:
     :meth:`add_array` takes a batch.
     """
 
-    __slots__ = ("count", "loss_sum", "pending")
+    __slots__ = ("count", "loss_sum", "pending", "rate_sum")
 
     def __init__(self) -> None:
         self.loss_sum = 0.0
         self.count = 0
         self.pending: list[float] = []
+        #: The per-visit step sizes applied since the model last logged them (one entry each).
+        self.rate_sum = 0.0
 
     def add(self, delta: float) -> None:
         """Record one TD error."""
@@ -126,6 +132,7 @@ class QLearning:
     :param gamma: the discount factor
     :param stats: where the TD errors are recorded for the loss log
     :param step_size: per-visit step sizes, or None to use the ``lr`` given to ``update``
+    :param one_row: whether every state is one row (a grid), which skips the sums over rows
     """
 
     #: Whether the loop must call :meth:`end_episode` (traces).
@@ -140,7 +147,9 @@ class QLearning:
         gamma: float,
         stats: TDStats,
         step_size: PerVisitStepSize | None = None,
+        one_row: bool = False,
     ) -> None:
+        self._one_row = one_row
         self._q_rows = q_rows
         self._flat_q = q_rows.reshape(-1)
         self._flat_visits = visits.reshape(-1)
@@ -154,6 +163,9 @@ class QLearning:
         self.update = self._make_update(cache, RowCache(visits.reshape(q_rows.shape)))
 
     def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
+        if self._one_row:
+            return lambda rows: cache[rows[0]]  # a grid's row is its values
+
         def values(rows: list[int]) -> list[float]:
             """The action values of a state: the sum of its active rows (one row on a grid)."""
             if len(rows) == 1:
@@ -170,6 +182,9 @@ class QLearning:
         Q-learning's is the greedy value of the next state.
         """
 
+        if self._one_row:
+            return lambda next_rows: max(cache[next_rows[0]])
+
         def bootstrap(next_rows: list[int]) -> float:
             # A grid's row is its values: read from the cache without a call to values().
             return max(cache[next_rows[0]]) if len(next_rows) == 1 else max(values(next_rows))
@@ -183,14 +198,71 @@ class QLearning:
         bootstrap, stats, isfinite = self.bootstrap, self._stats, math.isfinite
         pending = stats.pending
 
-        def _update_tilings(
+        update_tilings = self._make_tilings_update(cache, counts_of)
+
+        # Q-learning's own target on a grid is inlined: one call less per step.
+        one_row = self._one_row
+        greedy_grid = one_row and type(self)._make_bootstrap is QLearning._make_bootstrap
+
+        def update(
+            env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+        ) -> None:
+            """Learn one transition of env ``env`` (``next_rows`` None: no bootstrap)."""
+            if next_rows is None:
+                target = reward
+            elif greedy_grid:
+                target = reward + gamma * max(cache[next_rows[0]])
+            else:
+                target = reward + gamma * bootstrap(next_rows)
+            if (
+                one_row or len(rows) == 1
+            ):  # a grid (one tiling): its entry is the value, and takes the whole step
+                row = rows[0]
+                entry, counts = cache[row], counts_of[row]
+                count = counts[action] + 1
+                delta = target - entry[action]
+                if at is None:
+                    value = entry[action] + lr * delta
+                else:
+                    rate = at(count)
+                    stats.rate_sum += rate
+                    value = entry[action] + rate * delta
+                if rounding is not None:
+                    value = rounding(value)
+                if not isfinite(value):
+                    raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+                cell = row * n_actions + action
+                entry[action] = flat_q[cell] = value
+                counts[action] = flat_visits[cell] = count
+            else:
+                delta = target - sum(cache[row][action] for row in rows)
+                update_tilings(rows, action, delta, lr, reward, target)
+            pending.append(delta)
+            if len(pending) >= LOSS_BLOCK:
+                stats.flush()
+
+        return update
+
+    def _make_tilings_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
+        """``update_tilings(rows, action, delta, lr, reward, target)``: the step split across tilings."""
+        flat_q, flat_visits, n_actions = self._flat_q, self._flat_visits, self._n_actions
+        at = None if self._step_size is None else self._step_size.at
+        rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
+        stats, isfinite = self._stats, math.isfinite
+
+        def update_tilings(
             rows: list[int], action: int, delta: float, lr: float, reward: float, target: float
         ) -> None:
             share = 1.0 / len(rows)  # the step size is split across tilings
             new_values, new_counts = [], []
             for row in rows:  # checked before any write: a refused update leaves the table as it was
                 count = counts_of[row][action] + 1
-                value = cache[row][action] + (lr if at is None else at(count)) * share * delta
+                if at is None:
+                    value = cache[row][action] + lr * share * delta
+                else:
+                    rate = at(count)
+                    stats.rate_sum += rate
+                    value = cache[row][action] + rate * share * delta
                 if rounding is not None:
                     value = rounding(value)
                 if not isfinite(value):
@@ -202,32 +274,7 @@ class QLearning:
                 cache[row][action] = flat_q[cell] = value
                 counts_of[row][action] = flat_visits[cell] = count
 
-        def update(
-            env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
-        ) -> None:
-            """Learn one transition of env ``env`` (``next_rows`` None: no bootstrap)."""
-            target = reward if next_rows is None else reward + gamma * bootstrap(next_rows)
-            if len(rows) == 1:  # one tiling, a grid: its row's entry is the value, and takes the whole step
-                row = rows[0]
-                entry, counts = cache[row], counts_of[row]
-                count = counts[action] + 1
-                delta = target - entry[action]
-                value = entry[action] + (lr if at is None else at(count)) * delta
-                if rounding is not None:
-                    value = rounding(value)
-                if not isfinite(value):
-                    raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-                cell = row * n_actions + action
-                entry[action] = flat_q[cell] = value
-                counts[action] = flat_visits[cell] = count
-            else:
-                delta = target - sum(cache[row][action] for row in rows)
-                _update_tilings(rows, action, delta, lr, reward, target)
-            pending.append(delta)
-            if len(pending) >= LOSS_BLOCK:
-                stats.flush()
-
-        return update
+        return update_tilings
 
     def update_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
@@ -278,6 +325,17 @@ class WatkinsQLambda(QLearning):
         self._rates = None if self._step_size is None else self._step_size.at_array(self._flat_visits + 1)
         self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
         self._float64 = self._q_rows.dtype == np.float64
+        # The floats that kernels.trace_update takes (None: the numpy code runs); reward and lr
+        # change per call, and the target and TD error come back in the last two.
+        self._kernel_floats: np.ndarray | None = None
+        self._kernel_rates = _NO_RATES if self._rates is None else self._rates
+        self._trace_rows = list(self._traces)  # one view per env, made once
+        if kernels.AVAILABLE and self._float64:
+            step = self._step_size
+            parts = (0.0,) * 4 if step is None else (step.initial, step.power, step.floor, step.offset)
+            self._kernel_floats = np.array([0.0, self._gamma, 0.0, self._decay, *parts, 0.0, 0.0, 0.0])
+        # The kernel bootstraps as Watkins does; another rule of the family passes its target.
+        self._kernel_bootstraps = type(self)._make_bootstrap is WatkinsQLambda._make_bootstrap
 
     def _make_bootstrap(
         self, values: Callable[[list[int]], list[float]], cache: RowCache
@@ -297,6 +355,21 @@ class WatkinsQLambda(QLearning):
     def _trace_update(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
+        floats = self._kernel_floats
+        if floats is not None and len(rows) <= 128:  # the kernel's sum is numpy's up to 128 terms
+            floats[2] = lr
+            if next_rows is None or self._kernel_bootstraps:
+                floats[0] = reward
+                next_array = _NO_ROWS if next_rows is None else np.array(next_rows)
+            else:  # the target as the numpy code computes it, given as a reward without bootstrap
+                floats[0], next_array = reward + self._gamma * self.bootstrap(next_rows), _NO_ROWS
+            args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, np.array(rows), action)
+            if kernels.trace_update(self._q_rows, *args, next_array, floats, self._change):
+                target, delta = float(floats[8]), float(floats[9])
+                raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
+            self._stats.add(float(floats[9]))
+            self._stats.rate_sum += floats[10]
+            return
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
         flat_q = self._flat_q
@@ -316,7 +389,9 @@ class WatkinsQLambda(QLearning):
         else:
             np.multiply(self._rates, scale, out=change)
             change *= trace
-            change[cells] = self._rates[cells] * scale
+            applied = self._rates[cells]
+            change[cells] = applied * scale
+            self._stats.rate_sum += sum(applied.tolist())  # in order, as the kernel adds them
         # Checked as stored: a float32 table overflows long before the float64 arithmetic does.
         new_q = (
             np.add(flat_q, change, out=change) if self._float64 else (flat_q + change).astype(flat_q.dtype)
@@ -366,6 +441,7 @@ def make_rule(
     n_envs: int = 1,
     step_size: PerVisitStepSize | None = None,
     traces: np.ndarray | None = None,
+    one_row: bool = False,
 ) -> QLearning:
     """The update rule of a model: one-step Q-learning, or Q(lambda) when ``trace_lambda > 0``.
 
@@ -377,13 +453,14 @@ def make_rule(
     :param n_envs: the number of envs (each has its own traces)
     :param step_size: per-visit step sizes, or None to use the ``lr`` the loop passes
     :param traces: traces saved by a previous ``learn`` call
+    :param one_row: whether every state is one row (a grid)
     :return: the rule
     """
     if trace_lambda > 0.0:
         return WatkinsQLambda(
             q_rows, visits, gamma, stats, step_size, trace_lambda=trace_lambda, n_envs=n_envs, traces=traces
         )
-    return QLearning(q_rows, visits, gamma, stats, step_size)
+    return QLearning(q_rows, visits, gamma, stats, step_size, one_row)
 
 
 def round_to_float32(value: float) -> float:
