@@ -93,4 +93,3 @@ class MaximizationBiasEnv(gym.Env[Any, Any]):
         self._state = END
         reward = float(self.np_random.normal(self.mean, self.std))
         return END, reward, True, False, {}
-
