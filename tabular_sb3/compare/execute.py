@@ -25,6 +25,7 @@ from tabular_sb3.algorithms import get_algorithm
 from tabular_sb3.common.callbacks import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.common.schedules import schedule_from_json, schedule_to_json
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
+from tabular_sb3.compare.optimality import final_figures
 from tabular_sb3.compare.results import LOG_FILE, RESULT_FORMAT, TRACEBACK_FILE, RunOutcome, write_result
 from tabular_sb3.compare.settings import is_tabular
 from tabular_sb3.compare.tb_logging import EvalFigures, log_final_evaluation, remove_earlier_attempts
@@ -239,6 +240,7 @@ def _result(
     # The final evaluation: same callback, same rule, from the same start states for every algorithm.
     evaluation.eval_env.seed(spec.seed + FINAL_EVAL_SEED_OFFSET)
     final = evaluation.evaluate_once(spec.final_eval_episodes)
+    optimality = final_figures(spec.env_id, model)  # Q* for envs with P; logged with the final eval
     tensorboard_run = pathlib.Path(model.logger.get_dir() or spec.tensorboard_dir)
     log_final_evaluation(model, final)
     return {
@@ -257,6 +259,7 @@ def _result(
         "history": history,
         "final": {name: _jsonable(final[name]) for name in _FINAL_FIELDS},
         "effective_hyperparameters": _effective_hyperparameters(spec, model),
+        "optimality": optimality,
         "tensorboard": [str(tensorboard_run)],
         "worker": {
             "pid": os.getpid(),

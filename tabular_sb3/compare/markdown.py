@@ -7,6 +7,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import tabular_sb3.compare.optimality as optimality
 import tabular_sb3.compare.stats as stats
 
 __all__ = ["per_seed_table", "render_markdown", "results_table"]
@@ -256,6 +257,7 @@ def render_markdown(summary: dict[str, Any]) -> str:
         "",
         per_seed_table(summary),
         "",
+        *optimality.markdown_lines(summary),
         "## Evaluation protocol",
         "",
         summary["protocol"]["text"],

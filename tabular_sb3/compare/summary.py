@@ -7,6 +7,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import tabular_sb3.compare.optimality as optimality
 import tabular_sb3.compare.stats as stats
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.results import RunOutcome
@@ -78,6 +79,7 @@ def algorithm_summary(
         "steps_per_second": _iqm_metric(seeds, [run["steps_per_second"] for run in runs]),
         "train_seconds": _iqm_metric(seeds, [run["train_seconds"] for run in runs]),
         "wall_seconds": _iqm_metric(seeds, [run["wall_seconds"] for run in runs]),
+        "optimality": optimality.summarize(runs),
     }
     successes = [run["final"]["success_rate"] for run in runs]
     summary["final_success_rate"] = _iqm_metric(seeds, successes) if runs and None not in successes else None

@@ -10,6 +10,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from tabular_sb3.envs.maximization_bias import MAXIMIZATION_BIAS_ID
+
 __all__ = ["ENV_SPECS", "MOUNTAIN_CAR_ID", "VECTOR_IDS", "register_envs"]
 
 #: The id under which :class:`~tabular_sb3.envs.MountainCarVectorEnv` is registered: a copy of
@@ -29,6 +31,8 @@ ENV_SPECS: tuple[dict[str, Any], ...] = (
         "max_episode_steps": 200,
         "reward_threshold": -110.0,
     },
+    # Sutton & Barto's Example 6.7 (examples/maximization_bias.py).
+    {"id": MAXIMIZATION_BIAS_ID, "entry_point": "tabular_sb3.envs.maximization_bias:MaximizationBiasEnv"},
 )
 
 
