@@ -130,7 +130,15 @@ class OnlineLearning:
             self._current_progress_remaining = progress
             lr = constant_lr if constant_lr is not None else self.lr_schedule(progress)
             next_rows = to_rows(new_obs)
-            n_done = self._learn_step(rule, rows, chosen, rewards, next_rows, dones, infos, lr)
+            if n_envs == 1 and not dones.item():  # SB3's usual single env, mid-episode: no lists
+                try:
+                    rule.update(0, rows[0], chosen[0], rewards.item(), next_rows[0], lr)
+                except FloatingPointError as error:
+                    raise self._non_finite_update(error, 0) from None
+                self._n_updates += 1
+                n_done = 0
+            else:
+                n_done = self._learn_step(rule, rows, chosen, rewards, next_rows, dones, infos, lr)
             rows = next_rows
             self.exploration_rate = self.exploration_schedule(progress)
             if n_done:
@@ -152,13 +160,6 @@ class OnlineLearning:
         lr: float,
     ) -> int:
         """Learn one VecEnv step's transitions; returns how many episodes ended in it."""
-        if len(rows) == 1 and not dones.item():  # SB3's usual single env, mid-episode: no lists
-            try:
-                rule.update(0, rows[0], chosen[0], rewards.item(), next_rows[0], lr)
-            except FloatingPointError as error:
-                raise self._non_finite_update(error, 0) from None
-            self._n_updates += 1
-            return 0
         done_list = dones.tolist()
         n_done = done_list.count(True)
         if n_done:
