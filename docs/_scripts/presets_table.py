@@ -51,7 +51,7 @@ def _representation(preset: Preset, model: TabularQ) -> str:
         grid = model.discretizer
         assert grid is not None
         if grid.mode == "spacing":
-            how = f"the lab's rounding grid, spacing {tuple(grid.config()['spacing'])}"
+            how = f"the course lab's rounding grid, spacing {tuple(grid.config()['spacing'])}"
         else:
             how = "uniform bins" if grid.mode == "uniform" else "explicit edges"
         bounds = (

@@ -137,7 +137,7 @@ def ns_per_call(function: Callable[[Any], Any], inputs: list[Any], repeat: int =
 def discretizer_costs(env_id: str, n_observations: int = 2_000) -> dict[str, float] | None:
     """ns per observation of ``DiscretizeObservation`` and of the course lab's inline rounding.
 
-    The grid is the lab's own on MountainCar (``spacing=(0.1, 0.01)``) and the preset's on CartPole.
+    The grid is the course lab's own on MountainCar (``spacing=(0.1, 0.01)``) and the preset's on CartPole.
     When the env's default preset tile-codes instead, the tile coder's cost is reported too.
 
     :param env_id: the env id (None is returned for natively discrete envs)

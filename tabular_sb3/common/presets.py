@@ -290,7 +290,7 @@ PRESETS: dict[tuple[str, str], Preset] = {
             "MountainCar-v0",
             "lab",
             "The course lab: its 19x15 rounding grid, Q ~ U(-1, 1), lr 0.2, gamma 0.9, epsilon 0.8 -> 0 "
-            "over training (the lab decays it per episode: use EpsilonScheduleCallback for that).",
+            "over training (the course lab decays it per episode: use EpsilonScheduleCallback for that).",
             hyperparameters={
                 "learning_rate": 0.2,
                 "gamma": 0.9,
