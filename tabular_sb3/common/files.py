@@ -209,7 +209,7 @@ def _cleanup_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def write_atomically(path: pathlib.Path, write: Callable[[BinaryIO], None]) -> None:
+def write_atomically(path: pathlib.Path, write: Callable[[BinaryIO], object]) -> None:
     """Write a file through ``write`` to a temporary file beside ``path``, then rename it over ``path``.
 
     The location is checked first (not a folder, not below a file); missing folders are created,

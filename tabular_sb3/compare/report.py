@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import pathlib
 from collections.abc import Sequence
 from typing import Any
 
 from tabular_sb3.common.callbacks import RECORD_SCALARS
+from tabular_sb3.common.files import write_atomically
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.figures import plot_learning_curves
 from tabular_sb3.compare.markdown import per_seed_table, render_markdown, results_table
@@ -72,9 +72,7 @@ def write_results_csv(path: pathlib.Path, specs: Sequence[RunSpec], results: Res
 
 
 def _write_text(path: pathlib.Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(text, encoding="utf-8")
-    os.replace(temporary, path)
+    write_atomically(path, lambda file: file.write(text.encode("utf-8")))
 
 
 def write_report(

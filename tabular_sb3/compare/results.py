@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import pathlib
 from typing import Any
 
+from tabular_sb3.common.files import write_atomically
 from tabular_sb3.compare.config import RunSpec
 from tabular_sb3.compare.validate import result_problem
 
@@ -56,12 +56,8 @@ def write_result(run_dir: pathlib.Path, result: dict[str, Any]) -> pathlib.Path:
     :return: the file's path
     """
     path = run_dir / RESULT_FILE
-    temporary = run_dir / f".{RESULT_FILE}.{os.getpid()}.tmp"
-    with open(temporary, "w", encoding="utf-8") as file:
-        json.dump(result, file, indent=1, allow_nan=False)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(temporary, path)
+    text = json.dumps(result, indent=1, allow_nan=False)
+    write_atomically(path, lambda file: file.write(text.encode("utf-8")))
     return path
 
 
