@@ -172,13 +172,6 @@ def test_learning_runs_are_reproducible(algo):
     np.testing.assert_array_equal(first.q_table, second.q_table)
 
 
-@pytest.mark.parametrize("algo", FAMILY)
-def test_the_vector_path_refuses_what_it_cannot_batch(algo):
-    envs = gym.make_vec("FrozenLake-v1", num_envs=2, vectorization_mode="sync")
-    with pytest.raises(ValueError, match=f"{algo.__name__} does not run on the vector path"):
-        algo(envs)
-
-
 @pytest.mark.parametrize(
     ("algo", "kwargs"), [(TabularSARSA, {}), (TabularSARSA, {"trace_lambda": 0.5}), (DoubleQ, {})]
 )

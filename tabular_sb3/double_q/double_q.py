@@ -10,6 +10,8 @@ import numpy as np
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.tabular_q.batched_family import BatchedDoubleQ
+from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import LOSS_BLOCK, QLearning, RowCache, round_to_float32
@@ -101,7 +103,7 @@ class DoubleQ(TabularQ):
     """
 
     algorithm_name: ClassVar[str] = "double_q"
-    batched_rule: ClassVar[bool] = False
+    batched_rule: ClassVar[bool] = True
     supports_traces: ClassVar[bool] = False
     extra_tables: ClassVar[tuple[str, ...]] = ("q_table_a", "q_table_b")
     q_table_a: np.ndarray
@@ -135,3 +137,12 @@ class DoubleQ(TabularQ):
         return super().learn(
             total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
         )
+
+    def _make_batched_rule(self, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
+        """The vector path's Double Q (:class:`BatchedDoubleQ`), its picks drawn from the model's
+        generator after each batch's actions."""
+        tables = np.stack([self.q_table_a, self.q_table_b]).reshape(2, *self.policy.q_rows.shape)
+        # The rule writes the stacked copy; the model's attributes become views of it.
+        self.q_table_a, self.q_table_b = (table.reshape(self.q_table.shape) for table in tables)
+        arguments = (self.policy, self.gamma, self._td_stats, step_size, n_envs)
+        return BatchedDoubleQ(*arguments, tables=tables, rng=self._rng)

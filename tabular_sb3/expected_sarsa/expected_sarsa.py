@@ -8,6 +8,8 @@ from typing import Any, ClassVar, TypeVar
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.tabular_q.batched_family import BatchedExpectedSARSA
+from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import QLearning, RowCache, expected_value
@@ -54,7 +56,7 @@ class ExpectedSARSA(TabularQ):
     """
 
     algorithm_name: ClassVar[str] = "expected_sarsa"
-    batched_rule: ClassVar[bool] = False
+    batched_rule: ClassVar[bool] = True
     supports_traces: ClassVar[bool] = False
 
     def _make_rule(
@@ -74,3 +76,8 @@ class ExpectedSARSA(TabularQ):
         return super().learn(
             total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
         )
+
+    def _make_batched_rule(self, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
+        """The vector path's Expected SARSA (:class:`BatchedExpectedSARSA`)."""
+        arguments = (self.policy, self.gamma, self._td_stats, step_size, n_envs)
+        return BatchedExpectedSARSA(*arguments, epsilon=lambda: self.exploration_rate)

@@ -8,6 +8,8 @@ from typing import Any, ClassVar, TypeVar
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.tabular_q.batched_family import BatchedSARSA
+from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import QLearning, RowCache, WatkinsQLambda, expected_value
@@ -131,7 +133,7 @@ class TabularSARSA(TabularQ):
     """
 
     algorithm_name: ClassVar[str] = "sarsa"
-    batched_rule: ClassVar[bool] = False
+    batched_rule: ClassVar[bool] = True
 
     def _make_rule(
         self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
@@ -158,4 +160,17 @@ class TabularSARSA(TabularQ):
     ) -> SelfTabularSARSA:
         return super().learn(
             total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
+        )
+
+    def _make_batched_rule(self, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
+        """The vector path's SARSA: each batch waits for the next actions (:class:`BatchedSARSA`)."""
+        return BatchedSARSA(
+            self.policy,
+            self.gamma,
+            self._td_stats,
+            step_size,
+            n_envs,
+            epsilon=lambda: self.exploration_rate,
+            pending=self._pending_updates,
+            resumed=self._continues_episode,
         )

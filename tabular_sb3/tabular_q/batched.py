@@ -8,8 +8,10 @@ Per vector step, with no Python loop over the envs (only over the episodes that 
 2. one ``step_batch`` of the adapter, which applies the autoreset rule and marks no-transition
    steps;
 3. the callbacks, with SB3's locals (and ``real``, the mask of envs that made a transition);
-4. one batched Q-learning update (:class:`~tabular_sb3.tabular_q.batched_rule.BatchedQLearning`)
-   of the real transitions.
+4. one batched update of the real transitions, by the rule the model's ``_make_batched_rule``
+   gives (Q-learning's :class:`~tabular_sb3.tabular_q.batched_rule.BatchedQLearning`, or one of the
+   family's in :mod:`~tabular_sb3.tabular_q.batched_family`); a rule that waits for the next
+   actions (SARSA's) learns its batch when they are chosen, in step 1.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from stable_baselines3.common.callbacks import (
 )
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from tabular_sb3.common.schedules import step_size_parts
+from tabular_sb3.common.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.common.vector_wrappers import DiscretizeVectorObservation
 from tabular_sb3.tabular_q.batched_rule import BatchedEpsilonGreedy, BatchedQLearning
 from tabular_sb3.tabular_q.vector_adapter import VectorEnvAdapter
@@ -74,21 +76,24 @@ def vector_env_for_table(env: Any) -> Any:
 
 
 def check_supported(model: Any) -> None:
-    """Refuse what the vector path does not do: eligibility traces and tile coding.
+    """Refuse what the vector path does not do: eligibility traces, tile coding, and an algorithm
+    that declares no batched form of its update rule (``batched_rule = False``; TabularQ, SARSA,
+    Expected SARSA and Double Q all have one).
 
     :param model: the model, with a :class:`VectorEnvAdapter` env
     :raises ValueError: naming the unsupported setting
     """
+    name = type(model).__name__
     if not getattr(model, "batched_rule", True):
         raise ValueError(
-            f"{type(model).__name__} does not run on the vector path (a gymnasium VectorEnv), which "
-            "batches Q-learning's rule only: use an SB3 VecEnv, e.g. "
+            f"{name} has no batched update rule (batched_rule = False), so it does not run on the "
+            "vector path (a gymnasium VectorEnv): use an SB3 VecEnv, e.g. "
             "stable_baselines3.common.env_util.make_vec_env(env_id, n_envs=8)"
         )
     if model.trace_lambda > 0.0:
         raise ValueError(
-            f"trace_lambda={model.trace_lambda} (Watkins's Q(lambda)) is not supported on the vector "
-            "path (a gymnasium VectorEnv): use trace_lambda=0, or an SB3 VecEnv such as DummyVecEnv"
+            f"trace_lambda={model.trace_lambda} ({name}'s eligibility traces) is not supported on the "
+            "vector path (a gymnasium VectorEnv): use trace_lambda=0, or an SB3 VecEnv such as DummyVecEnv"
         )
     policy = getattr(model, "policy", None)
     if (policy is not None and policy.tiled) or model.tile_coder is not None:
@@ -188,15 +193,14 @@ class BatchedLearning:
         if not isinstance(env, VectorEnvAdapter):
             raise TypeError(f"the vector loop needs a VectorEnvAdapter env, got {type(env).__name__}")
         step_size, constant_lr = step_size_parts(self.lr_schedule)
-        rule = BatchedQLearning(self.policy, self.gamma, self._td_stats, step_size, env.num_envs)
+        rule = self._make_batched_rule(step_size, env.num_envs)
         explorer = BatchedEpsilonGreedy(self.policy.q_rows, self._rng, env.num_envs)
         rows_of = _rows_function(self.policy, env)
         # SB3's per-env info dicts are built only for callbacks that may read them.
         build_infos = reads_infos(callback)
         step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
         step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
-        every = None if log_interval is None else log_interval * LOG_EVERY_VECTOR_STEPS * env.num_envs
-        next_dump = 0 if every is None else (self.num_timesteps // every + 1) * every
+        every, next_dump = _dump_schedule(log_interval, env.num_envs, self.num_timesteps)
         dumped_at, in_rollout, rows = -1, False, rows_of(self._last_obs)
         action_start = self.policy.action_start
         try:
@@ -205,6 +209,8 @@ class BatchedLearning:
                     callback.on_rollout_start()
                     in_rollout = True
                 chosen, cells = explorer.select_cells(rows, self.exploration_rate)
+                if rule.hooks_choice:
+                    self._batched_choice(rule, chosen)
                 actions = chosen + action_start if action_start else chosen
                 step = env.step_batch(actions)
                 self.num_timesteps += step.n_real
@@ -227,11 +233,42 @@ class BatchedLearning:
                     self.dump_logs()
                     dumped_at, next_dump = self.num_timesteps, (self.num_timesteps // every + 1) * every
         finally:
-            rule.flush_losses()
+            self._end_batched(rule)
         if in_rollout:
             callback.on_rollout_end()
         if log_interval is not None and dumped_at != self.num_timesteps:
             self.dump_logs()
+
+    def _make_batched_rule(self: Any, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
+        """The vector path's update rule of one ``learn`` call: the seam where the tabular
+        algorithms differ, as ``_make_rule`` is on the SB3 path.
+
+        :param step_size: per-visit step sizes, or None for the loop's ``lr``
+        :param n_envs: the number of envs
+        """
+        return BatchedQLearning(self.policy, self.gamma, self._td_stats, step_size, n_envs)
+
+    def _end_batched(self: Any, rule: Any) -> None:
+        """The rule's last losses; a waiting rule learns its episode ends, and the model keeps (and
+        saves) what still waits for its next action, even when an exception ends ``learn``."""
+        try:
+            if rule.hooks_choice:
+                self._batched_choice(rule, None)
+        finally:
+            rule.flush_losses()
+            if rule.hooks_choice:
+                self._pending_updates = rule.pending_state()
+
+    def _batched_choice(self: Any, rule: Any, chosen: np.ndarray | None) -> None:
+        """Learn the batch a waiting rule holds, from the actions just chosen (None: ``learn``
+        returns, and the rule keeps what still waits for its next action)."""
+        try:
+            if chosen is None:
+                rule.finish()
+            else:
+                rule.after_actions(chosen)
+        except ValueError as error:
+            raise ValueError(f"at timestep {self.num_timesteps}: {error}") from None
 
     def _learn_batch(
         self: Any,
@@ -261,12 +298,20 @@ class BatchedLearning:
             next_rows = new_rows.copy()
             next_rows[done_index] = rows_of(step.terminal_obs)
         try:
-            rule.update(cells, step.rewards, next_rows, step.terminated, lr, step.real, step.n_real)
+            rule.update(
+                cells, step.rewards, next_rows, step.terminated, lr, step.real, step.n_real, step.dones
+            )
         except ValueError as error:
             raise ValueError(f"at timestep {self.num_timesteps}: {error}") from None
         self._n_updates += step.n_real
         self.exploration_rate = self.exploration_schedule(progress)
         return new_rows
+
+
+def _dump_schedule(log_interval: int | None, n_envs: int, num_timesteps: int) -> tuple[int | None, int]:
+    """The timesteps between two log dumps (None: never), and the first dump after ``num_timesteps``."""
+    every = None if log_interval is None else log_interval * LOG_EVERY_VECTOR_STEPS * n_envs
+    return every, 0 if every is None else (num_timesteps // every + 1) * every
 
 
 def _rows_function(policy: Any, env: VectorEnvAdapter) -> Callable[[Any], np.ndarray]:

@@ -143,6 +143,10 @@ class BatchedQLearning:
         never with per-visit step sizes)
     """
 
+    #: Whether the loop must call ``after_actions(chosen)`` once the next actions are chosen
+    #: (a rule whose update waits for them, as SARSA's).
+    hooks_choice = False
+
     def __init__(
         self,
         policy: Any,
@@ -183,6 +187,7 @@ class BatchedQLearning:
         lr: float,
         real: np.ndarray | None = None,
         n_real: int | None = None,
+        dones: np.ndarray | None = None,
     ) -> None:
         """Learn from a batch of transitions.
 
@@ -193,6 +198,7 @@ class BatchedQLearning:
         :param lr: the step size (ignored with per-visit step sizes)
         :param real: which of them are transitions (the others are left out), or None for all
         :param n_real: how many are (default: counted from ``real``)
+        :param dones: which episodes ended (for SARSA's time-limit rule; Q-learning's ignores it)
         :raises ValueError: if an updated value would be NaN or infinite
         """
         if len(cells) == 0:
@@ -204,10 +210,29 @@ class BatchedQLearning:
         if self.compiled:
             self._update_compiled(cells, rewards, next_rows, terminated, lr, real, n_real)
             return
-        q_before = self._flat_q.take(cells)
+        self._learn_targets(cells, rewards, self._bootstrap(next_rows), terminated, lr, real, n_real)
+
+    def _bootstrap(self, next_rows: np.ndarray) -> np.ndarray:
+        """The value each transition bootstraps from, a new float64 array: the seam where the
+        family's batched rules differ (:mod:`~tabular_sb3.tabular_q.batched_family`). Q-learning's
+        is the greedy value of the next row."""
         next_best = _row_max(self._q_rows.take(next_rows, axis=0))
-        if self._widen:
-            next_best = next_best.astype(np.float64)
+        return next_best.astype(np.float64) if self._widen else next_best
+
+    def _learn_targets(
+        self,
+        cells: np.ndarray,
+        rewards: np.ndarray,
+        next_values: np.ndarray,
+        terminated: np.ndarray,
+        lr: float,
+        real: np.ndarray | None,
+        n_real: int,
+    ) -> None:
+        """The duplicate rule towards ``rewards + gamma * next_values`` (``next_values`` is written
+        in place; the terminated transitions' are taken as 0)."""
+        q_before = self._flat_q.take(cells)
+        next_best = next_values
         if np.count_nonzero(terminated):
             np.copyto(next_best, 0.0, where=terminated)
         delta = next_best
@@ -292,17 +317,26 @@ class BatchedQLearning:
         mean = sums.take(group) / counts.take(group)
         rate: Any = lr
         if self._step_size is not None:
-            rate = self._step_size.at_array(self._flat_visits.take(cells) + 1)
+            rate = self._step_size.at_array(self._visits_before(cells) + 1)
             self._stats.rate_sum += float(rate.sum())
         mean *= rate
         new_values = np.add(mean, q_before, dtype=np.float64)
         if not math.isfinite(float(new_values.sum())):
             self._refuse(cells, new_values, delta, rewards)
         self._flat_q[cells] = new_values  # duplicates write the same value
-        self._flat_visits[ordered[starts]] += counts
+        self._count_visits(ordered[starts], counts)
 
-    @staticmethod
-    def _refuse(cells: np.ndarray, new_values: np.ndarray, delta: np.ndarray, rewards: np.ndarray) -> None:
+    def _visits_before(self, cells: np.ndarray) -> np.ndarray:
+        """The visit counts of the written entries ``cells`` (Double Q's two tables share one)."""
+        return self._flat_visits.take(cells)
+
+    def _count_visits(self, entries: np.ndarray, counts: np.ndarray) -> None:
+        """Add ``counts`` visits to the distinct written ``entries``."""
+        self._flat_visits[entries] += counts
+
+    def _refuse(
+        self, cells: np.ndarray, new_values: np.ndarray, delta: np.ndarray, rewards: np.ndarray
+    ) -> None:
         bad = np.flatnonzero(~np.isfinite(new_values))
         if len(bad):  # else a finite table whose sum overflowed
             raise _refusal(cells, int(bad[0]), delta, rewards)
