@@ -224,6 +224,17 @@ def test_sarsa_on_two_chains_by_hand():
     assert model.q_table.tolist() == [[q00, q01], [0.0, 0.3], [0.0, 0.0]]
 
 
+@pytest.mark.parametrize("mode", list(AutoresetMode), ids=lambda mode: mode.name)
+def test_sarsa_truncation_bootstraps_from_the_last_observation_in_every_autoreset_mode(mode):
+    envs = SyncVectorEnv([lambda: TimeLimit(TinyChain(), max_episode_steps=1)], autoreset_mode=mode)
+    model = chain_model(TabularSARSA, envs)
+    model.q_table[0] = [0.1, 0.2]  # the greedy action moves to 1, where the time limit ends it
+    model.learn(1)
+    # Expected SARSA's target at state 1 (epsilon 0: its max), not at the next episode's state 0.
+    assert model.q_table[0, 1] == 0.2 + (0 + 0.9 * 0.3 - 0.2) * 0.5
+    assert model._pending_updates is None
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2, 7])
 def test_double_q_draws_one_pick_per_env_after_the_actions(seed):
     model = chain_model(DoubleQ, chains([None, None]), seed=seed)
@@ -288,6 +299,8 @@ def tables_of(model: Any) -> list[np.ndarray]:
     return [model.q_table, model.policy.visits] + [getattr(model, name) for name in model.extra_tables]
 
 
+# SB3 warns that the eval env (a DummyVecEnv) is not of the training env's type (the adapter).
+@pytest.mark.filterwarnings("ignore:Training and eval env are not of the same type")
 @pytest.mark.parametrize("algo", FAMILY)
 def test_sb3_callbacks_evaluation_and_save_load_on_a_vector_env(algo, tmp_path):
     eval_env = Monitor(gym.make("CliffWalking-v1", max_episode_steps=50))
