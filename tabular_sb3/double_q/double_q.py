@@ -44,7 +44,7 @@ class DoubleQLearning(QLearning):
         rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
         halves = [RowCache(table) for table in self._tables]
         flats = [table.reshape(-1) for table in self._tables]
-        draw, stats, isfinite = self._draw, self._stats, math.isfinite
+        draw, stats, isfinite, one_row = self._draw, self._stats, math.isfinite, self._one_row
         pending = stats.pending
 
         def update(
@@ -52,12 +52,16 @@ class DoubleQLearning(QLearning):
         ) -> None:
             picked = 0 if draw() < 0.5 else 1
             own, other, own_flat = halves[picked], halves[1 - picked], flats[picked]
-            target = reward
-            if next_rows is not None:
+            if next_rows is None:
+                target = reward
+            elif one_row:  # a grid's row is its values
+                own_next = own[next_rows[0]]
+                target = reward + gamma * other[next_rows[0]][own_next.index(max(own_next))]
+            else:
                 own_next = [sum(column) for column in zip(*[own[row] for row in next_rows], strict=True)]
                 best = own_next.index(max(own_next))
                 target = reward + gamma * sum(other[row][best] for row in next_rows)
-            delta = target - sum(own[row][action] for row in rows)
+            delta = target - (own[rows[0]][action] if one_row else sum(own[row][action] for row in rows))
             share = 1.0 / len(rows)  # the step size is split across tilings
             written = []
             for row in rows:  # checked before any write: a refused update leaves the tables as they were

@@ -37,6 +37,8 @@ class ExpectedSARSARule(QLearning):
         self, values: Callable[[list[int]], list[float]], cache: RowCache
     ) -> Callable[[list[int]], float]:
         epsilon = self._epsilon
+        if self._one_row:  # a grid's row is its values
+            return lambda next_rows: expected_value(cache[next_rows[0]], epsilon())
         return lambda next_rows: expected_value(values(next_rows), epsilon())
 
 

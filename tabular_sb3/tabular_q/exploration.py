@@ -53,42 +53,6 @@ class EpsilonGreedy:
         self._position += 1
         return self._draws[self._position - 1]
 
-    def choose_all(
-        self, states: list[Any], epsilon: float, values_of: Callable[[Any], list[float]]
-    ) -> tuple[list[int], list[bool]]:
-        """An action for each state in turn, and whether each choice was greedy.
-
-        :param states: one state per env, each its active rows of the table
-        :param epsilon: the probability of a random action
-        :param values_of: ``values_of(state) -> list[float]``, a state's action values
-        :return: the action indices (from 0) and their ``was_greedy`` flags
-        """
-        draws, position, n_actions = self._draws, self._position, self._n_actions
-        actions, greedy = [], []
-        for state in states:
-            if position >= len(draws) - 1:  # a decision needs up to two draws
-                draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
-                position = 0
-            values = values_of(state)
-            best = max(values)
-            if draws[position] < epsilon:
-                # uniform in [0, 1) times n_actions floors to a uniform action index
-                action = int(draws[position + 1] * n_actions)
-                position += 2
-                greedy.append(values[action] == best)
-            else:
-                greedy.append(True)
-                if values.count(best) == 1:
-                    action = values.index(best)
-                    position += 1
-                else:
-                    ties = [index for index, value in enumerate(values) if value == best]
-                    action = ties[int(draws[position + 1] * len(ties))]
-                    position += 2
-            actions.append(action)
-        self._position = position
-        return actions, greedy
-
     def choose(self, state: Any, epsilon: float, values_of: Callable[[Any], list[float]]) -> int:
         """The action index (from 0) for one state; :attr:`was_greedy` tells whether it was greedy.
 
@@ -97,6 +61,38 @@ class EpsilonGreedy:
         :param values_of: ``values_of(state) -> list[float]``, the state's action values
         :return: the action index
         """
-        actions, greedy = self.choose_all([state], epsilon, values_of)
-        self.was_greedy = greedy[0]
-        return actions[0]
+        draws, position = self._draws, self._position
+        if position >= len(draws) - 1:  # a decision needs up to two draws
+            draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
+            position = 0
+        values = values_of(state)
+        best = max(values)
+        if draws[position] < epsilon:
+            # uniform in [0, 1) times n_actions floors to a uniform action index
+            action = int(draws[position + 1] * self._n_actions)
+            self._position = position + 2
+            self.was_greedy = values[action] == best
+            return action
+        self.was_greedy = True
+        if values.count(best) == 1:
+            self._position = position + 1
+            return values.index(best)
+        ties = [index for index, value in enumerate(values) if value == best]
+        self._position = position + 2
+        return ties[int(draws[position + 1] * len(ties))]
+
+    def choose_all(
+        self, states: list[Any], epsilon: float, values_of: Callable[[Any], list[float]]
+    ) -> tuple[list[int], list[bool]]:
+        """:meth:`choose` for each state in turn, and whether each choice was greedy.
+
+        :param states: one state per env, each its active rows of the table
+        :param epsilon: the probability of a random action
+        :param values_of: ``values_of(state) -> list[float]``, a state's action values
+        :return: the action indices (from 0) and their ``was_greedy`` flags
+        """
+        actions, greedy = [], []
+        for state in states:
+            actions.append(self.choose(state, epsilon, values_of))
+            greedy.append(self.was_greedy)
+        return actions, greedy

@@ -98,8 +98,10 @@ class OnlineLearning:
         constant_lr: float | None,
     ) -> bool:
         """Step until ``total_timesteps`` or a callback stops; returns whether a rollout is open."""
-        choose_all, values, action_start = explorer.choose_all, rule.values, self.policy.action_start
-        to_rows, hooks_choice, n_envs = self.policy.feature_rows, rule.hooks_choice, env.num_envs
+        choose, choose_all, values = explorer.choose, explorer.choose_all, rule.values
+        to_rows, hooks_choice, n_envs = self.policy.row_lists.rows, rule.hooks_choice, env.num_envs
+        update_locals, on_step = callback.update_locals, callback.on_step
+        action_start = self.policy.action_start
         # One dict updated in place: a fresh locals() per step would cost more than the update.
         step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
         step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
@@ -109,9 +111,12 @@ class OnlineLearning:
             if not in_rollout:
                 callback.on_rollout_start()
                 in_rollout = True
-            chosen, greedy = choose_all(rows, self.exploration_rate, values)
+            if n_envs == 1:  # SB3's usual single env: no per-env lists
+                chosen, greedy = [choose(rows[0], self.exploration_rate, values)], None
+            else:
+                chosen, greedy = choose_all(rows, self.exploration_rate, values)
             if hooks_choice:
-                self._after_choice(rule, chosen, greedy)
+                self._after_choice(rule, chosen, greedy or [explorer.was_greedy])
             actions = np.array(chosen) + action_start if action_start else np.array(chosen)
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += n_envs
@@ -122,8 +127,8 @@ class OnlineLearning:
             step_locals["rewards"] = rewards
             step_locals["dones"] = dones
             step_locals["infos"] = infos
-            callback.update_locals(step_locals)
-            if not callback.on_step():
+            update_locals(step_locals)
+            if not on_step():
                 return in_rollout
 
             progress = 1.0 - self.num_timesteps / total_timesteps

@@ -17,6 +17,7 @@ from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_positive_in
 from tabular_sb3.common.spaces import space_to_json
 from tabular_sb3.common.table_file import policy_arguments_from_data, policy_limits
 from tabular_sb3.common.tile_coding import TileSpace
+from tabular_sb3.tabular_q.feature_rows import FeatureRows
 from tabular_sb3.tabular_q.table_spaces import check_spaces, observation_sizes, space_parts, table_shape
 
 __all__ = ["DEFAULT_MAX_TABLE_BYTES", "TabularPolicy", "check_spaces", "check_table_size", "table_shape"]
@@ -91,6 +92,8 @@ class TabularPolicy(BasePolicy):
         self._first_start = int(self._starts[0])
         #: Whether an observation is its own table row (a Discrete space starting at 0).
         self.rows_are_observations = self._single_discrete and self._first_start == 0
+        #: The learn loop's form of the observation-to-rows route.
+        self.row_lists = FeatureRows(self)
         #: ``encoder(batch) -> encoded batch`` for raw observations of the env before its
         #: discretizer or tile coder, so that ``predict(gym.make(env_id).reset()[0])`` works; set
         #: by the model (None: observations must be encoded already).
@@ -171,31 +174,13 @@ class TabularPolicy(BasePolicy):
         return array + self._tile_offsets, vectorized
 
     def feature_rows(self, observation: Any) -> list[list[int]]:
-        """:meth:`obs_to_index` as Python lists: each observation's active rows (one on a grid).
-
-        The learn loop's form: a batch of integers, as a VecEnv gives them, is read and checked in
-        Python, far faster than in numpy for a few envs; anything else goes through
-        :meth:`obs_to_index`, which names what is wrong with it.
+        """:meth:`obs_to_index` as Python lists: each observation's active rows (one on a grid),
+        the learn loop's form (:class:`~tabular_sb3.tabular_q.feature_rows.FeatureRows`).
 
         :param observation: a batch of observations, or one observation
         :return: one list of rows per observation (one element for a single observation)
         """
-        if self._single_discrete and type(observation) is np.ndarray and observation.size == 1:
-            value = observation.item()  # SB3's usual single env: a float or bool is no int here
-            if type(value) is int and 0 <= value - self._first_start < self.n_states:
-                return [[value - self._first_start]]
-        if type(observation) is np.ndarray and observation.dtype.kind in "iu":
-            values: list[Any] = observation.tolist()
-            if self._single_discrete and observation.ndim == 1:
-                low = self._first_start
-                if values and low <= min(values) and max(values) < low + self.n_states:
-                    return [[value - low] for value in values]
-            elif self.tiled and observation.ndim == 2 and values:
-                tiles, offsets = self.observation_sizes[1], self._tile_offset_list
-                if len(values[0]) == len(offsets) and all(min(v) >= 0 and max(v) < tiles for v in values):
-                    return [[t + offset for t, offset in zip(v, offsets, strict=True)] for v in values]
-        rows, _ = self.obs_to_index(observation)
-        return rows.reshape(len(rows), -1).tolist()
+        return self.row_lists.rows(observation)
 
     def _encode(self, observation: Any) -> Any:
         """Raw floating-point observations through the :attr:`encoder`; anything else as given.

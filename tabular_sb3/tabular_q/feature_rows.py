@@ -1,0 +1,61 @@
+"""The learn loop's form of the policy's one observation-to-rows route (:class:`FeatureRows`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FeatureRows"]
+
+
+class FeatureRows:
+    """Each observation's active rows of the table, as Python lists (one row on a grid).
+
+    :meth:`TabularPolicy.obs_to_index <tabular_sb3.tabular_q.policies.TabularPolicy.obs_to_index>`
+    in the form the learn loop reads. A batch of integers, as a VecEnv gives them, is read and
+    checked in Python, far faster than in numpy for a few envs; anything else goes through
+    ``obs_to_index``, which names what is wrong with it. The constants live here, on slots,
+    because every attribute read on the policy (a torch ``Module``) takes ``Module``'s slow path.
+
+    :param policy: the policy whose rows these are
+
+    >>> import numpy as np
+    >>> from gymnasium import spaces
+    >>> from tabular_sb3.tabular_q.policies import TabularPolicy
+    >>> FeatureRows(TabularPolicy(spaces.Discrete(5), spaces.Discrete(2))).rows(np.array([3]))
+    [[3]]
+    """
+
+    __slots__ = ("_low", "_n_states", "_offsets", "_policy", "_single", "_tiles")
+
+    def __init__(self, policy: Any) -> None:
+        self._policy = policy
+        self._single = policy._single_discrete
+        self._low = policy._first_start
+        self._n_states = policy.n_states
+        self._offsets: list[int] | None = policy._tile_offset_list if policy.tiled else None
+        self._tiles = policy.observation_sizes[1] if policy.tiled else 0
+
+    def rows(self, observation: Any) -> list[list[int]]:
+        """The active rows of each observation.
+
+        :param observation: a batch of observations, or one observation
+        :return: one list of rows per observation (one element for a single observation)
+        """
+        if self._single and type(observation) is np.ndarray and observation.size == 1:
+            value = observation.item()  # SB3's usual single env: a float or bool is no int here
+            if type(value) is int and 0 <= value - self._low < self._n_states:
+                return [[value - self._low]]
+        if type(observation) is np.ndarray and observation.dtype.kind in "iu":
+            values: list[Any] = observation.tolist()
+            if self._single and observation.ndim == 1:
+                low = self._low
+                if values and low <= min(values) and max(values) < low + self._n_states:
+                    return [[value - low] for value in values]
+            elif self._offsets is not None and observation.ndim == 2 and values:
+                tiles, offsets = self._tiles, self._offsets
+                if len(values[0]) == len(offsets) and all(min(v) >= 0 and max(v) < tiles for v in values):
+                    return [[t + offset for t, offset in zip(v, offsets, strict=True)] for v in values]
+        rows, _ = self._policy.obs_to_index(observation)
+        return rows.reshape(len(rows), -1).tolist()
