@@ -70,6 +70,8 @@ def test_the_compiled_trace_update_is_the_numpy_code_bit_for_bit(monkeypatch, st
                 rule.after_actions([0, 1], [True, False])
         for mine, theirs in zip(fast[1:3], slow[1:3], strict=True):
             assert mine.tobytes() == theirs.tobytes(), f"after transition {k}"
+        if ahead is not None:  # the kernel's values of the state it moved to are numpy's
+            assert fast[0].values(ahead) == slow[0].values(ahead) == slow[1][ahead].sum(axis=0).tolist()
         assert fast[0].trace_state().tobytes() == slow[0].trace_state().tobytes()
         if fast[0]._rates is not None:
             assert fast[0]._rates.tobytes() == slow[0]._rates.tobytes()

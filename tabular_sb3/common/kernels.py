@@ -33,7 +33,7 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
 #: Plain functions that kernels call: compiled with the first kernel.
-_HELPERS = ("_pairwise_sum", "_trace_target")
+_HELPERS = ("_pairwise_sum", "_row_sums", "_trace_target")
 
 
 def _compiled(function: Callable[..., Any]) -> Callable[..., Any]:
@@ -317,7 +317,9 @@ def trace_update(
     ``floats`` holds ``reward, gamma, lr, decay``, the per-visit step size's ``initial, power,
     floor, offset`` (``rates`` is empty for a constant ``lr``), and receives the target, the TD
     error and the sum of the step sizes applied in ``floats[8:11]``. ``next_rows`` is empty when
-    there is no bootstrap. The new values go to ``new`` (float64, the table's size) before any write.
+    there is no bootstrap. The new values go to ``new`` (float64, the table's size) before any
+    write; once written, the next state's action values (as ``sum(axis=0)`` sums its rows) go to
+    ``new[:n_actions]``, for the explorer's next choice.
 
     :return: 0, or 1 if the TD error is not finite, 2 if a new value is not finite (then nothing
         was written)
@@ -353,6 +355,7 @@ def trace_update(
             rate = initial * (offset / (offset + np.float64(counts[k] + 1) - 1.0)) ** power
             rates[cell] = rate if rate >= floor else floor
     trace *= floats[3]
+    _row_sums(q_rows, next_rows, new)
     return 0
 
 
@@ -370,6 +373,16 @@ def _trace_target(q_rows: np.ndarray, next_rows: np.ndarray, floats: np.ndarray)
         target = floats[0] + floats[1] * best
     floats[8] = target
     return target
+
+
+def _row_sums(q_rows: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """The action values of the state ``rows`` into ``out[:n_actions]``, summed as ``sum(axis=0)``."""
+    if rows.shape[0] > 0:
+        for action in range(q_rows.shape[1]):
+            value = q_rows[rows[0], action]
+            for k in range(1, rows.shape[0]):
+                value += q_rows[rows[k], action]
+            out[action] = value
 
 
 def _pairwise_sum(values: np.ndarray, cells: np.ndarray) -> float:  # pragma: no cover

@@ -267,11 +267,14 @@ class WatkinsQLambda(QLearning):
         return lambda next_rows: max(values(next_rows))
 
     def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
-        q_rows = self._q_rows
+        q_rows, rule = self._q_rows, self
+        # The state the kernel's last update moved to, and its values after that update.
+        self._after: tuple[list[int] | None, list[float]] = (None, [])
 
         def values(rows: list[int]) -> list[float]:
             # Every entry may change at every step, so values are read from the table itself.
-            return q_rows[rows].sum(axis=0).tolist()
+            after_rows, after_values = rule._after
+            return after_values if rows is after_rows else q_rows[rows].sum(axis=0).tolist()
 
         return values
 
@@ -279,6 +282,7 @@ class WatkinsQLambda(QLearning):
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
         floats = self._kernel_floats
+        self._after = (None, [])  # the table changes: the kernel's last values no longer hold
         if floats is not None and len(rows) <= 128:  # the kernel's sum is numpy's up to 128 terms
             floats[2] = lr
             if next_rows is None or self._kernel_bootstraps:
@@ -292,6 +296,8 @@ class WatkinsQLambda(QLearning):
                 raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
             self._stats.add(float(floats[9]))
             self._stats.rate_sum += floats[10]
+            if len(next_array):  # the explorer asks for the next state's values next
+                self._after = (next_rows, self._change[: self._n_actions].tolist())
             return
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
