@@ -158,8 +158,7 @@ def _sb3_parts(model: TabularQ, steps: list[dict[str, Any]]) -> dict[str, Callab
 
     def episode_ends() -> None:
         for _ in ends:
-            model._episodes_ended(1, 4)
-            model._record_train()
+            model._episodes_ended(1, 4)  # with its train/* record
             callback.on_rollout_end()
             callback.on_rollout_start()
 

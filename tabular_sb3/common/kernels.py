@@ -1,26 +1,27 @@
 """Compiled kernels, with numba (the ``fast`` extra): each does a few dozen numpy calls' work in one
 pass, with the same results bit for bit: the vector path's actions from the same draws
 (:func:`epsilon_greedy`, :func:`break_ties`), table updates (:func:`td_update`), grid indices
-(:func:`grid_index`) and adapter flags (:func:`step_flags`), and the SB3 path's Watkins's Q(lambda)
-with dense traces (:func:`trace_update`). Callers use them when numba is installed and their numpy
-code otherwise; the tests run both and compare them. Nothing here draws random numbers: the
-callers draw from the model's generator, as the numpy code does, and pass the draws in.
+(:func:`grid_index`) and adapter flags (:func:`step_flags`). The SB3 path's trace kernels
+(:func:`trace_update`, :func:`row_values`) live in :mod:`~tabular_sb3.common.trace_kernels` and
+are re-exported here. Callers use the kernels when numba is installed and their numpy code
+otherwise; the tests run both and compare them. Nothing here draws random numbers: the callers
+draw from the model's generator, as the numpy code does, and pass the draws in.
 """
 
 from __future__ import annotations
 
-import functools
 import importlib.util
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
+
+from tabular_sb3.common.compiled import compiled_on_first_call as _compiled
 
 __all__ = [
     "AVAILABLE",
     "break_ties",
     "epsilon_greedy",
     "grid_index",
+    "row_values",
     "step_flags",
     "td_update",
     "trace_update",
@@ -30,36 +31,6 @@ __all__ = [
 #: kernel first runs: importing it costs half a second and 60 MB, which code that never reaches
 #: the vector path should not pay.
 AVAILABLE = importlib.util.find_spec("numba") is not None
-
-
-#: Plain functions that kernels call: compiled with the first kernel.
-_HELPERS = ("_pairwise_sum", "_row_sums", "_trace_target")
-
-
-def _compiled(function: Callable[..., Any]) -> Callable[..., Any]:
-    """``function``, compiled by numba on its first call.
-
-    The compiled function then takes this wrapper's place in the module, so that later calls
-    through ``kernels.<name>`` go straight to numba's dispatcher.
-    """
-
-    compiled: Callable[..., Any] | None = None
-
-    @functools.wraps(function)
-    def call(*args: Any) -> Any:
-        nonlocal compiled  # for callers that hold the wrapper itself
-        if compiled is None:
-            import numba
-
-            for name in _HELPERS:  # the plain functions kernels call must be compiled first
-                if not hasattr(globals()[name], "py_func"):
-                    globals()[name] = numba.njit(cache=True, nogil=True)(globals()[name])
-            # cache=True keeps the machine code next to this file: a new process does not compile.
-            compiled = numba.njit(cache=True, nogil=True)(function)
-            globals()[function.__name__] = compiled
-        return compiled(*args)
-
-    return call
 
 
 @_compiled
@@ -300,108 +271,6 @@ def step_flags(
     return n_done, n_pending
 
 
-@_compiled
-def trace_update(
-    q_rows: np.ndarray,
-    trace: np.ndarray,
-    rates: np.ndarray,
-    visits: np.ndarray,
-    rows: np.ndarray,
-    action: int,
-    next_rows: np.ndarray,
-    floats: np.ndarray,
-    new: np.ndarray,
-) -> int:  # pragma: no cover
-    """One transition of Watkins's Q(lambda), in place, operation for operation as the numpy code.
-
-    ``floats`` holds ``reward, gamma, lr, decay``, the per-visit step size's ``initial, power,
-    floor, offset`` (``rates`` is empty for a constant ``lr``), and receives the target, the TD
-    error and the sum of the step sizes applied in ``floats[8:11]``. ``next_rows`` is empty when
-    there is no bootstrap. The new values go to ``new`` (float64, the table's size) before any
-    write; once written, the next state's action values (as ``sum(axis=0)`` sums its rows) go to
-    ``new[:n_actions]``, for the explorer's next choice.
-
-    :return: 0, or 1 if the TD error is not finite, 2 if a new value is not finite (then nothing
-        was written)
-    """
-    flat_q, flat_visits = q_rows.reshape(-1), visits.reshape(-1)
-    cells = rows * q_rows.shape[1] + action  # the taken entries, one per active row
-    delta = _trace_target(q_rows, next_rows, floats) - _pairwise_sum(flat_q, cells)
-    floats[9] = delta  # for the caller's loss and error message
-    scale = (1.0 / cells.shape[0]) * delta
-    if not np.isfinite(scale):
-        return 1
-    per_visit = rates.shape[0] > 0
-    step = scale * floats[2]
-    for i in range(flat_q.shape[0]):
-        new[i] = flat_q[i] + (rates[i] * scale * trace[i] if per_visit else trace[i] * step)
-    applied = 0.0
-    for cell in cells:  # the taken entries' traces count as replaced by 1 already
-        new[cell] = flat_q[cell] + (rates[cell] * scale if per_visit else step)
-        applied += rates[cell] if per_visit else 0.0
-    floats[10] = applied  # the per-visit step sizes applied, for train/learning_rate
-    for i in range(flat_q.shape[0]):
-        if not np.isfinite(new[i]):
-            return 2
-    counts = np.empty(cells.shape[0], dtype=flat_visits.dtype)
-    counts[:] = flat_visits[cells] + 1
-    flat_q[:] = new
-    initial, power, floor, offset = floats[4], floats[5], floats[6], floats[7]
-    for k in range(cells.shape[0]):
-        cell = cells[k]
-        trace[cell] = 1.0
-        flat_visits[cell] = counts[k]
-        if per_visit:  # PerVisitStepSize.at(count + 1), for the next update
-            rate = initial * (offset / (offset + np.float64(counts[k] + 1) - 1.0)) ** power
-            rates[cell] = rate if rate >= floor else floor
-    trace *= floats[3]
-    _row_sums(q_rows, next_rows, new)
-    return 0
-
-
-def _trace_target(q_rows: np.ndarray, next_rows: np.ndarray, floats: np.ndarray) -> float:  # pragma: no cover
-    """The TD target into ``floats[8]``, the next state's rows summed as ``sum(axis=0)`` does."""
-    target = floats[0]
-    if next_rows.shape[0] > 0:
-        best = 0.0
-        for action in range(q_rows.shape[1]):
-            value = q_rows[next_rows[0], action]
-            for k in range(1, next_rows.shape[0]):
-                value += q_rows[next_rows[k], action]
-            if action == 0 or value > best:  # Python's max: the first of equal values
-                best = value
-        target = floats[0] + floats[1] * best
-    floats[8] = target
-    return target
-
-
-def _row_sums(q_rows: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
-    """The action values of the state ``rows`` into ``out[:n_actions]``, summed as ``sum(axis=0)``."""
-    if rows.shape[0] > 0:
-        for action in range(q_rows.shape[1]):
-            value = q_rows[rows[0], action]
-            for k in range(1, rows.shape[0]):
-                value += q_rows[rows[k], action]
-            out[action] = value
-
-
-def _pairwise_sum(values: np.ndarray, cells: np.ndarray) -> float:  # pragma: no cover
-    """``values[cells].sum()`` in numpy's own order: its pairwise sum, exact for up to 128 terms."""
-    n = cells.shape[0]
-    if n < 8:
-        total = 0.0
-        for k in range(n):
-            total += values[cells[k]]
-        return total
-    partial = values[cells[:8]]
-    k = 8
-    while k < n - n % 8:  # numpy's 8 accumulators
-        for j in range(8):
-            partial[j] += values[cells[k + j]]
-        k += 8
-    total = (partial[0] + partial[1]) + (partial[2] + partial[3])
-    total = total + ((partial[4] + partial[5]) + (partial[6] + partial[7]))
-    while k < n:
-        total += values[cells[k]]
-        k += 1
-    return total
+# The SB3 path's trace kernels, under their first import path (callers on the hot path use
+# trace_kernels' own names, which the compiled functions replace on their first call).
+from tabular_sb3.common.trace_kernels import row_values, trace_update  # noqa: E402

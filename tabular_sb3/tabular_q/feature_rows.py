@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from operator import add
 from typing import Any
 
 import numpy as np
@@ -54,8 +55,12 @@ class FeatureRows:
                 if values and low <= min(values) and max(values) < low + self._n_states:
                     return [[value - low] for value in values]
             elif self._offsets is not None and observation.ndim == 2 and values:
-                tiles, offsets = self._tiles, self._offsets
-                if len(values[0]) == len(offsets) and all(min(v) >= 0 and max(v) < tiles for v in values):
-                    return [[t + offset for t, offset in zip(v, offsets, strict=True)] for v in values]
+                offsets = self._offsets
+                if (
+                    len(values[0]) == len(offsets)
+                    and min(map(min, values)) >= 0
+                    and max(map(max, values)) < self._tiles
+                ):
+                    return [list(map(add, v, offsets)) for v in values]  # tile + its tiling's offset
         rows, _ = self._policy.obs_to_index(observation)
         return rows.reshape(len(rows), -1).tolist()

@@ -121,12 +121,8 @@ class OnlineLearning:
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += n_envs
             self._last_obs = new_obs
-
-            step_locals["actions"] = actions
-            step_locals["new_obs"] = new_obs
-            step_locals["rewards"] = rewards
-            step_locals["dones"] = dones
-            step_locals["infos"] = infos
+            step_locals["actions"], step_locals["new_obs"], step_locals["rewards"] = actions, new_obs, rewards
+            step_locals["dones"], step_locals["infos"] = dones, infos
             update_locals(step_locals)
             if not on_step():
                 return in_rollout
@@ -148,7 +144,6 @@ class OnlineLearning:
             self.exploration_rate = self.exploration_schedule(progress)
             if n_done:
                 self._episodes_ended(n_done, log_interval)
-                self._record_train(exact=False)
                 callback.on_rollout_end()
                 in_rollout = False
         return in_rollout
@@ -193,11 +188,13 @@ class OnlineLearning:
             raise self._non_finite_update(error, 0) from None
 
     def _episodes_ended(self: Any, n_done: int, log_interval: int | None) -> None:
-        """Count the episodes that ended in a step, dumping the logs every ``log_interval`` of them."""
+        """Count the episodes that ended in a step, dumping the logs every ``log_interval`` of them,
+        and record DQN's ``train/*`` keys, as DQN's ``train()`` at a rollout's end."""
         for _ in range(n_done):
             self._episode_num += 1
             if log_interval is not None and self._episode_num % log_interval == 0:
                 self.dump_logs()
+        self._record_train(exact=False)
 
     def _non_finite_update(self: Any, error: FloatingPointError, env_index: int) -> ValueError:
         return ValueError(

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from tabular_sb3.common import kernels
+from tabular_sb3.common import kernels, trace_kernels
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.td_stats import LOSS_BLOCK, RowCache, TDStats, huber_loss_sum, round_to_float32
 
@@ -37,7 +37,7 @@ __all__ = [
     "round_to_float32",
 ]
 
-# The compiled trace update's rates with a constant step size, and its next rows at an episode's end.
+# The trace kernel's rates with a constant step size, and its next rows at an episode's end.
 _NO_RATES = np.empty(0)
 _NO_ROWS = np.empty(0, dtype=np.int64)
 
@@ -248,8 +248,7 @@ class WatkinsQLambda(QLearning):
         self._rates = None if self._step_size is None else self._step_size.at_array(self._flat_visits + 1)
         self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
         self._float64 = self._q_rows.dtype == np.float64
-        # The floats that kernels.trace_update takes (None: the numpy code runs); reward and lr
-        # change per call, and the target and TD error come back in the last two.
+        # trace_kernels.trace_update's floats (its docstring says which), or None: the numpy code runs.
         self._kernel_floats: np.ndarray | None = None
         self._kernel_rates = _NO_RATES if self._rates is None else self._rates
         self._trace_rows = list(self._traces)  # one view per env, made once
@@ -257,8 +256,7 @@ class WatkinsQLambda(QLearning):
             step = self._step_size
             parts = (0.0,) * 4 if step is None else (step.initial, step.power, step.floor, step.offset)
             self._kernel_floats = np.array([0.0, self._gamma, 0.0, self._decay, *parts, 0.0, 0.0, 0.0])
-        # The kernel bootstraps as Watkins does; another rule of the family passes its target.
-        self._kernel_bootstraps = type(self)._make_bootstrap is WatkinsQLambda._make_bootstrap
+        self._kernel_bootstraps = type(self)._make_bootstrap is WatkinsQLambda._make_bootstrap  # else: target
 
     def _make_bootstrap(
         self, values: Callable[[list[int]], list[float]], cache: RowCache
@@ -268,13 +266,21 @@ class WatkinsQLambda(QLearning):
 
     def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
         q_rows, rule = self._q_rows, self
-        # The state the kernel's last update moved to, and its values after that update.
-        self._after: tuple[list[int] | None, list[float]] = (None, [])
+        # The last state whose values were read, and those values, until the table next changes:
+        # the explorer and the next target (SARSA's) ask for the same state.
+        self._known: tuple[list[int] | None, list[float]] = (None, [])
 
         def values(rows: list[int]) -> list[float]:
             # Every entry may change at every step, so values are read from the table itself.
-            after_rows, after_values = rule._after
-            return after_values if rows is after_rows else q_rows[rows].sum(axis=0).tolist()
+            known_rows, known_values = rule._known
+            if rows is not known_rows:
+                if rule._kernel_floats is not None and len(rows) <= 128:  # the kernel sums as numpy
+                    trace_kernels.row_values(q_rows, np.array(rows), rule._change)
+                    known_values = rule._change[: rule._n_actions].tolist()
+                else:
+                    known_values = q_rows[rows].sum(axis=0).tolist()
+                rule._known = (rows, known_values)
+            return known_values
 
         return values
 
@@ -282,7 +288,6 @@ class WatkinsQLambda(QLearning):
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
         floats = self._kernel_floats
-        self._after = (None, [])  # the table changes: the kernel's last values no longer hold
         if floats is not None and len(rows) <= 128:  # the kernel's sum is numpy's up to 128 terms
             floats[2] = lr
             if next_rows is None or self._kernel_bootstraps:
@@ -290,20 +295,22 @@ class WatkinsQLambda(QLearning):
                 next_array = _NO_ROWS if next_rows is None else np.array(next_rows)
             else:  # the target as the numpy code computes it, given as a reward without bootstrap
                 floats[0], next_array = reward + self._gamma * self.bootstrap(next_rows), _NO_ROWS
+            self._known = (None, [])  # the table changes
             args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, np.array(rows), action)
-            if kernels.trace_update(self._q_rows, *args, next_array, floats, self._change):
+            if trace_kernels.trace_update(self._q_rows, *args, next_array, floats, self._change):
                 target, delta = float(floats[8]), float(floats[9])
                 raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
             self._stats.add(float(floats[9]))
             self._stats.rate_sum += floats[10]
-            if len(next_array):  # the explorer asks for the next state's values next
-                self._after = (next_rows, self._change[: self._n_actions].tolist())
+            if len(next_array):  # the kernel sums the next state's rows too: the explorer's next ask
+                self._known = (next_rows, self._change[: self._n_actions].tolist())
             return
         n_actions = self._n_actions
         cells = [row * n_actions + action for row in rows]
         flat_q = self._flat_q
         current = float(flat_q[cells].sum())
         target = reward if next_rows is None else reward + self._gamma * self.bootstrap(next_rows)
+        self._known = (None, [])  # the table changes
         delta = target - current
         scale = (1.0 / len(rows)) * delta  # the step size is split across tilings
         if not math.isfinite(scale):
