@@ -9,6 +9,9 @@ import numpy as np
 
 __all__ = ["FeatureRows"]
 
+# Up to this many rows, a single env's batches of one row are built once.
+_PREBUILT_ROWS = 4_096
+
 
 class FeatureRows:
     """Each observation's active rows of the table, as Python lists (one row on a grid).
@@ -28,13 +31,17 @@ class FeatureRows:
     [[3]]
     """
 
-    __slots__ = ("_low", "_n_states", "_offsets", "_policy", "_single", "_tiles")
+    __slots__ = ("_batches", "_low", "_n_states", "_offsets", "_policy", "_single", "_tiles", "_values")
 
     def __init__(self, policy: Any) -> None:
         self._policy = policy
         self._single = policy._single_discrete
         self._low = policy._first_start
         self._n_states = policy.n_states
+        self._values = range(self._low, self._low + self._n_states)  # a Discrete space's values
+        # SB3's usual single env on a small grid: each row's batch of one, built once (read only).
+        small = self._single and self._n_states <= _PREBUILT_ROWS
+        self._batches = [[[row]] for row in range(self._n_states)] if small else None
         self._offsets: list[int] | None = policy._tile_offset_list if policy.tiled else None
         self._tiles = policy.observation_sizes[1] if policy.tiled else 0
 
@@ -46,8 +53,9 @@ class FeatureRows:
         """
         if self._single and type(observation) is np.ndarray and observation.size == 1:
             value = observation.item()  # SB3's usual single env: a float or bool is no int here
-            if type(value) is int and 0 <= value - self._low < self._n_states:
-                return [[value - self._low]]
+            if type(value) is int and value in self._values:
+                batches = self._batches
+                return batches[value - self._low] if batches is not None else [[value - self._low]]
         if type(observation) is np.ndarray and observation.dtype.kind in "iu":
             values: list[Any] = observation.tolist()
             if self._single and observation.ndim == 1:

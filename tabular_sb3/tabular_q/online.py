@@ -100,7 +100,7 @@ class OnlineLearning:
         """Step until ``total_timesteps`` or a callback stops; returns whether a rollout is open."""
         choose, choose_all, values = explorer.choose, explorer.choose_all, rule.values
         to_rows, hooks_choice, n_envs = self.policy.row_lists.rows, rule.hooks_choice, env.num_envs
-        update_locals, on_step = callback.update_locals, callback.on_step
+        update, update_locals, on_step = rule.update, callback.update_locals, callback.on_step
         action_start = self.policy.action_start
         # One dict updated in place: a fresh locals() per step would cost more than the update.
         step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
@@ -133,7 +133,7 @@ class OnlineLearning:
             next_rows = to_rows(new_obs)
             if n_envs == 1 and not dones.item():  # SB3's usual single env, mid-episode: no lists
                 try:
-                    rule.update(0, rows[0], chosen[0], rewards.item(), next_rows[0], lr)
+                    update(0, rows[0], chosen[0], rewards.item(), next_rows[0], lr)
                 except FloatingPointError as error:
                     raise self._non_finite_update(error, 0) from None
                 self._n_updates += 1

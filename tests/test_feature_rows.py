@@ -1,0 +1,70 @@
+"""The learn loop's form of the observation-to-rows route (``TabularPolicy.feature_rows``) gives
+``obs_to_index``'s rows, as lists, for every kind of observation space, and its errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from tabular_sb3.common.tile_coding import TileSpace
+from tabular_sb3.tabular_q.policies import TabularPolicy
+
+SPACES = {
+    "Discrete(5)": spaces.Discrete(5),
+    "Discrete(5, start=-2)": spaces.Discrete(5, start=-2),
+    "Discrete(5000)": spaces.Discrete(5000),  # past the prebuilt single-env batches
+    "MultiDiscrete([3, 4])": spaces.MultiDiscrete([3, 4]),
+    "TileSpace(4 x 9)": TileSpace(4, 9),
+}
+
+
+def _policy(space: spaces.Space) -> TabularPolicy:
+    return TabularPolicy(space, spaces.Discrete(3))
+
+
+def _expected(policy: TabularPolicy, observation: np.ndarray) -> list[list[int]]:
+    rows, _ = policy.obs_to_index(observation)
+    return rows.reshape(len(rows), -1).tolist()
+
+
+@pytest.mark.parametrize("name", list(SPACES))
+@pytest.mark.parametrize("n_envs", [1, 3])
+def test_feature_rows_are_obs_to_index_as_lists(name, n_envs):
+    space = SPACES[name]
+    space.seed(0)
+    policy = _policy(space)
+    for _ in range(50):
+        observation = np.array([space.sample() for _ in range(n_envs)])
+        assert policy.feature_rows(observation) == _expected(policy, observation)
+    single = np.asarray(space.sample())
+    assert policy.feature_rows(single) == _expected(policy, single)
+
+
+@pytest.mark.parametrize("name", ["Discrete(5)", "Discrete(5, start=-2)", "Discrete(5000)"])
+@pytest.mark.parametrize("offset", [-1, 0])
+def test_an_out_of_range_discrete_value_is_refused_naming_it(name, offset):
+    space = SPACES[name]
+    policy = _policy(space)
+    bad = int(space.start) - 1 if offset < 0 else int(space.start) + int(space.n)
+    for observation in (np.array([bad]), np.array([int(space.start), bad])):
+        with pytest.raises(ValueError, match=f"observation {bad} is out of range"):
+            policy.feature_rows(observation)
+
+
+def test_an_out_of_range_tile_is_refused_naming_it():
+    policy = _policy(SPACES["TileSpace(4 x 9)"])
+    with pytest.raises(ValueError, match="observation 9 is out of range"):
+        policy.feature_rows(np.array([[0, 1, 2, 9]]))
+
+
+def test_non_integer_observations_take_obs_to_index_and_its_answer():
+    policy = _policy(SPACES["Discrete(5)"])
+    for observation in (np.array([1.0]), np.array([True]), np.array([2.5])):
+        try:
+            expected = _expected(policy, observation)
+        except (TypeError, ValueError) as error:
+            with pytest.raises(type(error)):
+                policy.feature_rows(observation)
+        else:
+            assert policy.feature_rows(observation) == expected
