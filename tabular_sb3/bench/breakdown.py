@@ -94,10 +94,10 @@ def _rule_parts(
     chosen = [[int(a) - start for a in step["actions"].tolist()] for step in steps]
 
     def action_selection() -> None:
-        for k in range(n):
-            picked, greedy = explorer.choose_all(rows[k], epsilon, rule.values)
+        for k in range(n):  # as the loop chooses for one env
+            picked = [explorer.choose(rows[k][0], epsilon, rule.values)]
             if rule.hooks_choice:
-                rule.after_actions(picked, greedy)
+                rule.after_actions(picked, [explorer.was_greedy])
             np.array(picked) + start if start else np.array(picked)
 
     def td_update() -> None:

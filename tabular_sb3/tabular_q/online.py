@@ -102,8 +102,7 @@ class OnlineLearning:
         to_rows, hooks_choice, n_envs = self.policy.row_lists.rows, rule.hooks_choice, env.num_envs
         update, update_locals, on_step = rule.update, callback.update_locals, callback.on_step
         action_start = self.policy.action_start
-        # One dict updated in place: a fresh locals() per step would cost more than the update.
-        step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}
+        step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}  # not locals()
         step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
         rows = to_rows(self._last_obs)
         in_rollout = False
@@ -112,11 +111,12 @@ class OnlineLearning:
                 callback.on_rollout_start()
                 in_rollout = True
             if n_envs == 1:  # SB3's usual single env: no per-env lists
-                chosen, greedy = [choose(rows[0], self.exploration_rate, values)], None
+                chosen = [choose(rows[0], self.exploration_rate, values)]
+                greedy = [explorer.was_greedy] if hooks_choice else None
             else:
                 chosen, greedy = choose_all(rows, self.exploration_rate, values)
             if hooks_choice:
-                self._after_choice(rule, chosen, greedy or [explorer.was_greedy])
+                self._after_choice(rule, chosen, greedy)
             actions = np.array(chosen) + action_start if action_start else np.array(chosen)
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += n_envs
