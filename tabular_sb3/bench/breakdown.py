@@ -20,6 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tabular_sb3.bench.timing import CHUNK_STEPS, bench_model, make_bench_env
 from tabular_sb3.common.schedules import step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.online import step_callbacks
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.tabular_q.updates import TDStats, make_rule
 
@@ -90,6 +91,7 @@ def _rule_parts(
         one_row=not policy.tiled,
     )
     explorer = EpsilonGreedy(policy.n_actions, np.random.default_rng(0), [])
+    explorer.track_greedy = rule.hooks_choice  # as the loop sets it
     epsilon, start = model.exploration_rate, policy.action_start
     chosen = [[int(a) - start for a in step["actions"].tolist()] for step in steps]
 
@@ -123,7 +125,7 @@ def _rule_parts(
 
     return {
         "action selection": action_selection,
-        "observation to row": lambda: [policy.feature_rows(step["new_obs"]) for step in steps],
+        "observation to row": lambda: [policy.row_lists.rows_one_env(step["new_obs"]) for step in steps],
         "TD update": td_update,
         "loop statements (the rest of _steps and _learn_step)": loop_statements,
     }
@@ -133,14 +135,13 @@ def _sb3_parts(model: TabularQ, steps: list[dict[str, Any]]) -> dict[str, Callab
     """SB3's per-step obligations over the recorded steps: callbacks, schedules, episode ends."""
     n, per_visit = len(steps), step_size_parts(model.lr_schedule)[1] is None
     callback = model._init_callback(None)
-    step_locals: dict[str, Any] = {"self": model}
+    call_back = step_callbacks(callback, {"self": model})  # None: learn() calls nothing per step
     ends = [k for k in range(n) if steps[k]["dones"].any()]
 
     def callbacks() -> None:
-        for step in steps:
-            step_locals.update(step)
-            callback.update_locals(step_locals)
-            callback.on_step()
+        if call_back is not None:
+            for step in steps:
+                call_back(*(step[key] for key in _RECORDED))
 
     def info_handling() -> None:
         for step in steps:

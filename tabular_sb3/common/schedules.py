@@ -17,6 +17,7 @@ import numpy as np
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
 from tabular_sb3.common.checks import check_finite, check_int, check_range, shown
+from tabular_sb3.common.step_sizes import StepSizes
 
 __all__ = [
     "CountdownSchedule",
@@ -178,9 +179,17 @@ class PerVisitStepSize(SerializableSchedule):
         self.power = _number("power", power, low=0.0, high=1.0)
         self.floor = _number("floor", floor, low=0.0, high=self.initial)
         self.offset = _number("offset", offset, low=1.0)
+        self._rates: tuple[dict[str, Any], StepSizes] | None = None
 
     def __call__(self, progress_remaining: float) -> float:
         return self.initial
+
+    def rates(self) -> StepSizes:
+        """:meth:`at` by count, as a dict the learn loop reads (kept while the fields stay the same)."""
+        fields = self.to_json()
+        if self._rates is None or self._rates[0] != fields:
+            self._rates = (fields, StepSizes(self.at))
+        return self._rates[1]
 
     def at(self, count: int) -> float:
         """The step size of an entry's ``count``-th update (``count >= 1``)."""

@@ -40,7 +40,7 @@ class DoubleQLearning(QLearning):
 
     def _make_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
         flat_q, flat_visits, n_actions, gamma = self._flat_q, self._flat_visits, self._n_actions, self._gamma
-        at = None if self._step_size is None else self._step_size.at
+        rates = None if self._step_size is None else self._step_size.rates()
         rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
         halves = [RowCache(table) for table in self._tables]
         flats = [table.reshape(-1) for table in self._tables]
@@ -66,10 +66,10 @@ class DoubleQLearning(QLearning):
             written = []
             for row in rows:  # checked before any write: a refused update leaves the tables as they were
                 count = counts_of[row][action] + 1
-                if at is None:
+                if rates is None:
                     value = own[row][action] + lr * share * delta
                 else:
-                    rate = at(count)
+                    rate = rates[count]
                     stats.rate_sum += rate
                     value = own[row][action] + rate * share * delta
                 value = value if rounding is None else rounding(value)

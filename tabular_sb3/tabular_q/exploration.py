@@ -37,6 +37,9 @@ class EpsilonGreedy:
         self._rng = rng
         self._draws = pending
         self._position = 0
+        #: Whether :attr:`was_greedy` is kept up to date after a random action (it costs a
+        #: look at the state's values, which a rule that never reads it can skip).
+        self.track_greedy = True
         #: Whether the action just chosen was a greedy one (eligibility traces are cut after
         #: exploratory actions).
         self.was_greedy = True
@@ -54,7 +57,8 @@ class EpsilonGreedy:
         return self._draws[self._position - 1]
 
     def choose(self, state: Any, epsilon: float, values_of: Callable[[Any], list[float]]) -> int:
-        """The action index (from 0) for one state; :attr:`was_greedy` tells whether it was greedy.
+        """The action index (from 0) for one state; :attr:`was_greedy` tells whether it was greedy
+        (after a random action, only with :attr:`track_greedy`).
 
         :param state: the state's active rows of the table
         :param epsilon: the probability of a random action
@@ -65,14 +69,16 @@ class EpsilonGreedy:
         if position >= len(draws) - 1:  # a decision needs up to two draws
             draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
             position = 0
-        values = values_of(state)
-        best = max(values)
         if draws[position] < epsilon:
             # uniform in [0, 1) times n_actions floors to a uniform action index
             action = int(draws[position + 1] * self._n_actions)
             self._position = position + 2
-            self.was_greedy = values[action] == best
+            if self.track_greedy:  # only then are the values needed for a random action
+                values = values_of(state)
+                self.was_greedy = values[action] == max(values)
             return action
+        values = values_of(state)
+        best = max(values)
         self.was_greedy = True
         if values.count(best) == 1:
             self._position = position + 1

@@ -31,7 +31,7 @@ class FeatureRows:
     [[3]]
     """
 
-    __slots__ = ("_batches", "_low", "_n_states", "_offsets", "_policy", "_single", "_tiles", "_values")
+    __slots__ = ("_batch_of", "_low", "_n_states", "_offsets", "_policy", "_single", "_tiles", "_values")
 
     def __init__(self, policy: Any) -> None:
         self._policy = policy
@@ -39,9 +39,10 @@ class FeatureRows:
         self._low = policy._first_start
         self._n_states = policy.n_states
         self._values = range(self._low, self._low + self._n_states)  # a Discrete space's values
-        # SB3's usual single env on a small grid: each row's batch of one, built once (read only).
+        # SB3's usual single env on a small grid: each value's batch of one, built once (the loop
+        # only reads it) and found by one dict lookup.
         small = self._single and self._n_states <= _PREBUILT_ROWS
-        self._batches = [[[row]] for row in range(self._n_states)] if small else None
+        self._batch_of = {self._low + row: [[row]] for row in range(self._n_states)} if small else {}
         self._offsets: list[int] | None = policy._tile_offset_list if policy.tiled else None
         self._tiles = policy.observation_sizes[1] if policy.tiled else 0
 
@@ -54,8 +55,7 @@ class FeatureRows:
         if self._single and type(observation) is np.ndarray and observation.size == 1:
             value = observation.item()  # SB3's usual single env: a float or bool is no int here
             if type(value) is int and value in self._values:
-                batches = self._batches
-                return batches[value - self._low] if batches is not None else [[value - self._low]]
+                return [[value - self._low]]
         if type(observation) is np.ndarray and observation.dtype.kind in "iu":
             values: list[Any] = observation.tolist()
             if self._single and observation.ndim == 1:
@@ -72,3 +72,22 @@ class FeatureRows:
                     return [list(map(add, v, offsets)) for v in values]  # tile + its tiling's offset
         rows, _ = self._policy.obs_to_index(observation)
         return rows.reshape(len(rows), -1).tolist()
+
+    def rows_one_env(self, observation: Any) -> list[list[int]]:
+        """:meth:`rows` of a VecEnv's batch of one observation, as SB3's usual single env gives it.
+
+        On a small Discrete space the batch is a prebuilt one, which the caller must not change.
+
+        :param observation: a batch of one observation
+        :return: the observation's list of rows, in a list
+        """
+        if type(observation) is np.ndarray and self._batch_of:
+            try:
+                value = observation.item()
+            except ValueError:  # not one element: rows() names what is wrong with it
+                return self.rows(observation)
+            if type(value) is int:  # a float or bool is no int here
+                batch = self._batch_of.get(value)
+                if batch is not None:
+                    return batch
+        return self.rows(observation)

@@ -10,10 +10,11 @@ from __future__ import annotations
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any, cast
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -21,7 +22,29 @@ from tabular_sb3.common.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.updates import QLearning, make_rule
 
-__all__ = ["OnlineLearning"]
+__all__ = ["OnlineLearning", "step_callbacks"]
+
+
+def step_callbacks(callback: BaseCallback, step_locals: dict[str, Any]) -> Callable[..., bool] | None:
+    """What the loop calls after each env step, as DQN's ``collect_rollouts`` does: the callbacks
+    get the step's locals (``actions``, ``new_obs``, ``rewards``, ``dones``, ``infos``) and their
+    ``on_step`` says whether to go on. None when nothing listens: ``learn`` was given no callback,
+    and SB3's stand-in (an empty ``ConvertCallback``) would return True at every step.
+
+    :param callback: the callback ``learn`` runs
+    :param step_locals: the locals dict the callbacks read, updated in place at every step
+    """
+    if type(callback) is ConvertCallback and callback.callback is None:
+        return None
+    update_locals, on_step = callback.update_locals, callback.on_step
+
+    def call_back(actions: Any, new_obs: Any, rewards: Any, dones: Any, infos: Any) -> bool:
+        step_locals["actions"], step_locals["new_obs"], step_locals["rewards"] = actions, new_obs, rewards
+        step_locals["dones"], step_locals["infos"] = dones, infos
+        update_locals(step_locals)
+        return on_step()
+
+    return call_back
 
 
 class OnlineLearning:
@@ -44,6 +67,7 @@ class OnlineLearning:
         step_size, constant_lr = step_size_parts(self.lr_schedule)
         explorer = self._active_explorer = EpsilonGreedy(policy.n_actions, self._rng, self._pending_draws)
         rule = self._make_rule(env.num_envs, step_size, explorer)
+        explorer.track_greedy = rule.hooks_choice  # only a rule with the choice hook reads was_greedy
         # The rule's row caches must see every write: refuse writes from elsewhere meanwhile.
         policy.q_table.flags.writeable = policy.visits.flags.writeable = False
         try:
@@ -98,12 +122,12 @@ class OnlineLearning:
         constant_lr: float | None,
     ) -> bool:
         """Step until ``total_timesteps`` or a callback stops; returns whether a rollout is open."""
-        choose, choose_all, values = explorer.choose, explorer.choose_all, rule.values
-        to_rows, hooks_choice, n_envs = self.policy.row_lists.rows, rule.hooks_choice, env.num_envs
-        update, update_locals, on_step = rule.update, callback.update_locals, callback.on_step
-        action_start = self.policy.action_start
+        choose, choose_all, values, update = explorer.choose, explorer.choose_all, rule.values, rule.update
+        hooks_choice, n_envs, policy = rule.hooks_choice, env.num_envs, self.policy
+        to_rows = policy.row_lists.rows_one_env if n_envs == 1 else policy.row_lists.rows
         step_locals: dict[str, Any] = {"self": self, "env": env, "callback": callback}  # not locals()
         step_locals.update(total_timesteps=total_timesteps, log_interval=log_interval)
+        call_back, action_start = step_callbacks(callback, step_locals), policy.action_start
         rows = to_rows(self._last_obs)
         in_rollout = False
         while self.num_timesteps < total_timesteps:
@@ -121,10 +145,7 @@ class OnlineLearning:
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += n_envs
             self._last_obs = new_obs
-            step_locals["actions"], step_locals["new_obs"], step_locals["rewards"] = actions, new_obs, rewards
-            step_locals["dones"], step_locals["infos"] = dones, infos
-            update_locals(step_locals)
-            if not on_step():
+            if call_back is not None and not call_back(actions, new_obs, rewards, dones, infos):
                 return in_rollout
 
             progress = 1.0 - self.num_timesteps / total_timesteps

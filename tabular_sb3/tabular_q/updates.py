@@ -116,7 +116,7 @@ class QLearning:
 
     def _make_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
         flat_q, flat_visits, n_actions, gamma = self._flat_q, self._flat_visits, self._n_actions, self._gamma
-        at = None if self._step_size is None else self._step_size.at
+        rates = None if self._step_size is None else self._step_size.rates()
         rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
         bootstrap, stats, isfinite = self.bootstrap, self._stats, math.isfinite
         pending = stats.pending
@@ -144,10 +144,10 @@ class QLearning:
                 entry, counts = cache[row], counts_of[row]
                 count = counts[action] + 1
                 delta = target - entry[action]
-                if at is None:
+                if rates is None:
                     value = entry[action] + lr * delta
                 else:
-                    rate = at(count)
+                    rate = rates[count]
                     stats.rate_sum += rate
                     value = entry[action] + rate * delta
                 if rounding is not None:
@@ -169,7 +169,7 @@ class QLearning:
     def _make_tilings_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
         """``update_tilings(rows, action, delta, lr, reward, target)``: the step split across tilings."""
         flat_q, flat_visits, n_actions = self._flat_q, self._flat_visits, self._n_actions
-        at = None if self._step_size is None else self._step_size.at
+        rates = None if self._step_size is None else self._step_size.rates()
         rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
         stats, isfinite = self._stats, math.isfinite
 
@@ -180,10 +180,10 @@ class QLearning:
             new_values, new_counts = [], []
             for row in rows:  # checked before any write: a refused update leaves the table as it was
                 count = counts_of[row][action] + 1
-                if at is None:
+                if rates is None:
                     value = cache[row][action] + lr * share * delta
                 else:
-                    rate = at(count)
+                    rate = rates[count]
                     stats.rate_sum += rate
                     value = cache[row][action] + rate * share * delta
                 if rounding is not None:
@@ -339,8 +339,8 @@ class WatkinsQLambda(QLearning):
         counts = self._flat_visits[cells] + 1
         self._flat_visits[cells] = counts
         if self._rates is not None and self._step_size is not None:
-            at = self._step_size.at
-            self._rates[cells] = [at(count + 1) for count in counts.tolist()]  # for the next update
+            rates = self._step_size.rates()
+            self._rates[cells] = [rates[count + 1] for count in counts.tolist()]  # for the next update
         trace *= self._decay
         self._stats.add(delta)
 
