@@ -46,3 +46,18 @@ def test_epsilon_greedy_predictions_are_part_of_the_saved_draw_stream(tmp_path):
     assert loaded.predict(np.arange(40), deterministic=False)[0].tolist() == (
         model.predict(np.arange(40), deterministic=False)[0].tolist()
     )
+
+
+@pytest.mark.parametrize("epsilon", [0.0, 0.3, 1.0])
+def test_not_tracking_greedy_changes_no_choice_and_no_draw(epsilon):
+    rng = np.random.default_rng(5)
+    table = rng.integers(0, 3, size=(20, 4)).astype(float).tolist()  # many ties
+    explorers = [EpsilonGreedy(4, np.random.default_rng(0), []) for _ in range(2)]
+    explorers[1].track_greedy = False
+    states = rng.integers(0, 20, size=3_000).tolist()
+    for state in states:
+        tracked, untracked = (e.choose([state], epsilon, lambda rows: table[rows[0]]) for e in explorers)
+        assert tracked == untracked
+        if explorers[0].was_greedy is False:
+            assert table[state][tracked] < max(table[state])
+    assert explorers[0].pending() == explorers[1].pending()

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from gymnasium import spaces
@@ -68,3 +70,29 @@ def test_non_integer_observations_take_obs_to_index_and_its_answer():
                 policy.feature_rows(observation)
         else:
             assert policy.feature_rows(observation) == expected
+
+
+@pytest.mark.parametrize("name", list(SPACES))
+def test_the_one_env_entry_gives_the_rows_of_a_batch_of_one(name):
+    space = SPACES[name]
+    space.seed(1)
+    policy = _policy(space)
+    for _ in range(50):
+        observation = np.array([space.sample()])
+        assert policy.row_lists.rows_one_env(observation) == _expected(policy, observation)
+
+
+@pytest.mark.parametrize(
+    "observation",
+    [np.array([2.0]), np.array([True]), np.array([7]), np.array([1, 2]), [3]],
+    ids=["float", "bool", "out of range", "two envs", "a list"],
+)
+def test_the_one_env_entry_refuses_or_reads_what_rows_does(observation):
+    policy = _policy(SPACES["Discrete(5)"])
+    try:
+        expected = policy.row_lists.rows(observation)
+    except (TypeError, ValueError) as error:
+        with pytest.raises(type(error), match=re.escape(str(error))):
+            policy.row_lists.rows_one_env(observation)
+    else:
+        assert policy.row_lists.rows_one_env(observation) == expected

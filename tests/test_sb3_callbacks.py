@@ -75,6 +75,27 @@ def test_on_step_returning_false_stops_training():
     assert recorder.events[-1] == "training_end"
 
 
+@pytest.mark.parametrize("algorithm", [DQN, TabularQ])
+def test_a_callback_function_sees_each_step_and_can_stop_training(algorithm):
+    seen: list[set[str]] = []
+
+    def callback(locals_: dict, globals_: dict) -> bool:
+        seen.append(set(locals_))
+        return len(seen) < 7
+
+    policy, kwargs = ("MlpPolicy", {"learning_starts": 0}) if algorithm is DQN else ("TabularPolicy", {})
+    model = algorithm(policy, frozen_lake(), seed=0, **kwargs).learn(1_000, callback=callback)
+    assert model.num_timesteps == len(seen) == 7
+    assert all({"actions", "new_obs", "rewards", "dones", "infos"} <= keys for keys in seen)
+
+
+@pytest.mark.parametrize("callback", [None, []])
+def test_learning_without_a_callback_learns_what_an_empty_callback_list_does(callback):
+    # No callback: the loop skips SB3's empty per-step calls; the table must not notice.
+    tables = [TabularQ("Taxi-v4", seed=3).learn(3_000, callback=c).q_table for c in (None, callback)]
+    np.testing.assert_array_equal(tables[0], tables[1])
+
+
 def test_q_table_seen_in_callbacks_is_the_real_table_and_read_only():
     class Mutator(BaseCallback):
         def _on_step(self) -> bool:

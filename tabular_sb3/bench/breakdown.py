@@ -91,7 +91,7 @@ def _rule_parts(
         one_row=not policy.tiled,
     )
     explorer = EpsilonGreedy(policy.n_actions, np.random.default_rng(0), [])
-    explorer.track_greedy = rule.hooks_choice  # as the loop sets it
+    explorer.track_greedy = rule.reads_greedy  # as the loop sets it
     epsilon, start = model.exploration_rate, policy.action_start
     chosen = [[int(a) - start for a in step["actions"].tolist()] for step in steps]
 
@@ -99,7 +99,7 @@ def _rule_parts(
         for k in range(n):  # as the loop chooses for one env
             picked = [explorer.choose(rows[k][0], epsilon, rule.values)]
             if rule.hooks_choice:
-                rule.after_actions(picked, [explorer.was_greedy])
+                rule.after_actions(picked, [explorer.was_greedy] if rule.reads_greedy else None)
             np.array(picked) + start if start else np.array(picked)
 
     def td_update() -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
@@ -14,7 +13,7 @@ from tabular_sb3.tabular_q.batched_family import BatchedDoubleQ
 from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import LOSS_BLOCK, QLearning, RowCache, round_to_float32
+from tabular_sb3.tabular_q.updates import QLearning, RowCache, round_to_float32
 
 __all__ = ["DoubleQ", "DoubleQLearning"]
 
@@ -23,9 +22,10 @@ SelfDoubleQ = TypeVar("SelfDoubleQ", bound="DoubleQ")
 
 class DoubleQLearning(QLearning):
     """Double Q-learning's rule (van Hasselt, 2010). Each update picks table A or B with one draw
-    of the model's stream; the picked table moves towards ``r + gamma * Q_other(s', argmax_a
-    Q_picked(s', a))`` (ties to the lowest action), so one table chooses the next action and the
-    other values it. The acting table, ``q_rows``, holds their mean, written with every update.
+    of the model's stream, and the picked table learns the transition by Q-learning's update with
+    the target ``r + gamma * Q_other(s', argmax_a Q_picked(s', a))`` (ties to the lowest action):
+    one table chooses the next action and the other values it. The two share the visit counts.
+    The acting table, ``q_rows``, holds their mean, written with every update.
 
     :param args: :class:`QLearning`'s arguments
     :param tables: the ``(2, rows, n_actions)`` tables A and B, written in place
@@ -39,54 +39,55 @@ class DoubleQLearning(QLearning):
         super().__init__(*args, **kwargs)
 
     def _make_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
-        flat_q, flat_visits, n_actions, gamma = self._flat_q, self._flat_visits, self._n_actions, self._gamma
-        rates = None if self._step_size is None else self._step_size.rates()
+        a, b = (RowCache(table) for table in self._tables)
+        visits = self._flat_visits.reshape(self._q_rows.shape)
+        arguments = (visits, self._gamma, self._stats, self._step_size, self._one_row)
+        learn_a, learn_b = (
+            _OneTable(table, *arguments, cache=own, counts=counts_of, other=other).update
+            for table, own, other in ((self._tables[0], a, b), (self._tables[1], b, a))
+        )
+        flat_q, n_actions, draw = self._flat_q, self._n_actions, self._draw
         rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
-        halves = [RowCache(table) for table in self._tables]
-        flats = [table.reshape(-1) for table in self._tables]
-        draw, stats, isfinite, one_row = self._draw, self._stats, math.isfinite, self._one_row
-        pending = stats.pending
 
         def update(
             env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
         ) -> None:
-            picked = 0 if draw() < 0.5 else 1
-            own, other, own_flat = halves[picked], halves[1 - picked], flats[picked]
-            if next_rows is None:
-                target = reward
-            elif one_row:  # a grid's row is its values
-                own_next = own[next_rows[0]]
-                target = reward + gamma * other[next_rows[0]][own_next.index(max(own_next))]
-            else:
-                own_next = [sum(column) for column in zip(*[own[row] for row in next_rows], strict=True)]
-                best = own_next.index(max(own_next))
-                target = reward + gamma * sum(other[row][best] for row in next_rows)
-            delta = target - (own[rows[0]][action] if one_row else sum(own[row][action] for row in rows))
-            share = 1.0 / len(rows)  # the step size is split across tilings
-            written = []
-            for row in rows:  # checked before any write: a refused update leaves the tables as they were
-                count = counts_of[row][action] + 1
-                if rates is None:
-                    value = own[row][action] + lr * share * delta
-                else:
-                    rate = rates[count]
-                    stats.rate_sum += rate
-                    value = own[row][action] + rate * share * delta
-                value = value if rounding is None else rounding(value)
-                if not isfinite(value):
-                    raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-                written.append((row, value, count))
-            for row, value, count in written:
-                cell = row * n_actions + action
-                own[row][action] = own_flat[cell] = value
-                mean = (halves[0][row][action] + halves[1][row][action]) * 0.5
-                cache[row][action] = flat_q[cell] = mean if rounding is None else rounding(mean)
-                counts_of[row][action] = flat_visits[cell] = count
-            pending.append(delta)
-            if len(pending) >= LOSS_BLOCK:
-                stats.flush()
+            (learn_b if draw() >= 0.5 else learn_a)(env, rows, action, reward, next_rows, lr)
+            for row in rows:  # the acting table: the two tables' mean
+                mean = (a[row][action] + b[row][action]) * 0.5
+                mean = mean if rounding is None else rounding(mean)
+                cache[row][action] = flat_q[row * n_actions + action] = mean
 
         return update
+
+
+class _OneTable(QLearning):
+    """Q-learning on one of Double Q's tables, bootstrapping from the other table's value of its
+    own greedy next action.
+
+    :param args: :class:`QLearning`'s arguments
+    :param other: the other table's row cache
+    :param kwargs: :class:`QLearning`'s keyword arguments
+    """
+
+    def __init__(self, *args: Any, other: RowCache, **kwargs: Any) -> None:
+        self._other = other
+        super().__init__(*args, **kwargs)
+
+    def _make_bootstrap(
+        self, values: Callable[[list[int]], list[float]], cache: RowCache
+    ) -> Callable[[list[int]], float]:
+        other, one_row = self._other, self._one_row
+
+        def bootstrap(next_rows: list[int]) -> float:
+            if one_row:  # a grid's row is its values
+                own_next = cache[next_rows[0]]
+                return other[next_rows[0]][own_next.index(max(own_next))]
+            own_next = [sum(column) for column in zip(*[cache[row] for row in next_rows], strict=True)]
+            best = own_next.index(max(own_next))
+            return sum(other[row][best] for row in next_rows)
+
+        return bootstrap
 
 
 class DoubleQ(TabularQ):

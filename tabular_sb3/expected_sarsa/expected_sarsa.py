@@ -10,9 +10,9 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.batched_family import BatchedExpectedSARSA
 from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.exploration import EpsilonGreedy, current_epsilon, expected_value
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import QLearning, RowCache, expected_value
+from tabular_sb3.tabular_q.updates import QLearning, RowCache
 
 __all__ = ["ExpectedSARSA", "ExpectedSARSARule"]
 
@@ -64,7 +64,7 @@ class ExpectedSARSA(TabularQ):
     def _make_rule(
         self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
     ) -> QLearning:
-        return ExpectedSARSARule(**self._rule_arguments(step_size), epsilon=lambda: self.exploration_rate)
+        return ExpectedSARSARule(**self._rule_arguments(step_size), epsilon=current_epsilon(self))
 
     def learn(
         self: SelfExpectedSARSA,
@@ -82,4 +82,4 @@ class ExpectedSARSA(TabularQ):
     def _make_batched_rule(self, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
         """The vector path's Expected SARSA (:class:`BatchedExpectedSARSA`)."""
         arguments = (self.policy, self.gamma, self._td_stats, step_size, n_envs)
-        return BatchedExpectedSARSA(*arguments, epsilon=lambda: self.exploration_rate)
+        return BatchedExpectedSARSA(*arguments, epsilon=current_epsilon(self))

@@ -10,9 +10,9 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.batched_family import BatchedSARSA
 from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.exploration import EpsilonGreedy, current_epsilon, expected_value
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import QLearning, RowCache, WatkinsQLambda, expected_value
+from tabular_sb3.tabular_q.updates import QLearning, RowCache, WatkinsQLambda
 
 __all__ = ["SARSA", "SARSALambda", "TabularSARSA"]
 
@@ -34,6 +34,7 @@ class SARSA(QLearning):
     """
 
     hooks_choice = True
+    reads_greedy = False  # SARSA(lambda) too: its traces are not cut after exploratory actions
 
     def __init__(
         self,
@@ -56,18 +57,21 @@ class SARSA(QLearning):
         self.update = self._wait
         self.pending: list[Any] = list(pending) if pending and len(pending) == n_envs else [None] * n_envs
         if not resumed:
-            self._apply_waiting(None)
+            self.after_actions(None, None)
 
     def _make_bootstrap(
         self, values: Callable[[list[int]], list[float]], cache: RowCache
     ) -> Callable[[list[int]], float]:
         rule = self
+        # A grid's row is its values, read from the row cache (which traces do not keep).
+        direct = self._one_row and not self.traces
 
         def bootstrap(next_rows: list[int]) -> float:
             action = rule._next_action
+            next_values = cache[next_rows[0]] if direct else values(next_rows)
             if action is None:
-                return expected_value(values(next_rows), rule._epsilon())
-            return values(next_rows)[action]
+                return expected_value(next_values, rule._epsilon())
+            return next_values[action]
 
         return bootstrap
 
@@ -82,16 +86,14 @@ class SARSA(QLearning):
         self._next_action = None
         self._apply(env, rows, action, reward, next_rows, lr)
 
-    def after_actions(self, chosen: list[int], greedy: list[bool]) -> None:
-        self._apply_waiting(chosen)
-
-    def _apply_waiting(self, chosen: list[int] | None) -> None:
+    def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None = None) -> None:
         """Learn the waiting transitions, from the actions just chosen (None: the expectation)."""
-        for env, transition in enumerate(self.pending):
+        pending = self.pending
+        for env, transition in enumerate(pending):
             if transition is not None:
                 self._next_action = None if chosen is None else chosen[env]
                 self._apply(env, *transition)
-                self.pending[env] = None
+                pending[env] = None
 
     def pending_state(self) -> list[Any] | None:
         return self.pending if any(transition is not None for transition in self.pending) else None
@@ -141,7 +143,7 @@ class TabularSARSA(TabularQ):
         arguments: dict[str, Any] = {
             **self._rule_arguments(step_size),
             "n_envs": n_envs,
-            "epsilon": lambda: self.exploration_rate,
+            "epsilon": current_epsilon(self),
             "pending": self._pending_updates,
             "resumed": self._continues_episode,
         }
@@ -170,7 +172,7 @@ class TabularSARSA(TabularQ):
             self._td_stats,
             step_size,
             n_envs,
-            epsilon=lambda: self.exploration_rate,
+            epsilon=current_epsilon(self),
             pending=self._pending_updates,
             resumed=self._continues_episode,
         )

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
 
-__all__ = ["DRAW_BLOCK", "EpsilonGreedy"]
+__all__ = ["DRAW_BLOCK", "EpsilonGreedy", "current_epsilon", "expected_value"]
 
 # One numpy call per block instead of one per step. The unused rest of a block is saved with the
 # model, so a resumed run draws exactly the numbers an uninterrupted one would.
@@ -50,11 +51,12 @@ class EpsilonGreedy:
 
     def draw(self) -> float:
         """One uniform draw in [0, 1) from the same stream (Double Q-learning's pick of a table)."""
-        if self._position >= len(self._draws):
-            self._draws = self._draws[self._position :] + self._rng.random(DRAW_BLOCK).tolist()
-            self._position = 0
-        self._position += 1
-        return self._draws[self._position - 1]
+        draws, position = self._draws, self._position
+        if position >= len(draws):
+            draws = self._draws = self._rng.random(DRAW_BLOCK).tolist()
+            position = 0
+        self._position = position + 1
+        return draws[position]
 
     def choose(self, state: Any, epsilon: float, values_of: Callable[[Any], list[float]]) -> int:
         """The action index (from 0) for one state; :attr:`was_greedy` tells whether it was greedy
@@ -102,3 +104,24 @@ class EpsilonGreedy:
             actions.append(self.choose(state, epsilon, values_of))
             greedy.append(self.was_greedy)
         return actions, greedy
+
+
+def current_epsilon(model: Any) -> Callable[[], float]:
+    """``model.exploration_rate`` as it is at each call: what a rule whose target depends on the
+    explorer's epsilon reads. A ``partial`` of ``getattr`` makes no Python call frame, as a lambda would.
+
+    :param model: the model whose loop sets ``exploration_rate``
+    """
+    return partial(getattr, model, "exploration_rate")
+
+
+def expected_value(values: list[float], epsilon: float) -> float:
+    """The value of a state under the epsilon-greedy policy :class:`EpsilonGreedy` follows.
+
+    A random action has probability ``epsilon / n``; the greedy ones share ``1 - epsilon``, and
+    all of them have the best value, so ties need no counting.
+
+    :param values: the state's action values
+    :param epsilon: the probability of a random action
+    """
+    return (1.0 - epsilon) * max(values) + epsilon * (sum(values) / len(values))

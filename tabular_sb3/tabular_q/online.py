@@ -67,7 +67,7 @@ class OnlineLearning:
         step_size, constant_lr = step_size_parts(self.lr_schedule)
         explorer = self._active_explorer = EpsilonGreedy(policy.n_actions, self._rng, self._pending_draws)
         rule = self._make_rule(env.num_envs, step_size, explorer)
-        explorer.track_greedy = rule.hooks_choice  # only a rule with the choice hook reads was_greedy
+        explorer.track_greedy = rule.reads_greedy
         # The rule's row caches must see every write: refuse writes from elsewhere meanwhile.
         policy.q_table.flags.writeable = policy.visits.flags.writeable = False
         try:
@@ -136,7 +136,7 @@ class OnlineLearning:
                 in_rollout = True
             if n_envs == 1:  # SB3's usual single env: no per-env lists
                 chosen = [choose(rows[0], self.exploration_rate, values)]
-                greedy = [explorer.was_greedy] if hooks_choice else None
+                greedy = [explorer.was_greedy] if explorer.track_greedy else None
             else:
                 chosen, greedy = choose_all(rows, self.exploration_rate, values)
             if hooks_choice:

@@ -23,6 +23,7 @@ import numpy as np
 
 from tabular_sb3.common import kernels, trace_kernels
 from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.tabular_q.exploration import expected_value
 from tabular_sb3.tabular_q.td_stats import LOSS_BLOCK, RowCache, TDStats, huber_loss_sum, round_to_float32
 
 __all__ = [
@@ -56,12 +57,16 @@ class QLearning:
     :param stats: where the TD errors are recorded for the loss log
     :param step_size: per-visit step sizes, or None to use the ``lr`` given to ``update``
     :param one_row: whether every state is one row (a grid), which skips the sums over rows
+    :param cache: the table's row cache, if another rule reads it too (Double Q's other table)
+    :param counts: the visit counts' row cache, if another rule writes them too
     """
 
     #: Whether the loop must call :meth:`end_episode` (traces).
     traces = False
     #: Whether the loop must call :meth:`after_actions` once the next actions are chosen.
     hooks_choice = False
+    #: Whether :meth:`after_actions` reads whether each action was greedy (Watkins's trace cut).
+    reads_greedy = False
 
     def __init__(
         self,
@@ -71,6 +76,8 @@ class QLearning:
         stats: TDStats,
         step_size: PerVisitStepSize | None = None,
         one_row: bool = False,
+        cache: RowCache | None = None,
+        counts: RowCache | None = None,
     ) -> None:
         self._one_row = one_row
         self._q_rows = q_rows
@@ -80,10 +87,11 @@ class QLearning:
         self._gamma = gamma
         self._stats = stats
         self._step_size = step_size
-        cache = RowCache(q_rows)
+        cache = RowCache(q_rows) if cache is None else cache
         self.values = self._make_values(cache)
         self.bootstrap = self._make_bootstrap(self.values, cache)
-        self.update = self._make_update(cache, RowCache(visits.reshape(q_rows.shape)))
+        counts = RowCache(visits.reshape(q_rows.shape)) if counts is None else counts
+        self.update = self._make_update(cache, counts)
 
     def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
         if self._one_row:
@@ -205,9 +213,10 @@ class QLearning:
         """Learn the last transition of an episode (``next_rows``: the truncated state, or None)."""
         self.update(env, rows, action, reward, next_rows, lr)
 
-    def after_actions(self, chosen: list[int], greedy: list[bool]) -> None:
-        """Called with the actions just chosen, one per env, and whether each was greedy (the
-        seam for rules that wait for the next action, and for Watkins's trace cut)."""
+    def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None) -> None:
+        """Called with the actions just chosen, one per env, and with :attr:`reads_greedy` whether
+        each was greedy (the seam for rules that wait for the next action, and for Watkins's trace
+        cut); ``chosen`` None: ``learn`` ends, and no next action will be chosen."""
 
     def pending_state(self) -> list[Any] | None:
         """Transitions waiting for their next action, to keep across ``learn`` calls (None: none)."""
@@ -235,6 +244,7 @@ class WatkinsQLambda(QLearning):
 
     traces = True
     hooks_choice = True
+    reads_greedy = True
 
     def __init__(
         self, *args: Any, trace_lambda: float, n_envs: int, traces: np.ndarray | None, **kwargs: Any
@@ -344,8 +354,8 @@ class WatkinsQLambda(QLearning):
         trace *= self._decay
         self._stats.add(delta)
 
-    def after_actions(self, chosen: list[int], greedy: list[bool]) -> None:
-        for env, was_greedy in enumerate(greedy):
+    def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None) -> None:
+        for env, was_greedy in enumerate(greedy or ()):
             if not was_greedy:
                 self._traces[env].fill(0.0)  # Watkins: an exploratory action ends the backup
 
@@ -354,18 +364,6 @@ class WatkinsQLambda(QLearning):
 
     def trace_state(self) -> np.ndarray | None:
         return self._traces
-
-
-def expected_value(values: list[float], epsilon: float) -> float:
-    """The value of a state under the epsilon-greedy policy :class:`EpsilonGreedy` follows.
-
-    A random action has probability ``epsilon / n``; the greedy ones share ``1 - epsilon``, and
-    all of them have the best value, so ties need no counting.
-
-    :param values: the state's action values
-    :param epsilon: the probability of a random action
-    """
-    return (1.0 - epsilon) * max(values) + epsilon * (sum(values) / len(values))
 
 
 def make_rule(
