@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pathlib
-from collections import deque
 
 import numpy as np
 import pytest
@@ -16,7 +15,6 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from tabular_sb3 import DoubleQ, TabularQ, TabularSARSA
 from tabular_sb3.common.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q.online import buffer_mean
 
 TENSORBOARD_KEYS = {
     "rollout/ep_rew_mean",
@@ -113,17 +111,7 @@ def test_a_constant_learning_rate_is_logged_as_it_is():
     assert model.logger.name_to_value["train/learning_rate"] == 0.3
 
 
-@pytest.mark.parametrize("length", [1, 2, 7, 8, 9, 64, 100])
-@pytest.mark.parametrize("key", ["r", "l"])
-def test_the_logged_episode_means_are_sb3_safe_means_bit_for_bit(length, key):
-    rng = np.random.default_rng(length)
-    rewards = np.round(rng.normal(-50.0, 30.0, length) * rng.choice([1e-3, 1.0, 1e5], length), 6)
-    lengths = rng.integers(1, 500, length)
-    buffer = deque({"r": float(r), "l": int(n), "t": 0.0} for r, n in zip(rewards, lengths, strict=True))
-    assert buffer_mean(buffer, key) == safe_mean([info[key] for info in buffer])
-
-
-def test_dump_logs_records_the_buffer_means(monkeypatch):
+def test_dump_logs_records_the_episode_buffer_means(monkeypatch):
     model = TabularQ("CliffWalking-v1", seed=0).learn(3_000, log_interval=None)
     recorded: dict = {}
     record = lambda key, value, exclude=None: recorded.update({key: value})  # noqa: E731

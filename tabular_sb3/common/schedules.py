@@ -198,12 +198,14 @@ class PerVisitStepSize(SerializableSchedule):
     def at_array(self, counts: Any) -> np.ndarray:
         """:meth:`at` for an array of counts, bit for bit.
 
-        Each distinct count goes through :meth:`at`: numpy's vectorised power can differ from
-        Python's in the last bit, and the online and vector loops must learn the same floats.
+        Each distinct count goes through :meth:`at` (looked up in :meth:`rates`): numpy's vectorised
+        power can differ from Python's in the last bit, and the online and vector loops must learn
+        the same floats.
         """
         counts = np.asarray(counts, dtype=np.int64)
         distinct, inverse = np.unique(counts, return_inverse=True)
-        rates = np.array([self.at(count) for count in distinct.tolist()], dtype=np.float64)
+        known = self.rates()
+        rates = np.array([known[count] for count in distinct.tolist()], dtype=np.float64)
         return rates[inverse].reshape(counts.shape)
 
 

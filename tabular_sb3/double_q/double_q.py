@@ -80,12 +80,9 @@ class _OneTable(QLearning):
         other, one_row = self._other, self._one_row
 
         def bootstrap(next_rows: list[int]) -> float:
-            if one_row:  # a grid's row is its values
-                own_next = cache[next_rows[0]]
-                return other[next_rows[0]][own_next.index(max(own_next))]
-            own_next = [sum(column) for column in zip(*[cache[row] for row in next_rows], strict=True)]
+            own_next = cache[next_rows[0]] if one_row else values(next_rows)  # a grid's row is its values
             best = own_next.index(max(own_next))
-            return sum(other[row][best] for row in next_rows)
+            return other[next_rows[0]][best] if one_row else sum(other[row][best] for row in next_rows)
 
         return bootstrap
 

@@ -10,8 +10,7 @@ from __future__ import annotations
 import sys
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
-from operator import itemgetter
+from collections.abc import Callable
 from typing import Any, cast
 
 import numpy as np
@@ -23,18 +22,7 @@ from tabular_sb3.common.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.updates import QLearning, make_rule
 
-__all__ = ["OnlineLearning", "buffer_mean", "step_callbacks"]
-
-
-def buffer_mean(buffer: Iterable[dict[str, Any]], key: str) -> float:
-    """SB3's ``safe_mean`` of one key of the episode infos, bit for bit (the same float64 sum
-    over the same values), in half its time: ``dump_logs`` takes two at every dump.
-
-    :param buffer: the episode infos (``ep_info_buffer``), not empty
-    :param key: ``"r"`` or ``"l"``
-    """
-    values = np.fromiter(map(itemgetter(key), buffer), np.float64)
-    return float(np.add.reduce(values)) / len(values)
+__all__ = ["OnlineLearning", "step_callbacks"]
 
 
 def step_callbacks(callback: BaseCallback, step_locals: dict[str, Any]) -> Callable[..., bool] | None:
@@ -250,8 +238,8 @@ class OnlineLearning:
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
         if len(ep_info_buffer) > 0 and len(ep_info_buffer[0]) > 0:
-            self.logger.record("rollout/ep_rew_mean", buffer_mean(ep_info_buffer, "r"))
-            self.logger.record("rollout/ep_len_mean", buffer_mean(ep_info_buffer, "l"))
+            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in ep_info_buffer]))
         self.logger.record("rollout/exploration_rate", self.exploration_rate)
         self.logger.record("time/fps", fps)
         self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
