@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import TabularQ, kernels
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
@@ -13,10 +14,14 @@ from tabular_sb3.bench import (
     algorithm_names,
     algorithm_rows,
     bench_env,
+    bench_model,
+    bench_rows,
     bench_vector,
     discretizer_costs,
     format_report,
+    interleaved_seconds,
     make_bench_env,
+    run_bench,
 )
 from tabular_sb3.bench.breakdown import ENV_EXTRA, WHOLE
 from tabular_sb3.cli import main
@@ -113,19 +118,69 @@ def test_the_breakdown_sets_its_parts_against_the_measured_whole():
 
 
 def test_algorithm_rows_follow_the_registry(monkeypatch):
-    registered = list(TABULAR_ALGORITHMS.values())
-    assert TabularQ in registered
-    assert algorithm_rows() == [(env_id, cls) for env_id in ALGORITHM_ENVS for cls in registered]
+    registered = tuple(TABULAR_ALGORITHMS)
+    assert registered[0] == TabularQ.algorithm_name
+    assert algorithm_rows() == [(env_id, registered) for env_id in ALGORITHM_ENVS]
     assert algorithm_rows(()) == []
+    # TabularQ is every family's reference, first, whether named or not
+    assert algorithm_rows(("sarsa",)) == [(env_id, ("tabular_q", "sarsa")) for env_id in ALGORITHM_ENVS]
+    assert algorithm_rows(("sarsa", "tabular_q"))[0][1] == ("tabular_q", "sarsa")
+    with pytest.raises(ValueError, match="unknown tabular algorithm 'nope'"):
+        algorithm_rows(("nope",))
 
     class Other(TabularQ):
         algorithm_name = "other"
 
     monkeypatch.setitem(TABULAR_ALGORITHMS, "other", Other)
-    assert [cls for env_id, cls in algorithm_rows() if env_id == "CliffWalking-v1"] == [*registered, Other]
-    assert algorithm_names("all") == (*(cls.algorithm_name for cls in registered), "other")
+    assert dict(algorithm_rows())["CliffWalking-v1"] == (*registered, "other")
+    assert algorithm_names("all") == (*registered, "other")
     assert algorithm_names("other,") == ("other",)
     assert algorithm_names("") == ()
+
+
+def test_bench_rows_interleave_a_family_on_one_env():
+    rows = bench_rows("CliffWalking-v1", steps=600, repeats=2, algorithms=("tabular_q", "double_q"))
+    assert [row["algorithm"] for row in rows] == ["tabular_q", "double_q"]
+    for row in rows:
+        assert len(row["ratios"]) == 2
+        assert min(row["ratios"]) <= row["ratio"] <= max(row["ratios"])
+        assert row["learn_steps_per_second"] > 0
+    # Double Q's two tables cost memory: tables A and B beside the acting table and the counts
+    assert rows[1]["table_bytes"] - rows[0]["table_bytes"] == 2 * TabularQ("CliffWalking-v1").q_table.nbytes
+    report = {"date": "d", "machine": {"platform": "p", "cpus": 2}, "envs": rows}
+    printed = format_report(report)
+    assert "| CliffWalking-v1, double_q |" in printed
+    gap = rows[1]["ratio"] - rows[0]["ratio"]
+    assert (
+        f"| CliffWalking-v1 | double_q | {rows[1]['ratio']:.3f} | {rows[0]['ratio']:.3f} | {gap:+.3f} |"
+        in printed
+    )
+
+
+@pytest.mark.parametrize("name", ["CliffWalking-v1", "MountainCar-v0:grid"])
+def test_the_bare_loop_replays_the_learners_episodes(name):
+    learn_env, bare_env = make_bench_env(name), make_bench_env(name)
+    seen = []
+
+    class Observations(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append((self.locals["new_obs"].copy(), bool(self.locals["dones"][0])))
+            return True
+
+    bench_model(name, 0, TabularQ, learn_env).learn(600, callback=Observations())
+    assert len(learn_env.taken) == 600
+    bare_env.reset()
+    replayed = [bare_env.step(action) for action in learn_env.taken]
+    assert [(obs.tolist(), bool(dones[0])) for obs, _, dones, _ in replayed] == [
+        (obs.tolist(), done) for obs, done in seen
+    ]
+    assert any(done for _, done in seen)  # the replay ends and resets episodes where learn did
+
+
+def test_interleaved_seconds_gives_each_algorithm_its_chunks():
+    pairs = interleaved_seconds("Taxi-v4", 500, (TabularQ, TabularQ), chunk=200)
+    assert [len(chunks) for chunks in pairs] == [3, 3]
+    assert all(bare > 0 and learn > 0 for chunks in pairs for bare, learn in chunks)
 
 
 def test_an_algorithm_row_is_labelled_with_its_algorithm(monkeypatch):
@@ -142,3 +197,10 @@ def test_bench_command_refuses_unknown_algorithms(capsys):
     with pytest.raises(SystemExit):
         main(["bench", "--algos", "nope"])
     assert "--algos: unknown tabular algorithm 'nope'" in capsys.readouterr().err
+
+
+def test_run_bench_gives_each_env_one_tabular_q_row_beside_its_family(tmp_path):
+    report = run_bench(("Taxi-v4",), steps=300, repeats=1, vector_envs=(), algorithms=("double_q",))
+    rows = [(row["env_id"], row["algorithm"]) for row in report["envs"]]
+    assert rows == [(env_id, name) for env_id in ALGORITHM_ENVS for name in ("tabular_q", "double_q")]
+    assert "| Taxi-v4 | double_q |" in format_report(report)

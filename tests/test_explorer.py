@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy
+from tabular_sb3.tabular_q.exploration import DRAW_BLOCK, EpsilonGreedy
 
 
 @pytest.mark.parametrize(
@@ -61,3 +61,17 @@ def test_not_tracking_greedy_changes_no_choice_and_no_draw(epsilon):
         if explorers[0].was_greedy is False:
             assert table[state][tracked] < max(table[state])
     assert explorers[0].pending() == explorers[1].pending()
+
+
+@pytest.mark.parametrize("pending", [[], [0.25], [0.5, 0.75, 0.125]])
+def test_draws_and_choices_read_one_stream_across_blocks(pending):
+    stream = pending + np.random.default_rng(3).random(4 * DRAW_BLOCK).tolist()
+    explorer = EpsilonGreedy(4, np.random.default_rng(3), list(pending))
+    position = 0
+    for _ in range(DRAW_BLOCK):  # a random action (two draws), then Double Q's pick (one)
+        assert explorer.choose([0], 1.0, lambda rows: [0.0] * 4) == int(stream[position + 1] * 4)
+        assert explorer.draw() == stream[position + 2]
+        position += 3
+    rest = explorer.pending()  # what a saved model keeps: the stream's next draws
+    assert rest == stream[position : position + len(rest)]
+    assert explorer.draw() == stream[position]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+from collections import deque
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from tabular_sb3 import DoubleQ, TabularQ, TabularSARSA
 from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.tabular_q.online import buffer_mean
 
 TENSORBOARD_KEYS = {
     "rollout/ep_rew_mean",
@@ -109,6 +111,16 @@ def test_per_visit_learning_rate_logs_the_mean_step_size_applied(algo):
 def test_a_constant_learning_rate_is_logged_as_it_is():
     model = TabularQ(TinyChain(), learning_rate=0.3).learn(50, log_interval=None)
     assert model.logger.name_to_value["train/learning_rate"] == 0.3
+
+
+@pytest.mark.parametrize("length", [1, 2, 7, 8, 9, 64, 100])
+@pytest.mark.parametrize("key", ["r", "l"])
+def test_the_logged_episode_means_are_sb3_safe_means_bit_for_bit(length, key):
+    rng = np.random.default_rng(length)
+    rewards = np.round(rng.normal(-50.0, 30.0, length) * rng.choice([1e-3, 1.0, 1e5], length), 6)
+    lengths = rng.integers(1, 500, length)
+    buffer = deque({"r": float(r), "l": int(n), "t": 0.0} for r, n in zip(rewards, lengths, strict=True))
+    assert buffer_mean(buffer, key) == safe_mean([info[key] for info in buffer])
 
 
 def test_dump_logs_records_the_episode_buffer_means(monkeypatch):

@@ -155,7 +155,8 @@ def test_tile_coded_q_lambda_learns_mountain_car_in_seconds(seed):
 def test_a_refused_tile_update_leaves_every_tiling_as_it_was():
     # Two tilings: the first one's new value is finite, the second one's overflows float32. The
     # update must be refused before the first tiling is written.
-    from tabular_sb3.tabular_q.updates import TDStats, make_rule
+    from tabular_sb3.tabular_q.q_lambda import make_rule
+    from tabular_sb3.tabular_q.updates import TDStats
 
     q_rows = np.zeros((2, 1), dtype=np.float32)
     q_rows[1, 0] = 3.0e38

@@ -15,7 +15,8 @@ import pytest
 import tabular_sb3.common.kernels as common_kernels
 from tabular_sb3 import kernels
 from tabular_sb3.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q.updates import TDStats, WatkinsQLambda, make_rule
+from tabular_sb3.tabular_q.q_lambda import WatkinsQLambda, make_rule
+from tabular_sb3.tabular_q.updates import TDStats
 
 needs_numba = pytest.mark.skipif(not kernels.AVAILABLE, reason="needs the fast extra (numba)")
 

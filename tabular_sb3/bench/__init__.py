@@ -2,10 +2,11 @@
 
 Every figure is measured in one run, on one machine, and compared as a ratio within that run:
 
-- the bare loop: the same ``make_vec_env`` VecEnv (Monitor and the preset's discretizer
-  included), stepped with pre-drawn random actions and nothing else;
-- ``TabularQ.learn`` on an identical VecEnv, with SB3's full per-step obligations (callbacks,
-  the info buffer, the truncation bootstrap, logging);
+- ``TabularQ.learn`` on a ``make_vec_env`` VecEnv (Monitor and the preset's discretizer
+  included), with SB3's full per-step obligations (callbacks, the info buffer, the truncation
+  bootstrap, logging);
+- the bare loop: an identical VecEnv stepped through the actions ``learn`` took, and nothing
+  else, so that its episodes end and reset where ``learn``'s did;
 - the discretizer's cost per observation against the course lab's inline ``np.round`` rounding;
 - peak resident memory, each env measured in its own process;
 - a per-step cost breakdown of the learn loop's parts, against the whole they add up to;
@@ -13,9 +14,10 @@ Every figure is measured in one run, on one machine, and compared as a ratio wit
   bare, against ``TabularQ.learn`` on it, with the default callback and with a callback list, and
   the cost of each part of a vector step;
 - with ``--algos``, rows for each registered tabular algorithm on Taxi-v4 and CliffWalking-v1
-  (:func:`algorithm_rows`).
+  (:func:`algorithm_rows`), each env's algorithms benched in one process, their chunks taking
+  turns (:func:`bench_rows`), against TabularQ's row measured beside them.
 
-The bare loop and ``learn`` alternate in chunks of :data:`CHUNK_STEPS` steps, so that a slow
+``learn`` and the bare loop alternate in chunks of :data:`CHUNK_STEPS` steps, so that a slow
 moment of the machine hits both sides alike: the ratio of a run is the median of its chunk pairs'
 ratios, and the report gives the median over ``repeats`` runs (fresh envs and model each). The
 vector sides take turns in the same way, in chunks of :data:`VECTOR_CHUNK_STEPS` vector steps.
@@ -29,11 +31,12 @@ from __future__ import annotations
 
 from tabular_sb3.bench import rows, timing, vector
 from tabular_sb3.bench.report import format_report
-from tabular_sb3.bench.rows import algorithm_names, algorithm_rows, bench_env, run_bench
+from tabular_sb3.bench.rows import algorithm_names, algorithm_rows, bench_env, bench_rows, run_bench
 from tabular_sb3.bench.timing import (
     bench_model,
     bench_preset,
     discretizer_costs,
+    interleaved_seconds,
     make_bench_env,
     paired_seconds,
     rollout_observations,
@@ -67,9 +70,11 @@ __all__ = [
     "bench_env",
     "bench_model",
     "bench_preset",
+    "bench_rows",
     "bench_vector",
     "discretizer_costs",
     "format_report",
+    "interleaved_seconds",
     "make_bench_env",
     "paired_seconds",
     "rollout_observations",

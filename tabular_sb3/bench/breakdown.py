@@ -21,8 +21,9 @@ from tabular_sb3.bench.timing import CHUNK_STEPS, bench_model, make_bench_env
 from tabular_sb3.common.schedules import step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.online import step_callbacks
+from tabular_sb3.tabular_q.q_lambda import make_rule
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import TDStats, make_rule
+from tabular_sb3.tabular_q.updates import TDStats
 
 __all__ = ["ENV_EXTRA", "WHOLE", "step_breakdown"]
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from tabular_sb3.bench.breakdown import WHOLE
+from tabular_sb3.tabular_q.tabular_q import TabularQ
 
 __all__ = ["format_report"]
 
@@ -34,6 +35,7 @@ def format_report(report: dict[str, Any]) -> str:
             f"| {result['learn_steps_per_second']:,.0f} "
             f"| {result['ratio']:.2f} | {cost} | {result['peak_rss_bytes'] / 2**20:.0f} MiB |"
         )
+    lines += _format_family(report["envs"])
     lines += ["", *_format_breakdown(report["envs"])]
     if report.get("vector"):
         lines += ["", *_format_vector(report["vector"])]
@@ -67,6 +69,32 @@ def _format_breakdown(results: list[dict[str, Any]]) -> list[str]:
         "| (bare env step, for scale) | " + " | ".join(f"{us:.2f}" for us in per_step) + " |",
     ]
     return lines
+
+
+def _format_family(results: list[dict[str, Any]]) -> list[str]:
+    """Each ``--algos`` row against the TabularQ row benched beside it (same process, chunks
+    taking turns), with the bytes of its tables; nothing without such rows."""
+    family = [result for result in results if "table_bytes" in result]
+    reference = {
+        result["name"]: result for result in family if result["algorithm"] == TabularQ.algorithm_name
+    }
+    lines = [
+        "",
+        "The family against TabularQ, benched together on each env (ratio: learn / bare loop):",
+        "",
+        "| env | algorithm | ratio | TabularQ's ratio | difference | tables |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for result in family:
+        base = reference.get(result["name"])
+        if base is None or result is base:
+            continue
+        lines.append(
+            f"| {result['name']} | {result['algorithm']} | {result['ratio']:.3f} | {base['ratio']:.3f} "
+            f"| {result['ratio'] - base['ratio']:+.3f} | {result['table_bytes'] / 2**10:,.1f} KiB "
+            f"(TabularQ: {base['table_bytes'] / 2**10:,.1f} KiB) |"
+        )
+    return lines if len(lines) > 5 else []
 
 
 def _row_label(result: dict[str, Any]) -> str:

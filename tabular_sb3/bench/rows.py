@@ -1,4 +1,4 @@
-"""The bench's rows: one env and algorithm per row, each in a fresh process, gathered in a report."""
+"""The bench's rows: one env and algorithm per row, each env in a fresh process, gathered in a report."""
 
 from __future__ import annotations
 
@@ -16,12 +16,18 @@ import stable_baselines3 as sb3
 
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
 from tabular_sb3.bench.breakdown import ENV_EXTRA, WHOLE, step_breakdown
-from tabular_sb3.bench.timing import BENCH_ENVS, bench_preset, discretizer_costs, paired_seconds
+from tabular_sb3.bench.timing import (
+    BENCH_ENVS,
+    bench_model,
+    bench_preset,
+    discretizer_costs,
+    interleaved_seconds,
+)
 from tabular_sb3.bench.vector import VECTOR_BENCH_ENVS, bench_vector
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.version import __version__
 
-__all__ = ["ALGORITHM_ENVS", "algorithm_names", "algorithm_rows", "bench_env", "run_bench"]
+__all__ = ["ALGORITHM_ENVS", "algorithm_names", "algorithm_rows", "bench_env", "bench_rows", "run_bench"]
 
 #: The envs on which ``--algos`` compares the registered algorithms: small discrete tables, so a
 #: row's cost is the algorithm's own loop and update rule.
@@ -42,17 +48,23 @@ def algorithm_names(text: str) -> tuple[str, ...]:
     return names
 
 
-def algorithm_rows(names: tuple[str, ...] | None = None) -> list[tuple[str, type[TabularQ]]]:
-    """``(row name, algorithm class)`` for each env of :data:`ALGORITHM_ENVS` and each registered
-    algorithm (:data:`~tabular_sb3.algorithms.TABULAR_ALGORITHMS`), so that a newly registered
-    algorithm gets its rows.
+def algorithm_rows(names: tuple[str, ...] | None = None) -> list[tuple[str, tuple[str, ...]]]:
+    """The ``--algos`` rows: for each env of :data:`ALGORITHM_ENVS`, the algorithms benched together
+    (:func:`bench_rows`), TabularQ first as the reference of the others. All registered algorithms
+    (:data:`~tabular_sb3.algorithms.TABULAR_ALGORITHMS`) by default, so that a newly registered
+    one gets its rows.
 
-    :param names: the algorithms to include (None: all registered ones)
-    :return: the rows, env by env
+    :param names: the algorithms to include (None: all registered ones; empty: no rows)
+    :return: ``(env id, algorithm names)`` for each env
     :raises ValueError: for an unknown algorithm name
     """
-    classes = list(TABULAR_ALGORITHMS.values()) if names is None else [get_algorithm(n) for n in names]
-    return [(env_id, cls) for env_id in ALGORITHM_ENVS for cls in classes]
+    chosen = tuple(TABULAR_ALGORITHMS) if names is None else names
+    for name in chosen:
+        get_algorithm(name)
+    if not chosen:
+        return []
+    family = (TabularQ.algorithm_name, *(name for name in chosen if name != TabularQ.algorithm_name))
+    return [(env_id, family) for env_id in ALGORITHM_ENVS]
 
 
 def bench_env(
@@ -68,30 +80,55 @@ def bench_env(
         (:data:`~tabular_sb3.algorithms.TABULAR_ALGORITHMS`)
     :return: the figures, JSON-ready
     """
+    return bench_rows(name, steps, repeats, (algorithm,), seed)[0]
+
+
+def bench_rows(
+    name: str, steps: int, repeats: int, algorithms: tuple[str, ...], seed: int = 0
+) -> list[dict[str, Any]]:
+    """:func:`bench_env` for several algorithms on one env, their chunks taking turns
+    (:func:`~tabular_sb3.bench.timing.interleaved_seconds`), so that their ratios compare within one
+    stretch of the machine's speed. Each row also gives the bytes of its model's tables.
+
+    :param name: ``"ENV_ID"`` (its default preset) or ``"ENV_ID:PRESET"``
+    :param steps: env steps per run, on each side, for each algorithm
+    :param repeats: runs (each with fresh envs and fresh models)
+    :param algorithms: registered algorithm names
+    :param seed: the seed of every run
+    :return: one row per algorithm, in the order given, JSON-ready
+    """
     preset = bench_preset(name)
-    env_id = preset.env_id
-    cls = get_algorithm(algorithm)
-    bare, learn, ratios = [], [], []
-    for _ in range(repeats):
-        pairs = paired_seconds(name, steps, seed, algorithm=cls)
-        bare.append(steps / sum(seconds for seconds, _ in pairs))
-        learn.append(steps / sum(seconds for _, seconds in pairs))
-        ratios.append(statistics.median(bare_s / learn_s for bare_s, learn_s in pairs))
-    return {
-        "env_id": env_id,
-        "preset": preset.name,
-        "name": name,
-        "algorithm": algorithm,
-        "steps": steps,
-        "repeats": repeats,
-        "bare_steps_per_second": statistics.median(bare),
-        "learn_steps_per_second": statistics.median(learn),
-        "ratio": statistics.median(ratios),
-        "ratios": ratios,
-        "discretizer": discretizer_costs(env_id),
-        **_split_breakdown(step_breakdown(name, seed=seed, algorithm=cls)),
-        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-    }
+    classes = tuple(get_algorithm(algorithm) for algorithm in algorithms)
+    runs = [interleaved_seconds(name, steps, classes, seed) for _ in range(repeats)]
+    discretizer = discretizer_costs(preset.env_id)
+    rows = []
+    for index, (algorithm, cls) in enumerate(zip(algorithms, classes, strict=True)):
+        pairs_of = [run[index] for run in runs]
+        ratios = [statistics.median(bare / learn for bare, learn in pairs) for pairs in pairs_of]
+        row = {
+            "env_id": preset.env_id,
+            "preset": preset.name,
+            "name": name,
+            "algorithm": algorithm,
+            "steps": steps,
+            "repeats": repeats,
+            "bare_steps_per_second": statistics.median(steps / sum(b for b, _ in p) for p in pairs_of),
+            "learn_steps_per_second": statistics.median(steps / sum(s for _, s in p) for p in pairs_of),
+            "ratio": statistics.median(ratios),
+            "ratios": ratios,
+            "table_bytes": _table_bytes(bench_model(name, seed, cls)),
+            "discretizer": discretizer,
+            **_split_breakdown(step_breakdown(name, seed=seed, algorithm=cls)),
+        }
+        rows.append(row)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return [{**row, "peak_rss_bytes": peak} for row in rows]
+
+
+def _table_bytes(model: TabularQ) -> int:
+    """The bytes of a model's tables: its Q-table, visit counts and any tables of its own."""
+    tables = [model.q_table, model.policy.visits, *(getattr(model, name) for name in model.extra_tables)]
+    return sum(int(table.nbytes) for table in tables)
 
 
 def _split_breakdown(parts: dict[str, float]) -> dict[str, dict[str, float]]:
@@ -120,16 +157,20 @@ def run_bench(
     :param vector_envs: env ids for the vector path (:func:`bench_vector`; empty: none)
     :param vector_steps: env steps per vector run
     :param n_envs: envs of the vector path
-    :param algorithms: registered algorithm names whose :func:`algorithm_rows` are added (empty: none)
+    :param algorithms: registered algorithm names whose :func:`algorithm_rows` are added (empty:
+        none), each env's in one process with TabularQ's, interleaved (:func:`bench_rows`)
     :return: the report
     """
     context = multiprocessing.get_context("spawn")
-    rows = [(name, "tabular_q") for name in envs]
-    rows += [(name, cls.algorithm_name) for name, cls in algorithm_rows(algorithms)]
+    families = algorithm_rows(algorithms)
     results = []
-    for name, algorithm in rows:
+    # An env the families cover gets its TabularQ row there, benched beside the others.
+    for name in (name for name in envs if name not in dict(families)):
         with context.Pool(1) as pool:
-            results.append(pool.apply(bench_env, (name, steps, repeats, 0, algorithm)))
+            results.append(pool.apply(bench_env, (name, steps, repeats)))
+    for env_id, family in families:
+        with context.Pool(1) as pool:
+            results += pool.apply(bench_rows, (env_id, steps, repeats, family))
     vector_results = []
     for env_id in vector_envs:
         with context.Pool(1) as pool:

@@ -1,8 +1,8 @@
 """The bench's timing harness: its rows' envs and models, and the bare loop against ``learn``.
 
-The bare loop and ``learn`` alternate in chunks of :data:`CHUNK_STEPS` steps, so that a slow
+``learn`` and the bare loop alternate in chunks of :data:`CHUNK_STEPS` steps, so that a slow
 moment of the machine hits both sides alike: the ratio of a run is the median of its chunk pairs'
-ratios.
+ratios. The bare loop replays the actions ``learn`` took in the chunk before it, on an identical env.
 """
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ from __future__ import annotations
 import time
 import timeit
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from tabular_sb3.common.presets import Preset, get_preset
 from tabular_sb3.tabular_q.tabular_q import TabularQ
@@ -23,9 +23,11 @@ from tabular_sb3.tabular_q.tabular_q import TabularQ
 __all__ = [
     "BENCH_ENVS",
     "CHUNK_STEPS",
+    "ActionRecorder",
     "bench_model",
     "bench_preset",
     "discretizer_costs",
+    "interleaved_seconds",
     "make_bench_env",
     "paired_seconds",
     "rollout_observations",
@@ -56,25 +58,47 @@ def bench_preset(name: str) -> Preset:
     return preset
 
 
-def make_bench_env(name: str, seed: int = 0) -> VecEnv:
-    """The VecEnv both loops step: ``make_vec_env`` of the preset's env, ``n_envs=1``.
+class ActionRecorder(DummyVecEnv):
+    """A ``DummyVecEnv`` that keeps the actions it is stepped with (in :attr:`taken`), so that the
+    bare loop can step an identical env through a learner's actions: the same episodes and resets."""
+
+    def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
+        super().__init__(env_fns)
+        #: The actions of the steps since the list was last cleared.
+        self.taken: list[np.ndarray] = []
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.actions = actions
+        self.taken.append(actions)
+
+
+def make_bench_env(name: str, seed: int = 0) -> ActionRecorder:
+    """The VecEnv both loops step: ``make_vec_env`` of the preset's env, ``n_envs=1``, keeping
+    the actions it is stepped with (:class:`ActionRecorder`).
 
     :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"`` (see :func:`bench_preset`)
     :param seed: the env seed
     :return: the VecEnv
     """
-    return make_vec_env(bench_preset(name).env_spec().make_env, n_envs=1, seed=seed)
+    env = make_vec_env(
+        bench_preset(name).env_spec().make_env, n_envs=1, seed=seed, vec_env_cls=ActionRecorder
+    )
+    return cast(ActionRecorder, env)
 
 
-def bench_model(name: str, seed: int, algorithm: type[TabularQ] = TabularQ) -> TabularQ:
+def bench_model(
+    name: str, seed: int, algorithm: type[TabularQ] = TabularQ, env: VecEnv | None = None
+) -> TabularQ:
     """The model a row trains: ``algorithm`` with the preset's hyperparameters on :func:`make_bench_env`.
 
     :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"`` (see :func:`bench_preset`)
     :param seed: the seed of the env and the model
     :param algorithm: TabularQ or another registered tabular algorithm's class
+    :param env: the env to train on (None: a new :func:`make_bench_env`)
     """
     preset = bench_preset(name)
-    return algorithm(make_bench_env(name, seed), seed=seed, **dict(preset.hyperparameters))
+    env = make_bench_env(name, seed) if env is None else env
+    return algorithm(env, seed=seed, **dict(preset.hyperparameters))
 
 
 def paired_seconds(
@@ -82,33 +106,60 @@ def paired_seconds(
 ) -> list[tuple[float, float]]:
     """Seconds of the bare loop and of ``TabularQ.learn``, chunk by chunk, interleaved.
 
-    The bare loop steps a VecEnv with pre-drawn random actions and does nothing else; ``learn``
-    runs on an identical VecEnv (a new one, same seed) with the preset's hyperparameters, resumed
-    chunk after chunk (``reset_num_timesteps=False``: its per-call setup is timed too). Building
-    the model is not timed.
+    ``learn`` runs with the preset's hyperparameters, resumed chunk after chunk
+    (``reset_num_timesteps=False``: its per-call setup is timed too). The bare loop then steps an
+    identical VecEnv (a new one, same seed) through the actions ``learn`` just took, and does
+    nothing else: the env does the same work on both sides, its episodes ending and resetting at
+    the same steps, so the ratio is the algorithm's own cost, not how soon it learns to end
+    episodes. Building the model is not timed.
 
     :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"`` (see :func:`bench_preset`)
     :param steps: env steps on each side
-    :param seed: the seed of the envs, the actions and the model
+    :param seed: the seed of the envs and the model
     :param chunk: steps per chunk
     :param algorithm: the class that learns (TabularQ or another registered tabular algorithm)
     :return: ``(bare seconds, learn seconds)`` per chunk
     """
-    env = make_bench_env(name, seed)
-    env.reset()
-    n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
-    actions = np.random.default_rng(seed).integers(n_actions, size=(steps, 1))
-    model = bench_model(name, seed, algorithm)
-    pairs = []
-    for start in range(0, steps, chunk):
-        block = actions[start : start + chunk]
-        started = time.perf_counter()
-        for action in block:
-            env.step(action)
-        bare = time.perf_counter() - started
-        started = time.perf_counter()
-        model.learn(len(block), reset_num_timesteps=start == 0)
-        pairs.append((bare, time.perf_counter() - started))
+    return interleaved_seconds(name, steps, (algorithm,), seed, chunk)[0]
+
+
+def interleaved_seconds(
+    name: str,
+    steps: int,
+    algorithms: tuple[type[TabularQ], ...],
+    seed: int = 0,
+    chunk: int = CHUNK_STEPS,
+) -> list[list[tuple[float, float]]]:
+    """:func:`paired_seconds` for several algorithms at once: each has its own model and bare
+    loop, and their chunk pairs take turns, the order rotating by one each round, so that the
+    machine's slow moments hit every algorithm alike.
+
+    :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"`` (see :func:`bench_preset`)
+    :param steps: env steps on each side, for each algorithm
+    :param algorithms: the classes that learn
+    :param seed: the seed of the envs and the models
+    :param chunk: steps per chunk
+    :return: for each algorithm, ``(bare seconds, learn seconds)`` per chunk
+    """
+    sides = []
+    for algorithm in algorithms:
+        bare_env, learn_env = make_bench_env(name, seed), make_bench_env(name, seed)
+        bare_env.reset()
+        sides.append((bare_env, learn_env, bench_model(name, seed, algorithm, learn_env)))
+    pairs: list[list[tuple[float, float]]] = [[] for _ in algorithms]
+    for round_, start in enumerate(range(0, steps, chunk)):
+        for turn in range(len(sides)):
+            index = (round_ + turn) % len(sides)
+            bare_env, learn_env, model = sides[index]
+            started = time.perf_counter()
+            model.learn(min(chunk, steps - start), reset_num_timesteps=start == 0)
+            learn = time.perf_counter() - started
+            started = time.perf_counter()
+            for action in learn_env.taken:
+                bare_env.step(action)
+            pairs[index].append((time.perf_counter() - started, learn))
+            learn_env.taken.clear()
+            bare_env.taken.clear()
     return pairs
 
 

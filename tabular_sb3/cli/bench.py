@@ -50,9 +50,10 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
         "bench",
         help="measure TabularQ.learn's steps/s against the bare env loop, the discretizer and memory",
         description=(
-            "For each env: the bare VecEnv loop's steps/s, TabularQ.learn's steps/s on the same kind of "
-            "VecEnv and their ratio (interleaved 2,000-step chunks, medians), the discretizer's cost per "
-            "observation against the course lab's inline rounding, peak memory, and a per-step breakdown."
+            "For each env: TabularQ.learn's steps/s, the bare loop's (an identical VecEnv stepped "
+            "through learn's actions) and their ratio (interleaved 2,000-step chunks, medians), the "
+            "discretizer's cost per observation against the course lab's inline rounding, peak memory, "
+            "and a per-step breakdown."
         ),
     )
     parser.add_argument(
@@ -68,7 +69,7 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
         "--algos",
         default="",
         help="comma-separated registered algorithms (or 'all') to add rows for, on Taxi-v4 and "
-        "CliffWalking-v1 (default: none)",
+        "CliffWalking-v1, each env's benched together with TabularQ's row (default: none)",
     )
     parser.add_argument("--json", default="bench.json", help="write the figures here (default bench.json)")
     parser.set_defaults(handler=_bench, parser=parser)

@@ -13,7 +13,7 @@ from tabular_sb3.tabular_q.batched_family import BatchedDoubleQ
 from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import QLearning, RowCache, round_to_float32
+from tabular_sb3.tabular_q.updates import QLearning, RowCache
 
 __all__ = ["DoubleQ", "DoubleQLearning"]
 
@@ -38,51 +38,21 @@ class DoubleQLearning(QLearning):
         self._draw = draw
         super().__init__(*args, **kwargs)
 
-    def _make_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
+    def _two_tables(self) -> tuple[tuple[Any, ...], Callable[[], float]]:
         a, b = (RowCache(table) for table in self._tables)
-        visits = self._flat_visits.reshape(self._q_rows.shape)
-        arguments = (visits, self._gamma, self._stats, self._step_size, self._one_row)
-        learn_a, learn_b = (
-            _OneTable(table, *arguments, cache=own, counts=counts_of, other=other).update
-            for table, own, other in ((self._tables[0], a, b), (self._tables[1], b, a))
-        )
-        flat_q, n_actions, draw = self._flat_q, self._n_actions, self._draw
-        rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
+        flat_a, flat_b = (table.reshape(-1) for table in self._tables)
+        sides = ((a, flat_a, b, self._valued_by(a, b)), (b, flat_b, a, self._valued_by(b, a)))
+        return sides, self._draw
 
-        def update(
-            env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
-        ) -> None:
-            (learn_b if draw() >= 0.5 else learn_a)(env, rows, action, reward, next_rows, lr)
-            for row in rows:  # the acting table: the two tables' mean
-                mean = (a[row][action] + b[row][action]) * 0.5
-                mean = mean if rounding is None else rounding(mean)
-                cache[row][action] = flat_q[row * n_actions + action] = mean
-
-        return update
-
-
-class _OneTable(QLearning):
-    """Q-learning on one of Double Q's tables, bootstrapping from the other table's value of its
-    own greedy next action.
-
-    :param args: :class:`QLearning`'s arguments
-    :param other: the other table's row cache
-    :param kwargs: :class:`QLearning`'s keyword arguments
-    """
-
-    def __init__(self, *args: Any, other: RowCache, **kwargs: Any) -> None:
-        self._other = other
-        super().__init__(*args, **kwargs)
-
-    def _make_bootstrap(
-        self, values: Callable[[list[int]], list[float]], cache: RowCache
-    ) -> Callable[[list[int]], float]:
-        other, one_row = self._other, self._one_row
+    def _valued_by(self, own: RowCache, other: RowCache) -> Callable[[list[int]], float]:
+        """The target's bootstrap when ``own`` learns: ``other``'s value of ``own``'s greedy next
+        action (inlined by Q-learning's update on a grid, called under tile coding)."""
+        own_values = self._make_values(own)
 
         def bootstrap(next_rows: list[int]) -> float:
-            own_next = cache[next_rows[0]] if one_row else values(next_rows)  # a grid's row is its values
+            own_next = own_values(next_rows)
             best = own_next.index(max(own_next))
-            return other[next_rows[0]][best] if one_row else sum(other[row][best] for row in next_rows)
+            return sum(other[row][best] for row in next_rows)
 
         return bootstrap
 

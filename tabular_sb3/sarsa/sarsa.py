@@ -11,8 +11,9 @@ from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.batched_family import BatchedSARSA
 from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy, current_epsilon, expected_value
+from tabular_sb3.tabular_q.q_lambda import WatkinsQLambda
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import QLearning, RowCache, WatkinsQLambda
+from tabular_sb3.tabular_q.updates import QLearning, RowCache
 
 __all__ = ["SARSA", "SARSALambda", "TabularSARSA"]
 

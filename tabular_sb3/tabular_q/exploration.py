@@ -51,12 +51,14 @@ class EpsilonGreedy:
 
     def draw(self) -> float:
         """One uniform draw in [0, 1) from the same stream (Double Q-learning's pick of a table)."""
-        draws, position = self._draws, self._position
-        if position >= len(draws):
-            draws = self._draws = self._rng.random(DRAW_BLOCK).tolist()
-            position = 0
+        position = self._position
+        try:  # free unless it raises, once a block
+            value = self._draws[position]
+        except IndexError:
+            self._draws = self._rng.random(DRAW_BLOCK).tolist()
+            position, value = 0, self._draws[0]
         self._position = position + 1
-        return draws[position]
+        return value
 
     def choose(self, state: Any, epsilon: float, values_of: Callable[[Any], list[float]]) -> int:
         """The action index (from 0) for one state; :attr:`was_greedy` tells whether it was greedy

@@ -10,7 +10,8 @@ from __future__ import annotations
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from operator import itemgetter
 from typing import Any, cast
 
 import numpy as np
@@ -20,9 +21,21 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3.common.schedules import PerVisitStepSize, step_size_parts
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
-from tabular_sb3.tabular_q.updates import QLearning, make_rule
+from tabular_sb3.tabular_q.q_lambda import make_rule
+from tabular_sb3.tabular_q.updates import QLearning
 
-__all__ = ["OnlineLearning", "step_callbacks"]
+__all__ = ["OnlineLearning", "buffer_mean", "step_callbacks"]
+
+
+def buffer_mean(buffer: Iterable[dict[str, Any]], key: str) -> float:
+    """SB3's ``safe_mean`` of one key of the episode infos, bit for bit (the same float64 sum
+    over the same values), in half its time: ``dump_logs`` takes two at every dump.
+
+    :param buffer: the episode infos (``ep_info_buffer``), not empty
+    :param key: ``"r"`` or ``"l"``
+    """
+    values = np.fromiter(map(itemgetter(key), buffer), np.float64)
+    return float(np.add.reduce(values)) / len(values)
 
 
 def step_callbacks(callback: BaseCallback, step_locals: dict[str, Any]) -> Callable[..., bool] | None:
@@ -232,26 +245,27 @@ class OnlineLearning:
     # -------------------------------------------------------------------- logging
     def dump_logs(self: Any) -> None:
         """Write the logs, with DQN's keys and DQN's choice of what goes to TensorBoard."""
+        logger = self.logger
         ep_info_buffer = self.ep_info_buffer if self.ep_info_buffer is not None else deque()
         ep_success_buffer = self.ep_success_buffer if self.ep_success_buffer is not None else deque()
         time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
-        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        logger.record("time/episodes", self._episode_num, exclude="tensorboard")
         if len(ep_info_buffer) > 0 and len(ep_info_buffer[0]) > 0:
-            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in ep_info_buffer]))
-            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in ep_info_buffer]))
-        self.logger.record("rollout/exploration_rate", self.exploration_rate)
-        self.logger.record("time/fps", fps)
-        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+            logger.record("rollout/ep_rew_mean", buffer_mean(ep_info_buffer, "r"))
+            logger.record("rollout/ep_len_mean", buffer_mean(ep_info_buffer, "l"))
+        logger.record("rollout/exploration_rate", self.exploration_rate)
+        logger.record("time/fps", fps)
+        logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         if len(ep_success_buffer) > 0:
-            self.logger.record("rollout/success_rate", safe_mean(list(ep_success_buffer)))
+            logger.record("rollout/success_rate", safe_mean(list(ep_success_buffer)))
         self._record_train()
         self._td_stats.reset()
-        self.logger.record(
+        logger.record(
             "tabular/visited_fraction", float(np.count_nonzero(self.policy.visits)) / self.policy.visits.size
         )
-        self.logger.dump(step=self.num_timesteps)
+        logger.dump(step=self.num_timesteps)
 
     def _record_train(self: Any, exact: bool = True) -> None:
         """Record DQN's ``train/*`` keys, as DQN's ``train()`` does: at rollout ends, when

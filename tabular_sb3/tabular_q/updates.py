@@ -4,11 +4,12 @@ A state is the list of its active rows of the table: one row on a grid (a grid i
 one row per tiling under tile coding, where ``Q(s, a)`` is the sum of the active rows' entries and
 each active entry moves by its step size over ``n_tilings`` times the TD error.
 
-:class:`QLearning` is the family's base: ``values`` (what the explorer acts on), ``target`` (the
-seam where the family's members differ) and ``update``, called once per transition with
-``next_rows=None`` when the episode terminated (no bootstrap). :class:`WatkinsQLambda` adds
-replacing eligibility traces. Every change is written to the numpy table at once, so ``q_table``
-is exact whenever user code can look at it. The step size is the ``lr`` the loop passes, or with a
+:class:`QLearning` is the family's base: ``values`` (what the explorer acts on), ``bootstrap``
+(the seam where the family's targets differ) and ``update``, called once per transition with
+``next_rows=None`` when the episode terminated (no bootstrap). Double Q-learning's two tables plug
+into ``_two_tables``; :class:`~tabular_sb3.tabular_q.q_lambda.WatkinsQLambda` adds replacing
+eligibility traces. Every change is written to the numpy table at once, so ``q_table`` is exact
+whenever user code can look at it. The step size is the ``lr`` the loop passes, or with a
 :class:`~tabular_sb3.schedules.PerVisitStepSize` ``initial / n ** power`` per table entry, ``n``
 counting that entry's updates.
 """
@@ -21,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from tabular_sb3.common import kernels, trace_kernels
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.exploration import expected_value
 from tabular_sb3.tabular_q.td_stats import LOSS_BLOCK, RowCache, TDStats, huber_loss_sum, round_to_float32
@@ -31,16 +31,10 @@ __all__ = [
     "QLearning",
     "RowCache",
     "TDStats",
-    "WatkinsQLambda",
     "expected_value",
     "huber_loss_sum",
-    "make_rule",
     "round_to_float32",
 ]
-
-# The trace kernel's rates with a constant step size, and its next rows at an episode's end.
-_NO_RATES = np.empty(0)
-_NO_ROWS = np.empty(0, dtype=np.int64)
 
 
 class QLearning:
@@ -57,8 +51,6 @@ class QLearning:
     :param stats: where the TD errors are recorded for the loss log
     :param step_size: per-visit step sizes, or None to use the ``lr`` given to ``update``
     :param one_row: whether every state is one row (a grid), which skips the sums over rows
-    :param cache: the table's row cache, if another rule reads it too (Double Q's other table)
-    :param counts: the visit counts' row cache, if another rule writes them too
     """
 
     #: Whether the loop must call :meth:`end_episode` (traces).
@@ -76,8 +68,6 @@ class QLearning:
         stats: TDStats,
         step_size: PerVisitStepSize | None = None,
         one_row: bool = False,
-        cache: RowCache | None = None,
-        counts: RowCache | None = None,
     ) -> None:
         self._one_row = one_row
         self._q_rows = q_rows
@@ -87,11 +77,10 @@ class QLearning:
         self._gamma = gamma
         self._stats = stats
         self._step_size = step_size
-        cache = RowCache(q_rows) if cache is None else cache
+        cache = RowCache(q_rows)
         self.values = self._make_values(cache)
         self.bootstrap = self._make_bootstrap(self.values, cache)
-        counts = RowCache(visits.reshape(q_rows.shape)) if counts is None else counts
-        self.update = self._make_update(cache, counts)
+        self.update = self._make_update(cache, RowCache(visits.reshape(q_rows.shape)))
 
     def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
         if self._one_row:
@@ -124,32 +113,39 @@ class QLearning:
 
     def _make_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
         flat_q, flat_visits, n_actions, gamma = self._flat_q, self._flat_visits, self._n_actions, self._gamma
-        rates = None if self._step_size is None else self._step_size.rates()
-        rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
-        bootstrap, stats, isfinite = self.bootstrap, self._stats, math.isfinite
-        pending = stats.pending
-
+        rates, rounding = self._write_parts()
+        bootstrap, stats, pending, isfinite = self.bootstrap, self._stats, self._stats.pending, math.isfinite
         update_tilings = self._make_tilings_update(cache, counts_of)
-
-        # Q-learning's own target on a grid is inlined: one call less per step.
-        one_row = self._one_row
-        greedy_grid = one_row and type(self)._make_bootstrap is QLearning._make_bootstrap
+        one_row, (sides, pick) = self._one_row, self._two_tables()
+        greedy_grid = one_row and not sides and type(self)._make_bootstrap is QLearning._make_bootstrap
 
         def update(
-            env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+            env: int,
+            rows: list[int],
+            action: int,
+            reward: float,
+            next_rows: list[int] | None,
+            lr: float,
+            own: RowCache = cache,
+            own_flat: np.ndarray = flat_q,
+            other: RowCache = cache,
+            bootstrap: Callable[[list[int]], float] = bootstrap,
         ) -> None:
-            """Learn one transition of env ``env`` (``next_rows`` None: no bootstrap)."""
+            """Learn one transition of env ``env`` (``next_rows`` None: no bootstrap) into ``own``."""
+            if sides:  # two tables (Double Q): this transition teaches one, the other values its target
+                own, own_flat, other, bootstrap = sides[pick() >= 0.5]
             if next_rows is None:
                 target = reward
-            elif greedy_grid:
-                target = reward + gamma * max(cache[next_rows[0]])
+            elif greedy_grid:  # Q-learning's own target on a grid, inlined: one call less per step
+                target = reward + gamma * max(own[next_rows[0]])
+            elif sides and one_row:  # the greedy next action of own, as the other table values it
+                next_values = own[next_rows[0]]
+                target = reward + gamma * other[next_rows[0]][next_values.index(max(next_values))]
             else:
                 target = reward + gamma * bootstrap(next_rows)
-            if (
-                one_row or len(rows) == 1
-            ):  # a grid (one tiling): its entry is the value, and takes the whole step
+            if one_row or len(rows) == 1:  # a grid's entry is the value, and takes the whole step
                 row = rows[0]
-                entry, counts = cache[row], counts_of[row]
+                entry, counts = own[row], counts_of[row]
                 count = counts[action] + 1
                 delta = target - entry[action]
                 if rates is None:
@@ -163,37 +159,59 @@ class QLearning:
                 if not isfinite(value):
                     raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
                 cell = row * n_actions + action
-                entry[action] = flat_q[cell] = value
+                entry[action] = own_flat[cell] = value
                 counts[action] = flat_visits[cell] = count
+                if sides:  # two tables: the acting one holds their mean
+                    mean = (value + other[row][action]) * 0.5
+                    cache[row][action] = flat_q[cell] = mean if rounding is None else rounding(mean)
             else:
-                delta = target - sum(cache[row][action] for row in rows)
-                update_tilings(rows, action, delta, lr, reward, target)
+                delta = update_tilings(rows, action, target, lr, reward, own, own_flat, other)
             pending.append(delta)
             if len(pending) >= LOSS_BLOCK:
                 stats.flush()
 
         return update
 
-    def _make_tilings_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., None]:
-        """``update_tilings(rows, action, delta, lr, reward, target)``: the step split across tilings."""
-        flat_q, flat_visits, n_actions = self._flat_q, self._flat_visits, self._n_actions
+    def _write_parts(self) -> tuple[dict[int, float] | None, Callable[[float], float] | None]:
+        """The per-visit step sizes by count (None: the loop's ``lr``), and the rounding of a
+        float32 table's values (None for float64)."""
         rates = None if self._step_size is None else self._step_size.rates()
-        rounding = None if self._q_rows.dtype == np.float64 else round_to_float32
+        return rates, None if self._q_rows.dtype == np.float64 else round_to_float32
+
+    def _two_tables(self) -> tuple[tuple[Any, ...], Callable[[], float]]:
+        """Double Q's seam, ``(sides, pick)``: ``sides[pick() >= 0.5]`` is what an update teaches,
+        the table, its flat view, the table that values its target and the target's bootstrap.
+        ``sides`` empty: one table, the acting one (and ``pick`` is never called)."""
+        return (), float
+
+    def _make_tilings_update(self, cache: RowCache, counts_of: RowCache) -> Callable[..., float]:
+        """``update_tilings(rows, action, target, lr, reward, own, own_flat, other) -> delta``: the
+        step split across tilings, taught to ``own`` (the acting table then is the mean of two)."""
+        flat_visits, n_actions, flat_q = self._flat_visits, self._n_actions, self._flat_q
+        rates, rounding = self._write_parts()
         stats, isfinite = self._stats, math.isfinite
 
         def update_tilings(
-            rows: list[int], action: int, delta: float, lr: float, reward: float, target: float
-        ) -> None:
+            rows: list[int],
+            action: int,
+            target: float,
+            lr: float,
+            reward: float,
+            own: RowCache,
+            own_flat: np.ndarray,
+            other: RowCache,
+        ) -> float:
+            delta = target - sum(own[row][action] for row in rows)
             share = 1.0 / len(rows)  # the step size is split across tilings
             new_values, new_counts = [], []
             for row in rows:  # checked before any write: a refused update leaves the table as it was
                 count = counts_of[row][action] + 1
                 if rates is None:
-                    value = cache[row][action] + lr * share * delta
+                    value = own[row][action] + lr * share * delta
                 else:
                     rate = rates[count]
                     stats.rate_sum += rate
-                    value = cache[row][action] + rate * share * delta
+                    value = own[row][action] + rate * share * delta
                 if rounding is not None:
                     value = rounding(value)
                 if not isfinite(value):
@@ -202,8 +220,12 @@ class QLearning:
                 new_counts.append(count)
             for row, value, count in zip(rows, new_values, new_counts, strict=True):
                 cell = row * n_actions + action
-                cache[row][action] = flat_q[cell] = value
+                own[row][action] = own_flat[cell] = value
                 counts_of[row][action] = flat_visits[cell] = count
+                if other is not own:  # two tables: the acting one holds their mean
+                    mean = (value + other[row][action]) * 0.5
+                    cache[row][action] = flat_q[cell] = mean if rounding is None else rounding(mean)
+            return delta
 
         return update_tilings
 
@@ -228,170 +250,3 @@ class QLearning:
     def trace_state(self) -> np.ndarray | None:
         """The eligibility traces, to save with the model (None without traces)."""
         return None
-
-
-class WatkinsQLambda(QLearning):
-    """Watkins's Q(lambda) with replacing traces.
-
-    Traces are set to 1 on the taken pair, decay by ``gamma * lambda`` per step, are cut when the
-    next action is exploratory (not greedy), and are cleared at episode ends. They are dense numpy
-    arrays, one per env, so a step costs time in proportion to the table's size.
-
-    :param trace_lambda: lambda, in (0, 1]
-    :param n_envs: the number of envs (each has its own traces)
-    :param traces: traces saved by a previous ``learn`` call, shape ``(n_envs, q_rows.size)``
-    """
-
-    traces = True
-    hooks_choice = True
-    reads_greedy = True
-
-    def __init__(
-        self, *args: Any, trace_lambda: float, n_envs: int, traces: np.ndarray | None, **kwargs: Any
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        self.update = self._trace_update
-        self._decay = self._gamma * trace_lambda
-        shape = (n_envs, self._flat_q.size)
-        self._traces = np.zeros(shape) if traces is None or traces.shape != shape else traces.copy()
-        # Per-visit step sizes of every entry, kept up to date for the entries that are visited.
-        self._rates = None if self._step_size is None else self._step_size.at_array(self._flat_visits + 1)
-        self._change = np.empty(self._flat_q.size)  # reused every step: no allocation per update
-        self._float64 = self._q_rows.dtype == np.float64
-        # trace_kernels.trace_update's floats (its docstring says which), or None: the numpy code runs.
-        self._kernel_floats: np.ndarray | None = None
-        self._kernel_rates = _NO_RATES if self._rates is None else self._rates
-        self._trace_rows = list(self._traces)  # one view per env, made once
-        if kernels.AVAILABLE and self._float64:
-            step = self._step_size
-            parts = (0.0,) * 4 if step is None else (step.initial, step.power, step.floor, step.offset)
-            self._kernel_floats = np.array([0.0, self._gamma, 0.0, self._decay, *parts, 0.0, 0.0, 0.0])
-        self._kernel_bootstraps = type(self)._make_bootstrap is WatkinsQLambda._make_bootstrap  # else: target
-
-    def _make_bootstrap(
-        self, values: Callable[[list[int]], list[float]], cache: RowCache
-    ) -> Callable[[list[int]], float]:
-        # The whole table changes at every step: no row cache.
-        return lambda next_rows: max(values(next_rows))
-
-    def _make_values(self, cache: RowCache) -> Callable[[list[int]], list[float]]:
-        q_rows, rule = self._q_rows, self
-        # The last state whose values were read, and those values, until the table next changes:
-        # the explorer and the next target (SARSA's) ask for the same state.
-        self._known: tuple[list[int] | None, list[float]] = (None, [])
-
-        def values(rows: list[int]) -> list[float]:
-            # Every entry may change at every step, so values are read from the table itself.
-            known_rows, known_values = rule._known
-            if rows is not known_rows:
-                if rule._kernel_floats is not None and len(rows) <= 128:  # the kernel sums as numpy
-                    trace_kernels.row_values(q_rows, np.array(rows), rule._change)
-                    known_values = rule._change[: rule._n_actions].tolist()
-                else:
-                    known_values = q_rows[rows].sum(axis=0).tolist()
-                rule._known = (rows, known_values)
-            return known_values
-
-        return values
-
-    def _trace_update(
-        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
-    ) -> None:
-        floats = self._kernel_floats
-        if floats is not None and len(rows) <= 128:  # the kernel's sum is numpy's up to 128 terms
-            floats[2] = lr
-            if next_rows is None or self._kernel_bootstraps:
-                floats[0] = reward
-                next_array = _NO_ROWS if next_rows is None else np.array(next_rows)
-            else:  # the target as the numpy code computes it, given as a reward without bootstrap
-                floats[0], next_array = reward + self._gamma * self.bootstrap(next_rows), _NO_ROWS
-            self._known = (None, [])  # the table changes
-            args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, np.array(rows), action)
-            if trace_kernels.trace_update(self._q_rows, *args, next_array, floats, self._change):
-                target, delta = float(floats[8]), float(floats[9])
-                raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-            self._stats.add(float(floats[9]))
-            self._stats.rate_sum += floats[10]
-            if len(next_array):  # the kernel sums the next state's rows too: the explorer's next ask
-                self._known = (next_rows, self._change[: self._n_actions].tolist())
-            return
-        n_actions = self._n_actions
-        cells = [row * n_actions + action for row in rows]
-        flat_q = self._flat_q
-        current = float(flat_q[cells].sum())
-        target = reward if next_rows is None else reward + self._gamma * self.bootstrap(next_rows)
-        self._known = (None, [])  # the table changes
-        delta = target - current
-        scale = (1.0 / len(rows)) * delta  # the step size is split across tilings
-        if not math.isfinite(scale):
-            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        trace = self._traces[env]
-        change = self._change
-        # The change as if the taken pair's traces were already replaced by 1; they are, once the
-        # new table is known to be finite, so a refused update leaves traces and table as they were.
-        if self._rates is None:
-            np.multiply(trace, scale * lr, out=change)
-            change[cells] = scale * lr
-        else:
-            np.multiply(self._rates, scale, out=change)
-            change *= trace
-            applied = self._rates[cells]
-            change[cells] = applied * scale
-            self._stats.rate_sum += sum(applied.tolist())  # in order, as the kernel adds them
-        # Checked as stored: a float32 table overflows long before the float64 arithmetic does.
-        new_q = (
-            np.add(flat_q, change, out=change) if self._float64 else (flat_q + change).astype(flat_q.dtype)
-        )
-        if not math.isfinite(float(new_q.sum())) and not np.isfinite(new_q).all():
-            raise FloatingPointError(f"reward={reward}, TD target={target}, TD error={delta}")
-        flat_q[...] = new_q
-        trace[cells] = 1.0  # replacing traces
-        counts = self._flat_visits[cells] + 1
-        self._flat_visits[cells] = counts
-        if self._rates is not None and self._step_size is not None:
-            rates = self._step_size.rates()
-            self._rates[cells] = [rates[count + 1] for count in counts.tolist()]  # for the next update
-        trace *= self._decay
-        self._stats.add(delta)
-
-    def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None) -> None:
-        for env, was_greedy in enumerate(greedy or ()):
-            if not was_greedy:
-                self._traces[env].fill(0.0)  # Watkins: an exploratory action ends the backup
-
-    def end_episode(self, env: int) -> None:
-        self._traces[env].fill(0.0)
-
-    def trace_state(self) -> np.ndarray | None:
-        return self._traces
-
-
-def make_rule(
-    q_rows: np.ndarray,
-    visits: np.ndarray,
-    gamma: float,
-    stats: TDStats,
-    trace_lambda: float = 0.0,
-    n_envs: int = 1,
-    step_size: PerVisitStepSize | None = None,
-    traces: np.ndarray | None = None,
-    one_row: bool = False,
-) -> QLearning:
-    """The update rule of a model: one-step Q-learning, or Q(lambda) when ``trace_lambda > 0``.
-
-    :param q_rows: the ``(rows, n_actions)`` table, written in place
-    :param visits: the visit counts of the same shape, incremented in place
-    :param gamma: the discount factor
-    :param stats: where the TD errors are recorded for the loss log
-    :param trace_lambda: lambda of Watkins's Q(lambda); 0 is one-step Q-learning
-    :param n_envs: the number of envs (each has its own traces)
-    :param step_size: per-visit step sizes, or None to use the ``lr`` the loop passes
-    :param traces: traces saved by a previous ``learn`` call
-    :param one_row: whether every state is one row (a grid)
-    :return: the rule
-    """
-    if trace_lambda > 0.0:
-        return WatkinsQLambda(
-            q_rows, visits, gamma, stats, step_size, trace_lambda=trace_lambda, n_envs=n_envs, traces=traces
-        )
-    return QLearning(q_rows, visits, gamma, stats, step_size, one_row)
