@@ -78,13 +78,7 @@ def _format_family(results: list[dict[str, Any]]) -> list[str]:
     reference = {
         result["name"]: result for result in family if result["algorithm"] == TabularQ.algorithm_name
     }
-    lines = [
-        "",
-        "The family against TabularQ, benched together on each env (ratio: learn / bare loop):",
-        "",
-        "| env | algorithm | ratio | TabularQ's ratio | difference | tables |",
-        "|---|---|---:|---:|---:|---:|",
-    ]
+    lines = []
     for result in family:
         base = reference.get(result["name"])
         if base is None or result is base:
@@ -94,7 +88,16 @@ def _format_family(results: list[dict[str, Any]]) -> list[str]:
             f"| {result['ratio'] - base['ratio']:+.3f} | {result['table_bytes'] / 2**10:,.1f} KiB "
             f"(TabularQ: {base['table_bytes'] / 2**10:,.1f} KiB) |"
         )
-    return lines if len(lines) > 5 else []
+    if not lines:
+        return []
+    return [
+        "",
+        "The family against TabularQ, benched together on each env (ratio: learn / bare loop):",
+        "",
+        "| env | algorithm | ratio | TabularQ's ratio | difference | tables |",
+        "|---|---|---:|---:|---:|---:|",
+        *lines,
+    ]
 
 
 def _row_label(result: dict[str, Any]) -> str:

@@ -68,7 +68,7 @@ class ActionRecorder(DummyVecEnv):
         self.taken: list[np.ndarray] = []
 
     def step_async(self, actions: np.ndarray) -> None:
-        self.actions = actions
+        super().step_async(actions)
         self.taken.append(actions)
 
 

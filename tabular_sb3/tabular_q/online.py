@@ -29,7 +29,8 @@ __all__ = ["OnlineLearning", "buffer_mean", "step_callbacks"]
 
 def buffer_mean(buffer: Iterable[dict[str, Any]], key: str) -> float:
     """SB3's ``safe_mean`` of one key of the episode infos, bit for bit (the same float64 sum
-    over the same values), in half its time: ``dump_logs`` takes two at every dump.
+    over the same values), without ``np.mean``'s Python-level steps: inside the loop, they were
+    most of a log dump (see the performance page).
 
     :param buffer: the episode infos (``ep_info_buffer``), not empty
     :param key: ``"r"`` or ``"l"``
