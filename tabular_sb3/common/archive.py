@@ -43,6 +43,7 @@ __all__ = [
     "MemberLimit",
     "MemberLimits",
     "read_archive",
+    "read_npy_file",
     "system_info",
     "write_archive",
 ]
@@ -339,3 +340,28 @@ def _npy_header(member: str, stream: io.BytesIO) -> tuple[tuple[int, ...], np.dt
     if any(size < 0 for size in shape):
         raise InvalidModelFile(f"{member!r} declares the negative shape {shape}")
     return shape, dtype
+
+
+def read_npy_file(
+    path: str | pathlib.Path, max_bytes: int, dtypes: tuple[str, ...] = ("float64", "float32")
+) -> np.ndarray:
+    """Read a plain numeric ``.npy`` file, refusing anything else before numpy allocates it.
+
+    The same checks as an archive's array members: a regular file (not a FIFO or a device), at most
+    ``max_bytes`` read, a ``.npy`` header whose dtype is one of ``dtypes`` and whose shape matches the
+    bytes that follow, nothing unpickled.
+
+    :param path: the file
+    :param max_bytes: the largest file accepted, header included
+    :param dtypes: the dtype names accepted
+    :return: the array
+    :raises InvalidModelFile: for a file that is too large or not such an array
+    """
+    target = path_or_file("path", path, "r")
+    if not isinstance(target, pathlib.Path):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    with open_regular_file(target) as file:
+        content = file.read(max_bytes + 1)
+    if len(content) > max_bytes:
+        raise InvalidModelFile(f"{target.name} is larger than the cap of {max_bytes} bytes")
+    return _load_array(target.name, content, dtypes)
