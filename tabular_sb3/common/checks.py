@@ -20,11 +20,13 @@ import numpy as np
 __all__ = [
     "DEFAULT_MAX_TABLE_BYTES",
     "MAX_SHOWN",
+    "MAX_VISITS",
     "check_finite",
     "check_int",
     "check_positive_int",
     "check_range",
     "check_str",
+    "check_table",
     "check_table_size",
     "check_unit_interval",
     "is_int",
@@ -205,6 +207,8 @@ def check_str(name: str, value: Any, allow_empty: bool = True) -> str:
 
 #: Tables (with their visit counts) larger than this are refused unless ``max_table_bytes`` is raised.
 DEFAULT_MAX_TABLE_BYTES = 2**30
+#: The largest visit count a table takes: learning adds to it, and an int64 must not overflow.
+MAX_VISITS = 2**62
 
 
 def check_table_size(shape: tuple[int, ...], dtype: type, max_table_bytes: int) -> None:
@@ -223,3 +227,33 @@ def check_table_size(shape: tuple[int, ...], dtype: type, max_table_bytes: int) 
             f"over the limit of {max_table_bytes} bytes (max_table_bytes); use fewer bins per dimension "
             "in DiscretizeObservation, or raise policy_kwargs['max_table_bytes']"
         )
+
+
+def check_table(
+    name: str, array: Any, shape: tuple[int, ...], dtype: str, error: type[ValueError] = ValueError
+) -> np.ndarray:
+    """Check a table of action values, or its visit counts (``dtype="int64"``), before it is used.
+
+    Values must be finite; counts must lie in ``[0, MAX_VISITS]``. The one check of a table's
+    arrays: for ``set_q_table``, ``set_parameters`` and the model and policy files.
+
+    :param name: the array's name, for the message
+    :param array: the array
+    :param shape: the shape it must have
+    :param dtype: the dtype it must have, ``"float64"``, ``"float32"`` or ``"int64"``
+    :param error: the exception class for a wrong shape, dtype or value
+    :return: the array
+    :raises TypeError: if ``array`` is not a numpy array
+    """
+    if not isinstance(array, np.ndarray):
+        raise TypeError(f"{name} must be a numpy array, got {type(array).__name__} {shown(array)}")
+    if array.shape != shape:
+        raise error(f"{name} has shape {array.shape} but the table's spaces need {shape}")
+    if array.dtype.name != dtype:
+        raise error(f"{name} has dtype {array.dtype}, expected {dtype}")
+    if dtype == "int64":
+        if array.size and (array.min() < 0 or array.max() > MAX_VISITS):
+            raise error(f"{name} must hold counts in [0, 2**62], got {array.min()} to {array.max()}")
+    elif not np.all(np.isfinite(array)):
+        raise error(f"{name} holds NaN or inf")
+    return array

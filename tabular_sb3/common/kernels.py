@@ -1,6 +1,6 @@
 """Compiled kernels, with numba (the ``fast`` extra): each does a few dozen numpy calls' work in one
 pass, with the same results bit for bit: the vector path's actions from the same draws
-(:func:`epsilon_greedy`, :func:`break_ties`), table updates (:func:`td_update`), grid indices
+(:func:`epsilon_greedy`, :func:`break_ties`), table writes (:func:`td_write`), grid indices
 (:func:`grid_index`) and adapter flags (:func:`step_flags`). The SB3 path's trace kernels
 (:func:`trace_update`, :func:`row_values`) live in :mod:`~tabular_sb3.common.trace_kernels` and
 are re-exported here. Callers use the kernels when numba is installed and their numpy code
@@ -23,7 +23,7 @@ __all__ = [
     "grid_index",
     "row_values",
     "step_flags",
-    "td_update",
+    "td_write",
     "trace_update",
 ]
 
@@ -119,23 +119,24 @@ def break_ties(
 
 
 @_compiled
-def td_update(
+def td_write(
     flat_q: np.ndarray,
     flat_visits: np.ndarray,
-    n_actions: int,
+    n_visits: int,
     cells: np.ndarray,
+    targets: np.ndarray,
     rewards: np.ndarray,
-    next_rows: np.ndarray,
     terminated: np.ndarray,
     real: np.ndarray,
-    gamma: float,
     lr: float,
     sums: np.ndarray,
     counts: np.ndarray,
     delta: np.ndarray,
 ) -> int:  # pragma: no cover
-    """One batch of Q-learning with the duplicate rule, in place: each entry moves once, by ``lr``
+    """One batch of TD writes with the duplicate rule, in place: each entry moves once, by ``lr``
     times the mean TD error of the real transitions that took it (TD errors from the table before).
+    A terminated transition's target is its reward. Entry ``cell``'s visits are
+    ``flat_visits[cell % n_visits]`` (tables that share their counts are stacked).
 
     ``sums`` and ``counts`` are zeros of the table's size, and are zeros again on return. ``delta``
     receives the TD errors, 0 for the transitions that are not real (the numpy code's loss buffer).
@@ -145,15 +146,8 @@ def td_update(
     """
     n = cells.shape[0]
     for i in range(n):
-        base = next_rows[i] * n_actions
-        best = flat_q[base]
-        for action in range(1, n_actions):
-            if flat_q[base + action] > best:
-                best = flat_q[base + action]
         # The numpy code's order of operations, in float64 whatever the table's dtype.
-        value = 0.0 if terminated[i] else np.float64(best)
-        value *= gamma
-        value += np.float64(rewards[i])
+        value = np.float64(rewards[i]) if terminated[i] else targets[i]
         value -= np.float64(flat_q[cells[i]])
         delta[i] = value
     for i in range(n):
@@ -171,7 +165,7 @@ def td_update(
         if counts[cell]:
             if bad < 0:
                 flat_q[cell] = np.float64(flat_q[cell]) + sums[cell] / counts[cell] * lr
-                flat_visits[cell] += counts[cell]
+                flat_visits[cell % n_visits] += counts[cell]
             sums[cell] = 0.0
             counts[cell] = 0
     if bad < 0:

@@ -1,7 +1,7 @@
-"""The SB3 path's compiled kernels for Watkins's Q(lambda) and SARSA(lambda) with dense traces,
-with numba (the ``fast`` extra): :func:`trace_update`, one transition in one pass, and
-:func:`row_values`, a state's action values. Bit for bit the numpy code's results; the tests run
-both and compare them.
+"""The SB3 path's compiled kernels for the TD write with dense traces (Watkins's Q(lambda) and
+SARSA(lambda)), with numba (the ``fast`` extra): :func:`trace_update`, one transition in one pass,
+and :func:`row_values`, a state's action values. Bit for bit the numpy code's results; the tests
+run both and compare them.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from tabular_sb3.common.compiled import compiled_on_first_call as _compiled
 __all__ = ["row_values", "trace_update"]
 
 #: Plain functions that the kernels call: compiled with the first kernel.
-_HELPERS = ("_pairwise_sum", "_row_sums", "_trace_target")
+_HELPERS = ("_pairwise_sum", "_row_sums")
 
 
 @_compiled
@@ -28,13 +28,13 @@ def trace_update(
     floats: np.ndarray,
     new: np.ndarray,
 ) -> int:  # pragma: no cover
-    """One transition of Watkins's Q(lambda), in place, operation for operation as the numpy code.
+    """One TD write with replacing traces, in place, operation for operation as the numpy code.
 
-    ``floats`` holds ``reward, gamma, lr, decay``, the per-visit step size's ``initial, power,
+    ``floats`` holds ``target, gamma, lr, decay``, the per-visit step size's ``initial, power,
     floor, offset`` (``rates`` is empty for a constant ``lr``), and receives the target, the TD
-    error and the sum of the step sizes applied in ``floats[8:11]``. ``next_rows`` is empty when
-    there is no bootstrap. The new values go to ``new`` (float64, the table's size) before any
-    write; once written, the next state's action values (as ``sum(axis=0)`` sums its rows) go to
+    error and the sum of the step sizes applied in ``floats[8:11]``. The new values go to ``new``
+    (float64, the table's size) before any write; once written, the action values of the state
+    ``next_rows`` (as ``sum(axis=0)`` sums its rows; none when it is empty) go to
     ``new[:n_actions]``, for the explorer's next choice.
 
     :return: 0, or 1 if the TD error is not finite, 2 if a new value is not finite (then nothing
@@ -42,7 +42,8 @@ def trace_update(
     """
     flat_q, flat_visits = q_rows.reshape(-1), visits.reshape(-1)
     cells = rows * q_rows.shape[1] + action  # the taken entries, one per active row
-    delta = _trace_target(q_rows, next_rows, floats, new) - _pairwise_sum(flat_q, cells)
+    floats[8] = floats[0]
+    delta = floats[0] - _pairwise_sum(flat_q, cells)
     floats[9] = delta  # for the caller's loss and error message
     scale = (1.0 / cells.shape[0]) * delta
     if not np.isfinite(scale):
@@ -73,22 +74,6 @@ def trace_update(
     trace *= floats[3]
     _row_sums(q_rows, next_rows, new)
     return 0
-
-
-def _trace_target(
-    q_rows: np.ndarray, next_rows: np.ndarray, floats: np.ndarray, scratch: np.ndarray
-) -> float:  # pragma: no cover
-    """The TD target into ``floats[8]``, from the next state's values (in ``scratch``)."""
-    target = floats[0]
-    if next_rows.shape[0] > 0:
-        _row_sums(q_rows, next_rows, scratch)
-        best = scratch[0]
-        for action in range(1, q_rows.shape[1]):
-            if scratch[action] > best:  # Python's max: the first of equal values
-                best = scratch[action]
-        target = floats[0] + floats[1] * best
-    floats[8] = target
-    return target
 
 
 @_compiled

@@ -1,0 +1,435 @@
+"""The model file and the policy file: one writer, one reader, one schema.
+
+A file is a pickle-free archive (:mod:`tabular_sb3.common.archive`). :data:`FIELDS` is the model
+file's schema: each ``data`` field, the model attribute (or constructor argument) it holds, how it
+is written and how it is checked on the way back. :func:`model_to_file` writes it,
+:func:`read_model_file` checks every field and array before anything is built, and
+:func:`build_model` makes the model. ``custom_objects`` go through the same checks. Format 2
+records the algorithm and what ``save(exclude=...)`` left out; format 1 files still load.
+``docs/guide/save_format.md`` describes the format.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import pathlib
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tabular_sb3.common.archive import (
+    HEADER_FIELDS,
+    NPY_HEADER_SLACK,
+    InvalidModelFile,
+    MemberLimit,
+    read_archive,
+    system_info,
+)
+from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_int, check_table, check_table_size, shown
+from tabular_sb3.common.file_fields import exact_keys, file_bool_list, file_int, file_object, file_str, from_file
+from tabular_sb3.common.file_fields import file_optional_str, file_progress, file_seed, file_unit
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.schedules import schedule_to_json
+from tabular_sb3.common.spaces import observation_to_json, space_from_json, space_to_json
+from tabular_sb3.common.table_spaces import table_shape
+from tabular_sb3.common.tabular import file_checks as checks
+from tabular_sb3.common.tabular.file_checks import Check, Stored
+
+if TYPE_CHECKING:
+    from tabular_sb3.common.tabular.base import TabularAlgorithm
+
+__all__ = ["EXCLUDABLE", "FIELDS", "Field", "LoadedModel", "build_model", "model_to_file", "read_model_file"]
+
+PathOrFile = str | pathlib.Path | io.BufferedIOBase
+#: The ``policy_class`` labels a file may hold (never imported); the first is written.
+POLICY_CLASSES = tuple(
+    {"__module__": module, "__name__": "TabularPolicy"}
+    for module in ("tabular_sb3.common.tabular.policies", "tabular_sb3.tabular_q.policies")
+)
+TABLE_DTYPES = ("float64", "float32")
+# Fewer than two blocks of 4096 draws wait at a time (64 KiB); 1 MiB leaves room.
+_MAX_PENDING_DRAWS_BYTES = 2**20
+
+
+def _plain(check: Callable[[str, Any], Any]) -> Check:
+    return lambda name, value, stored: check(name, value)
+
+
+def _nonnegative(name: str, value: Any) -> int:
+    return file_int(name, value, low=0)
+
+
+def _table_settings(name: str, value: Any) -> dict[str, Any]:
+    """Stored table settings (``policy_kwargs``): ``dtype`` and ``max_table_bytes``, each optional."""
+    fields = file_object(value, name)
+    unknown = set(fields) - {"dtype", "max_table_bytes"}
+    if unknown:
+        raise InvalidModelFile(f"{name} has unknown keys {shown(sorted(unknown))}")
+    if fields.get("dtype", "float64") not in TABLE_DTYPES:
+        raise InvalidModelFile(f"{name}.dtype must be 'float64' or 'float32', got {shown(fields['dtype'], 80)}")
+    if "max_table_bytes" in fields:
+        file_int(f"{name}.max_table_bytes", fields["max_table_bytes"], low=1)
+    return dict(fields)
+
+
+def _policy_class(name: str, value: Any) -> None:
+    if value not in POLICY_CLASSES:
+        raise InvalidModelFile(f"{name} must be {POLICY_CLASSES[0]}, got {shown(value)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Field:
+    """One ``data`` field of a model file.
+
+    :param attribute: the model attribute it holds (set on the loaded model), or None
+    :param check: how the stored value is checked, and what the model keeps of it
+    :param to_json: the attribute's value as stored
+    :param argument: the constructor argument it is given to, instead of an attribute
+    """
+
+    attribute: str | None
+    check: Check
+    to_json: Callable[[Any], Any] = lambda value: value
+    argument: str | None = None
+
+
+def _config(encoder: Any) -> Any:
+    return None if encoder is None else encoder.config()
+
+
+def _listed(convert: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    return lambda buffer: None if buffer is None else [convert(item) for item in buffer]
+
+
+def _episode(info: dict[str, Any]) -> dict[str, float]:
+    """Monitor's ``r``, ``l``, ``t``, plus any numeric info_keywords; other values cannot be stored."""
+    number = (int, float, np.integer, np.floating)
+    return {k: float(v) for k, v in info.items() if isinstance(v, number) and not isinstance(v, (bool, np.bool_))}
+
+
+def _waiting(transition: Any) -> dict[str, Any] | None:
+    keys = ("rows", "action", "reward", "next_rows", "lr")
+    return None if transition is None else dict(zip(keys, transition, strict=True))
+
+
+def _argument(check: Callable[[str, Any], Any], argument: str, to_json: Callable[[Any], Any] = float) -> Field:
+    return Field(argument, _plain(check), to_json, argument)
+
+
+_COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates")
+#: The model file's ``data`` fields (besides ``algorithm`` and ``excluded``, format 2's records).
+FIELDS: dict[str, Field] = {
+    "policy_class": Field(None, _plain(_policy_class)),
+    "observation_space": Field("observation_space", _plain(lambda n, v: space_from_json(v, n)), space_to_json),
+    "action_space": Field("action_space", _plain(lambda n, v: space_from_json(v, n)), space_to_json),
+    "policy_kwargs": Field(None, _plain(_table_settings), dict, "policy_kwargs"),
+    "n_envs": Field("n_envs", _plain(lambda n, v: file_int(n, v, low=1)), int),
+    **{name: Field(name, _plain(_nonnegative), int) for name in _COUNTERS},
+    "_current_progress_remaining": Field("_current_progress_remaining", _plain(file_progress), float),
+    "learning_rate": Field("learning_rate", checks.learning_rate_field, schedule_to_json, "learning_rate"),
+    "gamma": _argument(file_unit, "gamma"),
+    "exploration_fraction": _argument(file_unit, "exploration_fraction"),
+    "exploration_initial_eps": _argument(file_unit, "exploration_initial_eps"),
+    "exploration_final_eps": _argument(file_unit, "exploration_final_eps"),
+    "trace_lambda": _argument(file_unit, "trace_lambda"),
+    "q_init": Field("q_init", checks.q_init_field, lambda v: list(v) if isinstance(v, tuple) else v, "q_init"),
+    "_stats_window_size": Field(None, _plain(lambda n, v: file_int(n, v, low=1)), int, "stats_window_size"),
+    "verbose": _argument(_nonnegative, "verbose", int),
+    "seed": _argument(file_seed, "seed", lambda v: v),
+    "tensorboard_log": _argument(file_optional_str, "tensorboard_log", lambda v: v),
+    "exploration_rate": Field("exploration_rate", _plain(file_unit), float),
+    "exploration_schedule": Field("exploration_schedule", checks.exploration_schedule_field, schedule_to_json),
+    "rng_state": Field("_rng", checks.rng_state_field, lambda rng: rng.bit_generator.state),
+    "env_spec": Field("env_spec", checks.env_spec_field, lambda spec: None if spec is None else spec.to_json()),
+    "discretizer": Field("discretizer", checks.discretizer_field, _config),
+    "tile_coder": Field("tile_coder", checks.tile_coder_field, _config),
+    "system_info": Field(None, _plain(file_str)),
+    "_last_obs": Field("_last_obs", checks.last_obs_field, lambda o: None if o is None else observation_to_json(o)),
+    "ep_info_buffer": Field("ep_info_buffer", checks.episode_list, _listed(_episode)),
+    "ep_success_buffer": Field(
+        "ep_success_buffer", _plain(lambda n, v: None if v is None else file_bool_list(n, v)), _listed(bool)
+    ),
+    "pending_updates": Field("_pending_updates", checks.waiting_field, _listed(_waiting)),
+}
+TABLE_FIELDS = frozenset({"policy_class", "observation_space", "action_space", "policy_kwargs", "n_envs"})
+_ARRAYS = ("pending_draws", "traces")
+#: What ``save(exclude=...)`` may leave out: every field but the table's, and the state arrays.
+EXCLUDABLE = frozenset(FIELDS) - TABLE_FIELDS | set(_ARRAYS)
+# Format 1 had no pending_updates, and could leave these out.
+_FORMAT_1_OPTIONAL = frozenset({"_last_obs", "ep_info_buffer", "ep_success_buffer", "system_info", "tensorboard_log"})
+# Attribute names that save(exclude=...) takes for the fields stored under another name.
+_ALIASES = {"_rng": "rng_state", "_pending_draws": "pending_draws", "_traces": "traces", "_pending_updates": "pending_updates"}
+
+
+# ========================================================================== writing
+def excluded_fields(model_class: type[TabularAlgorithm], exclude: Any, include: Any) -> frozenset[str]:
+    """The fields ``save(exclude=exclude, include=include)`` leaves out, as SB3 reads the two lists.
+
+    Names the file does not hold are ignored, as in SB3; ``include`` takes names back out of
+    ``exclude``; a table field cannot be left out.
+    """
+    excluded, included = _names("exclude", exclude), _names("include", include)
+    tables = TABLE_FIELDS | {"q_table", "visits", *model_class.extra_tables}
+    for name in included - EXCLUDABLE - tables:
+        raise ValueError(f"cannot include {name!r}: it cannot be stored without pickling")
+    excluded -= included
+    if excluded & tables:
+        raise ValueError(
+            f"cannot exclude {sorted(excluded & tables)}: the model's table is rebuilt from "
+            f"{sorted(tables)}, which every file holds"
+        )
+    return frozenset(excluded & EXCLUDABLE)
+
+
+def _names(argument: str, names: Any) -> set[str]:
+    if names is None:
+        return set()
+    if isinstance(names, (str, bytes)) or not isinstance(names, Iterable):
+        raise TypeError(f"{argument} must be a list of field names, got {type(names).__name__} {shown(names)}")
+    found = list(names)
+    for name in found:
+        if not isinstance(name, str):
+            raise TypeError(f"{argument} must hold field names (str), got {type(name).__name__} {shown(name)}")
+    return {_ALIASES.get(name, name) for name in found}
+
+
+def model_to_file(model: TabularAlgorithm, exclude: frozenset[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Everything needed to rebuild ``model`` exactly, as ``data`` fields and arrays, less ``exclude``.
+
+    :raises ValueError: for a table (or extra table) holding NaN or inf
+    """
+    table = model.policy.q_table
+    arrays = {"q_table": table, "visits": model.policy.visits}
+    for name in ("q_table", *model.extra_tables):
+        array = arrays.setdefault(name, getattr(model, name))
+        check_table(name, array, table.shape, table.dtype.name)
+    arrays["pending_draws"] = np.asarray(model._pending_draws, dtype=np.float64)
+    arrays["traces"] = model._traces if model._traces is not None else np.zeros((0, 0))
+    data = {name: field.to_json(getattr(model, field.attribute)) for name, field in FIELDS.items() if field.attribute}
+    data.update(
+        algorithm=model.algorithm_name,
+        policy_class=POLICY_CLASSES[0],
+        policy_kwargs=dict(model.policy_kwargs),
+        _stats_window_size=int(model._stats_window_size),
+        system_info=system_info(),
+    )
+    for name in exclude:
+        data.pop(name, None)
+        arrays.pop(name, None)
+    data["excluded"] = sorted(exclude)
+    return data, arrays
+
+
+# ========================================================================== reading
+@dataclasses.dataclass
+class LoadedModel:
+    """A checked model file: constructor arguments, attributes, arrays (see :func:`build_model`)."""
+
+    stored: Stored
+    arguments: dict[str, Any]
+    attributes: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+
+
+def read_model_file(
+    path: PathOrFile,
+    model_class: type[TabularAlgorithm],
+    custom_objects: dict[str, Any] | None = None,
+    max_table_bytes: int | None = None,
+) -> LoadedModel:
+    """Read and check a model file for ``model_class``; nothing is built yet.
+
+    Another algorithm's file is refused before any array is read; ``custom_objects`` replace
+    stored fields, checked as the file's would be (a ``ValueError`` naming the key).
+
+    :raises InvalidModelFile: for anything wrong in the file
+    """
+    if max_table_bytes is not None:
+        check_int("max_table_bytes", max_table_bytes, low=1)
+    custom = _custom(custom_objects)
+    extra = model_class.extra_tables
+
+    def limits(data: dict[str, Any]) -> dict[str, MemberLimit]:
+        check_algorithm(data, model_class)
+        missing = [name for name in ("policy_kwargs", "n_envs") if name not in data]
+        if missing:
+            raise InvalidModelFile(f"'data' lacks the fields {missing}")
+        settings = _table_settings("policy_kwargs", data["policy_kwargs"])
+        shape, limit = _declared_shape(data, settings, max_table_bytes)
+        found = _table_limits(shape, settings.get("dtype", "float64"), ("q_table", *extra))
+        cells, n_envs = int(np.prod(shape)), file_int("n_envs", data["n_envs"], low=1)
+        found["traces"] = MemberLimit(min(n_envs * cells * 8, limit) + NPY_HEADER_SLACK, ("float64",))
+        found["pending_draws"] = MemberLimit(_MAX_PENDING_DRAWS_BYTES, ("float64",))
+        return found
+
+    data, arrays = read_archive(path, "model", limits)
+    excluded = _check_names(data, arrays, custom)
+    values = {name: value for name, value in data.items() if name in FIELDS}
+    values.update(custom)
+
+    def field(name: str, stored: Stored | None = None) -> Any:
+        value, where = values[name], name if name not in custom else f"custom_objects[{name!r}]"
+        check = FIELDS[name].check
+        try:
+            return check(where, value, stored) if stored is not None else check(where, value, None)  # type: ignore[arg-type]
+        except InvalidModelFile as error:
+            raise error if name not in custom else ValueError(error.reason) from None
+
+    settings = field("policy_kwargs")
+    field("policy_class") if "policy_class" in values else None
+    observation_space, action_space = field("observation_space"), field("action_space")
+    shape = _shape(observation_space, action_space)
+    limit = settings.get("max_table_bytes")
+    stored = Stored(observation_space, action_space, field("n_envs"), limit, int(np.prod(shape[:-1])), shape[-1])
+    for name in ("q_table", *extra, "visits"):
+        from_file(lambda n, v: check_table(n, v, shape, "int64" if n == "visits" else _dtype(settings), InvalidModelFile), name, arrays[name])
+    checked = {name: field(name, stored) for name in values if name not in TABLE_FIELDS}
+    arguments = {f.argument: checked.pop(name) for name, f in FIELDS.items() if f.argument and name in checked}
+    arguments.update(policy_kwargs=settings, **_preset_arguments(excluded, checked.get("env_spec")))
+    attributes = {FIELDS[name].attribute: value for name, value in checked.items() if FIELDS[name].attribute}
+    attributes.update(observation_space=observation_space, action_space=action_space, n_envs=stored.n_envs)
+    if "traces" in arrays:
+        attributes["_traces"] = _traces(arrays["traces"], stored)
+    if "pending_draws" in arrays:
+        attributes["_pending_draws"] = _pending_draws(arrays["pending_draws"])
+    try:
+        model_class._check_extra_tables({name: arrays[name] for name in ("q_table", *extra)})
+    except ValueError as error:
+        raise InvalidModelFile(str(error)) from None
+    return LoadedModel(stored, arguments, attributes, {name: arrays[name] for name in ("q_table", "visits", *extra)})
+
+
+def _custom(custom_objects: Any) -> dict[str, Any]:
+    if custom_objects is None:
+        return {}
+    if not isinstance(custom_objects, dict):
+        raise TypeError(f"custom_objects must be a dict or None, got {type(custom_objects).__name__}")
+    unknown = set(custom_objects) - set(FIELDS)
+    if unknown:
+        raise ValueError(f"custom_objects names no field of a model file: {shown(sorted(unknown))}")
+    converted = {}
+    for name, value in custom_objects.items():
+        try:  # the value as a file would store it, then checked as the file's would be
+            converted[name] = FIELDS[name].to_json(value)
+        except (TypeError, ValueError, AttributeError) as error:
+            raise TypeError(f"custom_objects[{name!r}] cannot be a {type(value).__name__}: {error}") from None
+    return converted
+
+
+def _dtype(settings: dict[str, Any]) -> str:
+    return settings.get("dtype", "float64")
+
+
+def _shape(observation_space: Any, action_space: Any) -> tuple[int, ...]:
+    try:
+        return table_shape(observation_space, action_space)
+    except TypeError as error:
+        raise InvalidModelFile(str(error)) from None
+
+
+def _declared_shape(data: dict[str, Any], settings: dict[str, Any], limit: int | None) -> tuple[tuple[int, ...], int]:
+    """The table shape the stored spaces declare, refused over the smaller of the caller's size
+    limit (the library's by default) and the one stored with it."""
+    missing = [key for key in ("observation_space", "action_space") if key not in data]
+    if missing:
+        raise InvalidModelFile(f"'data' lacks the fields {missing}")
+    observation_space = space_from_json(data["observation_space"], "observation_space")
+    shape = _shape(observation_space, space_from_json(data["action_space"], "action_space"))
+    limit = min(DEFAULT_MAX_TABLE_BYTES if limit is None else limit, settings.get("max_table_bytes", 2**63))
+    from_file(lambda n, v: check_table_size(v, np.dtype(_dtype(settings)).type, limit), "table", shape)
+    return shape, limit
+
+
+def _table_limits(shape: tuple[int, ...], dtype: str, tables: tuple[str, ...]) -> dict[str, MemberLimit]:
+    cells = int(np.prod(shape))
+    limit = MemberLimit(cells * np.dtype(dtype).itemsize + NPY_HEADER_SLACK, (dtype,))
+    return {**dict.fromkeys(tables, limit), "visits": MemberLimit(cells * 8 + NPY_HEADER_SLACK, ("int64",))}
+
+
+def check_algorithm(data: dict[str, Any], model_class: type[TabularAlgorithm]) -> None:
+    """Refuse a file of another algorithm than ``model_class``'s, naming both."""
+    found = "tabular_q" if data.get("format_version") == 1 else data.get("algorithm")
+    if found is None:
+        raise InvalidModelFile("'data' lacks the fields ['algorithm']")
+    found = file_str("algorithm", found)
+    if found != model_class.algorithm_name:
+        raise ValueError(
+            f"this file holds a {shown(found, 80)} model; {model_class.__name__}.load cannot load it (it loads "
+            f"{model_class.algorithm_name!r} models); use the class registered as {shown(found, 80)}: "
+            f"tabular_sb3.algorithms.get_algorithm({shown(found, 80)}).load(path)"
+        )
+
+
+def _check_names(data: dict[str, Any], arrays: dict[str, np.ndarray], custom: dict[str, Any]) -> set[str]:
+    """Refuse missing and unknown fields and arrays; return the fields the file excluded."""
+    version = data["format_version"]
+    known, excluded = set(FIELDS), set()
+    if version == 1:
+        known -= {"pending_updates"}
+        required = known - _FORMAT_1_OPTIONAL
+    else:
+        known |= {"algorithm", "excluded"}
+        excluded = _excluded_record(data, arrays)
+        required = known - excluded
+    missing = required - set(data) - set(custom)
+    if missing:
+        raise InvalidModelFile(f"'data' lacks the fields {sorted(missing)}")
+    unknown = set(data) - known - HEADER_FIELDS
+    if unknown:
+        raise InvalidModelFile(f"'data' has fields unknown to format_version {version}: {shown(sorted(unknown))}")
+    for member in _ARRAYS:
+        if member not in arrays and member not in excluded:
+            raise InvalidModelFile(f"the member '{member}.npy' is missing")
+    return excluded
+
+
+def _excluded_record(data: dict[str, Any], arrays: dict[str, np.ndarray]) -> set[str]:
+    if "excluded" not in data:
+        raise InvalidModelFile("'data' lacks the fields ['excluded']")
+    record = data["excluded"]
+    if not isinstance(record, list) or not all(isinstance(name, str) for name in record):
+        raise InvalidModelFile(f"'excluded' must be a list of field names, got {shown(record, 80)}")
+    excluded = set(record)
+    if len(excluded) != len(record):
+        raise InvalidModelFile(f"'excluded' names a field twice: {shown(record)}")
+    if excluded - EXCLUDABLE:
+        raise InvalidModelFile(f"'excluded' names {shown(sorted(excluded - EXCLUDABLE))}, which every file holds")
+    if excluded & (set(data) | set(arrays)):
+        raise InvalidModelFile(f"'excluded' names {shown(sorted(excluded & (set(data) | set(arrays))))}, which the file holds too")
+    return excluded
+
+
+def _preset_arguments(excluded: set[str], env_spec: Any) -> dict[str, Any]:
+    """The preset's values of the excluded hyperparameters, if the file names a preset."""
+    wanted = {FIELDS[name].argument for name in excluded if name in FIELDS and FIELDS[name].argument}
+    if not wanted or env_spec is None or env_spec.preset is None:
+        return {}
+    try:
+        preset = get_preset(env_spec.env_id, env_spec.preset)
+    except (TypeError, ValueError) as error:
+        raise InvalidModelFile(f"env_spec names a preset this version does not have ({error})") from None
+    if preset is None:
+        raise InvalidModelFile(f"env_spec names the preset {env_spec.preset!r}, but {env_spec.env_id} has none")
+    return {name: value for name, value in preset.hyperparameters.items() if name in wanted}
+
+
+def _traces(traces: np.ndarray, stored: Stored) -> np.ndarray | None:
+    """Saved eligibility traces: an empty array for none, else one replacing trace per env and entry."""
+    if traces.size == 0:
+        return None
+    expected = (stored.n_envs, stored.rows * stored.n_actions)
+    if traces.shape != expected:
+        raise InvalidModelFile(f"traces has shape {traces.shape}, expected {expected}")
+    if not np.all((traces >= 0.0) & (traces <= 1.0)):
+        raise InvalidModelFile("traces must lie in [0, 1]")
+    return traces
+
+
+def _pending_draws(pending: np.ndarray) -> list[float]:
+    """Draws taken from the model's generator but not used yet: uniforms in [0, 1)."""
+    if pending.ndim != 1 or not np.all((pending >= 0.0) & (pending < 1.0)):
+        raise InvalidModelFile("pending_draws must be a 1-D array of uniforms in [0, 1)")
+    return pending.tolist()

@@ -1,0 +1,147 @@
+"""The seam between the learn loops and the algorithms: :class:`TDRule`.
+
+An algorithm gives its TD target in two forms, :meth:`TDRule.target` for one transition (the SB3
+path) and :meth:`TDRule.batched_target` for a batch (the vector path); the rule hands it to the
+table write, which knows no algorithm (:class:`~tabular_sb3.common.tabular.td_write.StepWrite`,
+:class:`~tabular_sb3.common.tabular.traces.TraceWrite`,
+:class:`~tabular_sb3.common.tabular.batched_write.BatchedWrite`). An algorithm whose transitions
+wait for the next action (SARSA) or that writes another table than the acting one (Double Q)
+overrides :meth:`TDRule.learn` and :meth:`TDRule.learn_batch` in its own module, with the hooks
+below.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
+from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
+from tabular_sb3.common.tabular.td_write import StepWrite
+from tabular_sb3.common.tabular.traces import TraceWrite
+
+if TYPE_CHECKING:
+    from tabular_sb3.common.tabular.base import TabularAlgorithm
+
+__all__ = ["ScalarWrite", "TDRule"]
+
+#: The SB3 path's writes: one step, or with eligibility traces.
+ScalarWrite = StepWrite | TraceWrite
+
+
+class TDRule:
+    """An algorithm's update rule for one ``learn`` call, on one of the two paths.
+
+    The SB3 path gives it ``table`` (a scalar write) and the explorer; the vector path gives it
+    ``batch`` (a batched write) and the batched explorer. ``learn`` and ``learn_batch`` learn a
+    transition at once by default; the hooks' defaults do nothing.
+
+    :param model: the model learning
+    :param explorer: the call's explorer (its draws are the model's random stream)
+    :param table: the SB3 path's write (None on the vector path)
+    :param batch: the vector path's write (None on the SB3 path)
+    """
+
+    #: Whether the loop calls :meth:`after_actions` once the next actions are chosen.
+    hooks_choice: ClassVar[bool] = False
+    #: Whether :meth:`after_actions` reads whether each action was greedy (the explorer then
+    #: looks at a state's values after a random action too).
+    reads_greedy: ClassVar[bool] = False
+
+    table: ScalarWrite
+    batch: BatchedWrite
+    #: ``values(rows)``: a state's action values, as the explorer and the targets read them.
+    values: Callable[[list[int]], list[float]]
+
+    def __init__(
+        self,
+        model: TabularAlgorithm,
+        explorer: EpsilonGreedy | BatchedEpsilonGreedy,
+        table: ScalarWrite | None = None,
+        batch: BatchedWrite | None = None,
+    ) -> None:
+        self.model = model
+        self.gamma = model.gamma
+        self.explorer = explorer
+        self.q_rows = model.policy.q_rows
+        if table is not None:
+            self.table = table
+            self.values = table.values
+        if batch is not None:
+            self.batch = batch
+
+    # ------------------------------------------------------------------ the targets
+    def target(self, reward: float, next_rows: list[int]) -> float:
+        """The TD target of a transition that did not terminate (the SB3 path).
+
+        :param reward: the transition's reward
+        :param next_rows: the active rows of the state reached
+        """
+        raise NotImplementedError(f"{type(self).__name__} gives no TD target")
+
+    def batched_target(self, rewards: np.ndarray, next_rows: np.ndarray) -> np.ndarray:
+        """The TD targets of a batch, as a new float64 array (the vector path); the write takes a
+        terminated transition's reward instead of its entry here.
+
+        :param rewards: the rewards
+        :param next_rows: the rows of the states reached
+        """
+        raise NotImplementedError(f"{type(self).__name__} gives no batched TD target")
+
+    # ------------------------------------------------------------------ the SB3 path
+    def learn(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        """Learn one transition of env ``env``; ``next_rows`` None: it terminated (no bootstrap).
+
+        :raises FloatingPointError: if the write would make the table non-finite (nothing written)
+        """
+        target = reward if next_rows is None else self.target(reward, next_rows)
+        self.table.write(env, rows, action, target, lr, next_rows)
+
+    def learn_final(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        """Learn an episode's last transition (``next_rows``: the truncated state, or None)."""
+        self.learn(env, rows, action, reward, next_rows, lr)
+        self.table.end_episode(env)
+
+    def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None) -> None:
+        """The hook once the next actions are chosen (one per env, from 0), with whether each was
+        greedy when :attr:`reads_greedy`; ``chosen`` None: ``learn`` ends and none will be."""
+
+    def pending_state(self) -> list[Any] | None:
+        """Transitions waiting for their next action, kept across ``learn`` calls (None: none)."""
+        return None
+
+    # ------------------------------------------------------------------ the vector path
+    def learn_batch(
+        self,
+        cells: np.ndarray,
+        rewards: np.ndarray,
+        next_rows: np.ndarray,
+        terminated: np.ndarray,
+        dones: np.ndarray,
+        real: np.ndarray | None,
+        n_real: int,
+        lr: float,
+    ) -> None:
+        """Learn a batch of transitions.
+
+        :param cells: the flat table entries taken, ``row * n_actions + action``
+        :param rewards: their rewards
+        :param next_rows: the rows reached (the last observation's where an episode ended)
+        :param terminated: which ended in a terminal state
+        :param dones: which ended an episode (terminated or truncated)
+        :param real: which are transitions (None: all); the others are left out
+        :param n_real: how many are
+        :param lr: the step size
+        :raises ValueError: if the write would make the table non-finite (nothing written)
+        """
+        targets = self.batched_target(rewards, next_rows)
+        self.batch.write(cells, targets, rewards, terminated, lr, real, n_real)
+
+    def finish(self) -> None:
+        """``learn`` returns (a rule holding a batch learns what it can)."""
