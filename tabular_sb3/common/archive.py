@@ -66,6 +66,8 @@ class InvalidModelFile(ValueError):
 
     def __init__(self, reason: str) -> None:
         super().__init__(f"not a valid TabularQ model file: {reason}")
+        #: What is wrong, without the prefix.
+        self.reason = reason
 
 
 class MemberLimit(NamedTuple):

@@ -36,9 +36,9 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from tabular_sb3.common import kernels
-from tabular_sb3.tabular_q.vector_step import VectorStep
+from tabular_sb3.common.vector_step import VectorStep
 
-__all__ = ["VectorEnvAdapter", "VectorStep"]
+__all__ = ["VectorEnvAdapter"]
 
 _NO_ENVS = np.zeros(0, dtype=np.intp)
 _NO_ENVS.flags.writeable = False
@@ -82,6 +82,8 @@ class VectorEnvAdapter(VecEnv):
     def __init__(self, env: VectorEnv) -> None:
         if not isinstance(env, VectorEnv):
             raise TypeError(f"VectorEnvAdapter needs a gymnasium.vector.VectorEnv, got {type(env).__name__}")
+        if not isinstance(env.num_envs, int) or env.num_envs < 1:
+            raise ValueError(f"the vector env must hold at least one env, got num_envs={env.num_envs!r}")
         mode = env.metadata.get("autoreset_mode")
         if mode is None:
             warnings.warn(
@@ -149,6 +151,11 @@ class VectorEnvAdapter(VecEnv):
             terminated = np.asarray(terminated, dtype=np.bool_)
         if type(truncated) is not np.ndarray or truncated.dtype != np.bool_:
             truncated = np.asarray(truncated, dtype=np.bool_)
+        # Checked before any kernel reads them: a wrong length would read or write out of bounds.
+        expected = (self.num_envs,)
+        if rewards.shape != expected or terminated.shape != expected or truncated.shape != expected:
+            _refuse_step_arrays(expected, rewards=rewards, terminated=terminated, truncated=truncated)
+        _check_observations(obs, self.num_envs)
         dones, real, n_done, n_resetting = self._flags(terminated, truncated, rewards)
         n_real = self.num_envs - n_resetting
         self._steps += 1
@@ -335,6 +342,25 @@ def _final_observations(info: dict[str, Any], done_index: np.ndarray) -> np.ndar
     return np.stack([np.asarray(final[i]) for i in done_index.tolist()])
 
 
+def _refuse_step_arrays(expected: tuple[int], **arrays: np.ndarray) -> None:
+    for name, array in arrays.items():
+        if array.shape != expected:
+            raise ValueError(
+                f"the vector env's step returned {name} of shape {array.shape}; expected {expected}, one per env"
+            )
+
+
+def _check_observations(obs: Any, n_envs: int) -> None:
+    """Refuse a batch of observations that does not hold one per env (each part of a tuple)."""
+    for part in obs if isinstance(obs, tuple) else (obs,):
+        length = len(part) if hasattr(part, "__len__") else None
+        if length != n_envs:
+            shape = getattr(part, "shape", None)
+            raise ValueError(
+                f"the vector env returned observations of shape {shape} (length {length}); expected {n_envs}, one per env"
+            )
+
+
 def _split_infos(info: dict[str, Any], n_envs: int) -> dict[int, dict[str, Any]]:
     """Gymnasium's batched info dict (values with ``_key`` masks) as per-env dicts, for envs with any."""
     out: dict[int, dict[str, Any]] = {}
@@ -346,6 +372,11 @@ def _split_infos(info: dict[str, Any], n_envs: int) -> dict[int, dict[str, Any]]
                 out.setdefault(i, {})[key] = entry
             continue
         mask = info.get(f"_{key}")
-        for i in np.flatnonzero(mask).tolist() if mask is not None else range(n_envs):
-            out.setdefault(i, {})[key] = value[i]
+        if mask is not None and np.shape(mask) != (n_envs,):
+            raise ValueError(f"the vector env's info mask '_{key}' has shape {np.shape(mask)}; expected ({n_envs},)")
+        try:
+            for i in np.flatnonzero(mask).tolist() if mask is not None else range(n_envs):
+                out.setdefault(i, {})[key] = value[i]
+        except (IndexError, TypeError, KeyError):
+            raise ValueError(f"the vector env's info[{key!r}] does not hold a value per env ({n_envs})") from None
     return out

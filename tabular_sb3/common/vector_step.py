@@ -11,7 +11,7 @@ __all__ = ["VectorStep"]
 
 class VectorStep:
     """One step of all envs, as
-    :meth:`~tabular_sb3.tabular_q.vector_adapter.VectorEnvAdapter.step_batch` returns it.
+    :meth:`~tabular_sb3.common.vector_adapter.VectorEnvAdapter.step_batch` returns it.
 
     :param obs: the observations to act on next: after an autoreset where the mode gives one
     :param rewards: the rewards, float32 (0 for a no-transition step)

@@ -1,71 +1,115 @@
-"""DoubleQ: Double Q-learning on two tables, acting on their mean."""
+"""DoubleQ: Double Q-learning on two tables, acting on their mean.
+
+Double Q-learning (van Hasselt, 2010) keeps two tables, A and B. Each transition teaches one of
+them, picked at random; the picked table chooses the next action and the other one values it::
+
+    Q_A(s, a) += lr * (r + gamma * Q_B(s', argmax_a' Q_A(s', a')) - Q_A(s, a))
+
+which removes Q-learning's maximization bias. ``q_table``, which the explorer and ``predict`` act
+on, holds the tables' mean. Both tables share the visit counts (a pair's, whichever table moved).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+import math
+from typing import Any, ClassVar
 
 import numpy as np
-from stable_baselines3.common.type_aliases import MaybeCallback
 
-from tabular_sb3.common.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q.batched_family import BatchedDoubleQ
-from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy
-from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import QLearning, RowCache
+from tabular_sb3.common.tabular.base import TabularAlgorithm
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
+from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
+from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
+from tabular_sb3.common.tabular.td_write import StepWrite
 
-__all__ = ["DoubleQ", "DoubleQLearning"]
-
-SelfDoubleQ = TypeVar("SelfDoubleQ", bound="DoubleQ")
+__all__ = ["BatchedDoubleQLearning", "DoubleQ", "DoubleQLearning"]
 
 
-class DoubleQLearning(QLearning):
-    """Double Q-learning's rule (van Hasselt, 2010). Each update picks table A or B with one draw
-    of the model's stream, and the picked table learns the transition by Q-learning's update with
-    the target ``r + gamma * Q_other(s', argmax_a Q_picked(s', a))`` (ties to the lowest action):
-    one table chooses the next action and the other values it. The two share the visit counts.
-    The acting table, ``q_rows``, holds their mean, written with every update.
+def mean(a: float, b: float) -> float:
+    """The mean of two table values, finite whenever both are (their sum may overflow)."""
+    total = (a + b) * 0.5
+    return total if math.isfinite(total) else a * 0.5 + b * 0.5
 
-    :param args: :class:`QLearning`'s arguments
-    :param tables: the ``(2, rows, n_actions)`` tables A and B, written in place
-    :param draw: a uniform draw in [0, 1) from the model's stream
-    :param kwargs: :class:`QLearning`'s keyword arguments
+
+class DoubleQLearning(TDRule):
+    """Double Q-learning's rule on the SB3 path: one draw of the model's stream picks the table a
+    transition teaches (A when it is below 0.5)."""
+
+    table: StepWrite
+
+    def __init__(self, model: DoubleQ, explorer: EpsilonGreedy, write: StepWrite) -> None:
+        super().__init__(model, explorer, write)
+        shape = self.q_rows.shape
+        self.a, self.b = write.on(model.q_table_a.reshape(shape)), write.on(model.q_table_b.reshape(shape))
+        self.draw = explorer.draw
+
+    def update(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        own, other = (self.a, self.b) if self.draw() < 0.5 else (self.b, self.a)
+        if next_rows is None:
+            target = reward
+        else:
+            next_values = own.values(next_rows)
+            target = reward + self.gamma * other.value(next_rows, next_values.index(max(next_values)))
+        own.write(env, rows, action, target, lr, next_rows)
+        for row in rows:  # the acting table holds the mean
+            self.table.put(row, action, mean(own.rows[row][action], other.rows[row][action]))
+
+
+class BatchedDoubleQLearning(TDRule):
+    """Double Q-learning's rule on the vector path, on the stacked tables A and B.
+
+    Each transition picks A or B with a uniform draw of the model's generator (A below 0.5, as
+    the SB3 path's rule), all of a batch's in one ``rng.random(n_envs)`` call made after its actions
+    were chosen; the duplicate rule applies per (table, entry).
     """
 
-    def __init__(self, *args: Any, tables: np.ndarray, draw: Callable[[], float], **kwargs: Any) -> None:
-        self._tables = tables
-        self._draw = draw
-        super().__init__(*args, **kwargs)
+    batch: BatchedWrite
 
-    def _two_tables(self) -> tuple[tuple[Any, ...], Callable[[], float]]:
-        a, b = (RowCache(table) for table in self._tables)
-        flat_a, flat_b = (table.reshape(-1) for table in self._tables)
-        sides = ((a, flat_a, b, self._valued_by(a, b)), (b, flat_b, a, self._valued_by(b, a)))
-        return sides, self._draw
+    def __init__(self, model: DoubleQ, explorer: BatchedEpsilonGreedy, write: BatchedWrite) -> None:
+        super().__init__(model, explorer, write)
+        shape = self.q_rows.shape
+        # The rule writes a stacked copy; the model's attributes become views of it.
+        self.tables = np.stack([model.q_table_a.reshape(shape), model.q_table_b.reshape(shape)])
+        model.q_table_a, model.q_table_b = (table.reshape(model.q_table.shape) for table in self.tables)
+        # The write of the two stacked tables is the rule's batch write (the loop flushes its losses).
+        self.batch = write.on(self.tables, ("q_table_a", "q_table_b"))
+        self._rng = model._rng
+        self._pair_cells = self.q_rows.size
 
-    def _valued_by(self, own: RowCache, other: RowCache) -> Callable[[list[int]], float]:
-        """The target's bootstrap when ``own`` learns: ``other``'s value of ``own``'s greedy next
-        action (inlined by Q-learning's update on a grid, called under tile coding)."""
-        own_values = self._make_values(own)
+    def learn_batch(
+        self,
+        cells: np.ndarray,
+        rewards: np.ndarray,
+        next_rows: np.ndarray,
+        terminated: np.ndarray,
+        dones: np.ndarray,
+        real: np.ndarray | None,
+        n_real: int,
+        lr: float,
+    ) -> None:
+        picked = np.greater_equal(self._rng.random(len(cells)), 0.5).astype(np.intp)  # 0: A, 1: B
+        best = self.tables[picked, next_rows].argmax(axis=1)  # the lowest index among ties
+        targets = rewards + self.gamma * self.tables[1 - picked, next_rows, best].astype(np.float64)
+        self.batch.write(cells + picked * self._pair_cells, targets, rewards, terminated, lr, real, n_real)
+        written = cells if real is None else cells[real]
+        a, b = self.tables[0].reshape(-1).take(written), self.tables[1].reshape(-1).take(written)
+        means = np.add(a, b, dtype=np.float64)
+        means *= 0.5
+        if not np.isfinite(means).all():
+            means = np.add(a * 0.5, b * 0.5, dtype=np.float64)
+        self.q_rows.reshape(-1)[written] = means
 
-        def bootstrap(next_rows: list[int]) -> float:
-            own_next = own_values(next_rows)
-            best = own_next.index(max(own_next))
-            return sum(other[row][best] for row in next_rows)
 
-        return bootstrap
-
-
-class DoubleQ(TabularQ):
+class DoubleQ(TabularAlgorithm):
     """Double Q-learning on a table, as a Stable-Baselines3 algorithm.
 
     Two tables, ``q_table_a`` and ``q_table_b``, learn from alternate halves of the transitions
-    (picked at random), which removes Q-learning's maximization bias. ``q_table``, which
-    ``predict`` and the explorer act on, is their mean. It takes TabularQ's arguments, presets,
-    callbacks, logger keys, ``predict`` and save format (both tables are saved), except
-    eligibility traces: an explicit ``trace_lambda > 0`` is refused, and a preset's is not applied.
-    The per-visit step size counts the visits of a pair, whichever table they updated.
+    (picked at random); ``q_table``, which ``predict`` and the explorer act on, is their mean. It
+    takes TabularQ's arguments, presets, callbacks, logger keys, ``predict`` and save format (both
+    tables are saved), except eligibility traces (an explicit ``trace_lambda > 0`` is refused, a
+    preset's is dropped).
 
     :param args: :class:`~tabular_sb3.TabularQ`'s arguments
     :param kwargs: :class:`~tabular_sb3.TabularQ`'s keyword arguments
@@ -75,8 +119,6 @@ class DoubleQ(TabularQ):
     """
 
     algorithm_name: ClassVar[str] = "double_q"
-    batched_rule: ClassVar[bool] = True
-    supports_traces: ClassVar[bool] = False
     extra_tables: ClassVar[tuple[str, ...]] = ("q_table_a", "q_table_b")
     q_table_a: np.ndarray
     q_table_b: np.ndarray
@@ -86,35 +128,20 @@ class DoubleQ(TabularQ):
         self.q_table_a = self.policy.q_table.copy()
         self.q_table_b = self.policy.q_table.copy()
 
-    def _make_rule(
-        self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
-    ) -> QLearning:
-        shape = self.policy.q_rows.shape
-        tables = np.stack([self.q_table_a.reshape(shape), self.q_table_b.reshape(shape)])
-        rule = DoubleQLearning(**self._rule_arguments(step_size), tables=tables, draw=explorer.draw)
-        # The rule writes the stacked copy; these views make the model's attributes that copy.
-        self.q_table_a = tables[0].reshape(self.q_table_a.shape)
-        self.q_table_b = tables[1].reshape(self.q_table_b.shape)
-        return rule
+    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+        if isinstance(write, BatchedWrite):
+            return BatchedDoubleQLearning(self, explorer, write)  # type: ignore[arg-type]
+        return DoubleQLearning(self, explorer, write)  # type: ignore[arg-type]
 
-    def learn(
-        self: SelfDoubleQ,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "DoubleQ",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfDoubleQ:
-        return super().learn(
-            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
-        )
-
-    def _make_batched_rule(self, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
-        """The vector path's Double Q (:class:`BatchedDoubleQ`), its picks drawn from the model's
-        generator after each batch's actions."""
-        tables = np.stack([self.q_table_a, self.q_table_b]).reshape(2, *self.policy.q_rows.shape)
-        # The rule writes the stacked copy; the model's attributes become views of it.
-        self.q_table_a, self.q_table_b = (table.reshape(self.q_table.shape) for table in tables)
-        arguments = (self.policy, self.gamma, self._td_stats, step_size, n_envs)
-        return BatchedDoubleQ(*arguments, tables=tables, rng=self._rng)
+    @classmethod
+    def _check_extra_tables(cls, tables: dict[str, Any]) -> None:
+        """Refuse a file whose ``q_table`` is not the mean of its two tables (as learning writes it)."""
+        a, b = tables["q_table_a"].astype(np.float64), tables["q_table_b"].astype(np.float64)
+        expected = np.where(np.isfinite(a + b), (a + b) * 0.5, a * 0.5 + b * 0.5)
+        found = tables["q_table"].astype(np.float64)
+        if not np.allclose(found, expected, rtol=1e-6, atol=1e-12):
+            worst = np.unravel_index(int(np.argmax(np.abs(found - expected))), found.shape)
+            raise ValueError(
+                f"q_table must be the mean of q_table_a and q_table_b, but at {tuple(int(i) for i in worst)} it "
+                f"holds {found[worst]} where their mean is {expected[worst]}"
+            )

@@ -1,54 +1,42 @@
-"""ExpectedSARSA: TabularQ whose target is the next state's value under the epsilon-greedy policy."""
+"""ExpectedSARSA: the target is the next state's value under the epsilon-greedy policy.
+
+Expected SARSA (van Seijen et al., 2009) moves ``Q(s, a)`` towards
+``r + gamma * sum_a' pi(a' | s') Q(s', a')``, ``pi`` the epsilon-greedy policy at the current
+epsilon, whose greedy actions share ``1 - epsilon`` as the explorer shares its ties
+(:func:`~tabular_sb3.common.tabular.explorer.expected_value`): SARSA's on-policy target without the
+variance of the sampled next action, and with no transition waiting for it.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+from typing import ClassVar
 
-from stable_baselines3.common.type_aliases import MaybeCallback
+import numpy as np
 
-from tabular_sb3.common.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q.batched_family import BatchedExpectedSARSA
-from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy, current_epsilon, expected_value
-from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import QLearning, RowCache
+from tabular_sb3.common.tabular.base import TabularAlgorithm
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
+from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy, expected_value, expected_values
+from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 
 __all__ = ["ExpectedSARSA", "ExpectedSARSARule"]
 
-SelfExpectedSARSA = TypeVar("SelfExpectedSARSA", bound="ExpectedSARSA")
+
+class ExpectedSARSARule(TDRule):
+    """Expected SARSA's TD target: the reward plus the discounted epsilon-greedy expectation."""
+
+    def target(self, reward: float, next_rows: list[int]) -> float:
+        return reward + self.gamma * expected_value(self.values(next_rows), self.epsilon())
+
+    def batched_target(self, rewards: np.ndarray, next_rows: np.ndarray) -> np.ndarray:
+        return rewards + self.gamma * expected_values(self.q_rows.take(next_rows, axis=0), self.epsilon())
 
 
-class ExpectedSARSARule(QLearning):
-    """Expected SARSA's rule: ``Q(s, a) += step * (r + gamma * E[Q(s', A')] - Q(s, a))``, the
-    expectation under the epsilon-greedy policy at the current epsilon, ties shared as the
-    explorer shares them (:func:`~tabular_sb3.tabular_q.updates.expected_value`).
-
-    :param args: :class:`QLearning`'s arguments
-    :param epsilon: the current probability of a random action
-    :param kwargs: :class:`QLearning`'s keyword arguments
-    """
-
-    def __init__(self, *args: Any, epsilon: Callable[[], float], **kwargs: Any) -> None:
-        self._epsilon = epsilon
-        super().__init__(*args, **kwargs)
-
-    def _make_bootstrap(
-        self, values: Callable[[list[int]], list[float]], cache: RowCache
-    ) -> Callable[[list[int]], float]:
-        epsilon = self._epsilon
-        if self._one_row:  # a grid's row is its values
-            return lambda next_rows: expected_value(cache[next_rows[0]], epsilon())
-        return lambda next_rows: expected_value(values(next_rows), epsilon())
-
-
-class ExpectedSARSA(TabularQ):
+class ExpectedSARSA(TabularAlgorithm):
     """Expected SARSA (van Seijen et al., 2009) on a table, as a Stable-Baselines3 algorithm.
 
-    TabularQ with the expected next value under the current epsilon-greedy policy as the target:
-    SARSA's on-policy answer without the variance of the sampled next action. It takes TabularQ's
-    arguments, presets, callbacks, logger keys, ``predict`` and save format, except eligibility
-    traces: an explicit ``trace_lambda > 0`` is refused, and a preset's is not applied.
+    TabularQ's interface with the expected next value under the current epsilon-greedy policy as
+    the target: the same arguments, presets, callbacks, logger keys, ``predict`` and save format,
+    except eligibility traces (an explicit ``trace_lambda > 0`` is refused, a preset's is dropped).
 
     :param args: :class:`~tabular_sb3.TabularQ`'s arguments
     :param kwargs: :class:`~tabular_sb3.TabularQ`'s keyword arguments
@@ -58,28 +46,6 @@ class ExpectedSARSA(TabularQ):
     """
 
     algorithm_name: ClassVar[str] = "expected_sarsa"
-    batched_rule: ClassVar[bool] = True
-    supports_traces: ClassVar[bool] = False
 
-    def _make_rule(
-        self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
-    ) -> QLearning:
-        return ExpectedSARSARule(**self._rule_arguments(step_size), epsilon=current_epsilon(self))
-
-    def learn(
-        self: SelfExpectedSARSA,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "ExpectedSARSA",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfExpectedSARSA:
-        return super().learn(
-            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
-        )
-
-    def _make_batched_rule(self, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
-        """The vector path's Expected SARSA (:class:`BatchedExpectedSARSA`)."""
-        arguments = (self.policy, self.gamma, self._td_stats, step_size, n_envs)
-        return BatchedExpectedSARSA(*arguments, epsilon=current_epsilon(self))
+    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+        return ExpectedSARSARule(self, explorer, write)

@@ -1,131 +1,210 @@
-"""TabularSARSA: on-policy TD control, TabularQ with the next action's value as the target."""
+"""TabularSARSA: on-policy TD control, whose target is the value of the next action taken.
+
+SARSA (Rummery & Niranjan, 1994) moves ``Q(s, a)`` towards ``r + gamma * Q(s', a')``, ``a'`` the
+action the agent takes next. So a transition waits until ``a'`` is chosen (from the table before
+the update, as in Sutton & Barto's pseudocode). An episode's last transition needs no ``a'``: no
+bootstrap when it terminated, and at a time-limit truncation the epsilon-greedy expectation at
+``s'``, since no next action of that episode will be taken. :class:`SARSA` is the rule of the SB3
+path (SARSA(lambda) with traces), :class:`BatchedSARSA` the vector path's.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
-from stable_baselines3.common.type_aliases import MaybeCallback
+import numpy as np
 
-from tabular_sb3.common.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q.batched_family import BatchedSARSA
-from tabular_sb3.tabular_q.batched_rule import BatchedQLearning
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy, current_epsilon, expected_value
-from tabular_sb3.tabular_q.q_lambda import WatkinsQLambda
-from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import QLearning, RowCache
+from tabular_sb3.common.tabular.base import TabularAlgorithm
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
+from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy, expected_value, expected_values
+from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 
-__all__ = ["SARSA", "SARSALambda", "TabularSARSA"]
+__all__ = ["SARSA", "BatchedSARSA", "TabularSARSA"]
 
-SelfTabularSARSA = TypeVar("SelfTabularSARSA", bound="TabularSARSA")
+#: A transition waiting for its next action: ``(rows, action, reward, next_rows, lr)``.
+Waiting = tuple[list[int], int, float, list[int], float]
 
 
-class SARSA(QLearning):
-    """SARSA's rule: ``Q(s, a) += step * (r + gamma * Q(s', a') - Q(s, a))``, ``a'`` the next
-    action taken. An update waits in :attr:`pending` until the loop has chosen ``a'``, so the
-    choice is made from the table before the update, as in Sutton & Barto's SARSA. At a time-limit
-    truncation no ``a'`` is taken: the target uses the epsilon-greedy expectation at ``s'``.
+class SARSA(TDRule):
+    """SARSA's rule on the SB3 path: each env's last transition waits for its next action.
 
-    :param args: :class:`QLearning`'s arguments
-    :param n_envs: the number of envs (each has one waiting transition at most)
-    :param epsilon: the current probability of a random action, for truncations
-    :param pending: transitions left waiting by the previous ``learn`` call
-    :param resumed: whether this call continues their episodes (else they take the expectation)
-    :param kwargs: :class:`QLearning`'s keyword arguments
+    With a trace write (``trace_lambda > 0``) it is SARSA(lambda) with replacing traces, which are
+    not cut after exploratory actions: SARSA follows its own policy.
     """
 
     hooks_choice = True
-    reads_greedy = False  # SARSA(lambda) too: its traces are not cut after exploratory actions
 
-    def __init__(
-        self,
-        *args: Any,
-        n_envs: int,
-        epsilon: Callable[[], float],
-        pending: list[Any] | None = None,
-        resumed: bool = False,
-        **kwargs: Any,
-    ) -> None:
-        QLearning.__init__(self, *args, **kwargs)
-        self._init_waiting(n_envs, epsilon, pending, resumed)
-
-    def _init_waiting(
-        self, n_envs: int, epsilon: Callable[[], float], pending: list[Any] | None, resumed: bool
-    ) -> None:
-        self._epsilon = epsilon
+    def __init__(self, model: TabularAlgorithm, explorer: EpsilonGreedy, write: ScalarWrite) -> None:
+        super().__init__(model, explorer, write)
         self._next_action: int | None = None
-        self._apply = self.update  # the base rule's update, which reads _next_action
-        self.update = self._wait
-        self.pending: list[Any] = list(pending) if pending and len(pending) == n_envs else [None] * n_envs
-        if not resumed:
-            self.after_actions(None, None)
+        self.waiting: list[Waiting | None] = [None] * model.n_envs
 
-    def _make_bootstrap(
-        self, values: Callable[[list[int]], list[float]], cache: RowCache
-    ) -> Callable[[list[int]], float]:
-        rule = self
-        # A grid's row is its values, read from the row cache (which traces do not keep).
-        direct = self._one_row and not self.traces
+    def target(self, reward: float, next_rows: list[int]) -> float:
+        next_values = self.values(next_rows)
+        if self._next_action is None:  # no next action of this episode: the expectation
+            return reward + self.gamma * expected_value(next_values, self.epsilon())
+        return reward + self.gamma * next_values[self._next_action]
 
-        def bootstrap(next_rows: list[int]) -> float:
-            action = rule._next_action
-            next_values = cache[next_rows[0]] if direct else values(next_rows)
-            if action is None:
-                return expected_value(next_values, rule._epsilon())
-            return next_values[action]
+    def start(self) -> None:
+        """Keep waiting what a previous call left if this one continues its episodes; else learn
+        it with the expectation (its episodes will not go on)."""
+        saved = self.model._pending_updates or []
+        if self.model._continues_episode and len(saved) == len(self.waiting):
+            self.waiting[:] = saved
+            return
+        self._next_action = None
+        for env, transition in enumerate(saved):
+            if transition is not None:
+                self.learn_final(env if env < len(self.waiting) else 0, *transition)
 
-        return bootstrap
-
-    def _wait(
+    def learn(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
-        self.pending[env] = (rows, action, reward, next_rows, lr)
+        self.waiting[env] = (rows, action, reward, next_rows, lr)  # type: ignore[assignment]
 
-    def update_final(
+    def learn_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
         self._next_action = None
-        self._apply(env, rows, action, reward, next_rows, lr)
+        super().learn_final(env, rows, action, reward, next_rows, lr)
 
-    def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None = None) -> None:
-        """Learn the waiting transitions, from the actions just chosen (None: the expectation)."""
-        pending = self.pending
-        for env, transition in enumerate(pending):
+    def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None) -> None:
+        """Learn the waiting transitions, from the actions just chosen."""
+        waiting = self.waiting
+        for env, transition in enumerate(waiting):
             if transition is not None:
                 self._next_action = None if chosen is None else chosen[env]
-                self._apply(env, *transition)
-                pending[env] = None
+                self.update(env, *transition)
+                waiting[env] = None
 
     def pending_state(self) -> list[Any] | None:
-        return self.pending if any(transition is not None for transition in self.pending) else None
+        return self.waiting if any(transition is not None for transition in self.waiting) else None
 
 
-class SARSALambda(SARSA, WatkinsQLambda):
-    """SARSA(lambda) with replacing traces: Watkins's trace machinery, bootstrapping from the
-    next action taken, and no cut after exploratory actions (SARSA follows its own policy)."""
+class _Batch:
+    """A batch of transitions waiting for the next actions (:class:`BatchedSARSA`)."""
 
-    def __init__(
+    def __init__(self, cells: np.ndarray, rewards: np.ndarray, next_rows: np.ndarray, lr: float) -> None:
+        self.cells, self.rewards, self.next_rows, self.lr = cells, rewards, next_rows, lr
+        self.terminated = np.zeros(len(cells), dtype=np.bool_)
+        self.next_values = np.zeros(len(cells), dtype=np.float64)  # known ones: episode ends
+        self.real: np.ndarray | None = None
+        self.waits = np.zeros(len(cells), dtype=np.bool_)  # the ones bootstrapping from Q(s', a')
+
+
+class BatchedSARSA(TDRule):
+    """SARSA's rule on the vector path: ``Q(s, a) += lr * mean_i(r_i + gamma * Q(s'_i, a'_i) - Q(s, a))``.
+
+    A batch waits for the loop's next choice of actions (:meth:`after_actions`), which learns it
+    from the table before that update, as one-env SARSA does. When ``learn`` returns,
+    :meth:`finish` learns the episodes' last transitions, and the others stay waiting (kept and
+    saved in one-env SARSA's form, for the first actions of a next ``learn(reset_num_timesteps=False)``).
+    """
+
+    hooks_choice = True
+    batch: BatchedWrite
+
+    def __init__(self, model: TabularAlgorithm, explorer: BatchedEpsilonGreedy, write: BatchedWrite) -> None:
+        super().__init__(model, explorer, write)
+        self._n_actions = self.q_rows.shape[1]
+        self._batch: _Batch | None = None
+
+    def start(self) -> None:
+        """Restore the transitions a previous call left waiting; learn them with the expectation
+        unless this call continues their episodes."""
+        self._batch = self._restore(self.model._pending_updates)
+        if self._batch is not None and not (
+            self.model._continues_episode and len(self._batch.cells) == self.model.n_envs
+        ):
+            self.after_actions(None, None)
+
+    def learn_batch(
         self,
-        *args: Any,
-        n_envs: int,
-        trace_lambda: float,
-        traces: Any,
-        epsilon: Callable[[], float],
-        pending: list[Any] | None = None,
-        resumed: bool = False,
-        **kwargs: Any,
+        cells: np.ndarray,
+        rewards: np.ndarray,
+        next_rows: np.ndarray,
+        terminated: np.ndarray,
+        dones: np.ndarray,
+        real: np.ndarray | None,
+        n_real: int,
+        lr: float,
     ) -> None:
-        WatkinsQLambda.__init__(
-            self, *args, trace_lambda=trace_lambda, n_envs=n_envs, traces=traces, **kwargs
-        )
-        self._init_waiting(n_envs, epsilon, pending, resumed)
+        # Copies: the env may write its next observations into the arrays these view.
+        batch = _Batch(cells.copy(), rewards.copy(), np.array(next_rows), lr)
+        batch.terminated[...] = terminated
+        batch.real = None if real is None else real.copy()
+        batch.waits = ~dones if real is None else real & ~dones
+        truncated = dones & ~terminated
+        if real is not None:
+            truncated &= real
+        if truncated.any():
+            rows = batch.next_rows[truncated]
+            batch.next_values[truncated] = expected_values(self.q_rows.take(rows, axis=0), self.epsilon())
+        self._batch = batch
+
+    def after_actions(self, chosen: Any, greedy: list[bool] | None) -> None:
+        """Learn the waiting batch from the actions just chosen (None: the expectation)."""
+        batch, self._batch = self._batch, None  # a refused batch is dropped, not retried
+        if batch is not None:
+            self._learn(batch, batch.real, chosen)
+
+    def _learn(self, batch: _Batch, real: np.ndarray | None, chosen: np.ndarray | None) -> None:
+        waits = batch.waits if real is None else batch.waits & real
+        next_values = batch.next_values.copy()
+        if waits.any():
+            following = batch.next_rows[waits]
+            if chosen is None:
+                next_values[waits] = expected_values(self.q_rows.take(following, axis=0), self.epsilon())
+            else:
+                next_values[waits] = self.q_rows.reshape(-1).take(following * self._n_actions + chosen[waits])
+        n_real = len(batch.cells) if real is None else int(np.count_nonzero(real))
+        if n_real:
+            targets = batch.rewards + self.gamma * next_values
+            self.batch.write(batch.cells, targets, batch.rewards, batch.terminated, batch.lr, real, n_real)
+
+    def finish(self) -> None:
+        """``learn`` returns: learn the waiting episodes' last transitions, keep the others waiting."""
+        batch, self._batch = self._batch, None
+        if batch is None:
+            return
+        now = ~batch.waits if batch.real is None else batch.real & ~batch.waits
+        self._learn(batch, now, None)
+        if batch.waits.any():
+            batch.real = batch.waits
+            self._batch = batch
+
+    def pending_state(self) -> list[Any] | None:
+        """The transitions waiting for their next action, one entry per env, in one-env SARSA's form."""
+        batch = self._batch
+        if batch is None or not batch.waits.any():
+            return None
+        waiting: list[Any] = [None] * len(batch.cells)
+        for env in np.flatnonzero(batch.waits).tolist():
+            row, action = divmod(int(batch.cells[env]), self._n_actions)
+            reward, following = float(batch.rewards[env]), int(batch.next_rows[env])
+            waiting[env] = ([row], action, reward, [following], float(batch.lr))
+        return waiting
+
+    def _restore(self, pending: list[Any] | None) -> _Batch | None:
+        """The batch of the transitions a previous call left waiting (in one-env SARSA's form)."""
+        if not pending or all(entry is None for entry in pending):
+            return None
+        n = len(pending)
+        batch = _Batch(np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n, dtype=np.int64), 0.0)
+        for env, entry in enumerate(pending):
+            if entry is not None:
+                rows, action, reward, following, batch.lr = entry  # the entries of one step share lr
+                batch.cells[env] = rows[0] * self._n_actions + action
+                batch.rewards[env], batch.next_rows[env], batch.waits[env] = reward, following[0], True
+        batch.real = batch.waits.copy()
+        return batch
 
 
-class TabularSARSA(TabularQ):
+class TabularSARSA(TabularAlgorithm):
     """SARSA (Rummery & Niranjan, 1994) on a table, as a Stable-Baselines3 algorithm.
 
-    TabularQ with an on-policy target: the value of the next action actually taken. It takes
-    TabularQ's arguments, presets, callbacks, logger keys, ``predict`` and save format; with
+    TabularQ's interface with an on-policy target, the value of the next action actually taken:
+    the same arguments, presets, callbacks, logger keys, ``predict`` and save format. With
     ``trace_lambda > 0`` it is SARSA(lambda) with replacing traces.
 
     :param args: :class:`~tabular_sb3.TabularQ`'s arguments
@@ -136,44 +215,9 @@ class TabularSARSA(TabularQ):
     """
 
     algorithm_name: ClassVar[str] = "sarsa"
-    batched_rule: ClassVar[bool] = True
+    supports_traces: ClassVar[bool] = True
 
-    def _make_rule(
-        self, n_envs: int, step_size: PerVisitStepSize | None, explorer: EpsilonGreedy
-    ) -> QLearning:
-        arguments: dict[str, Any] = {
-            **self._rule_arguments(step_size),
-            "n_envs": n_envs,
-            "epsilon": current_epsilon(self),
-            "pending": self._pending_updates,
-            "resumed": self._continues_episode,
-        }
-        if self.trace_lambda > 0.0:
-            return SARSALambda(**arguments, trace_lambda=self.trace_lambda, traces=self._traces)
-        return SARSA(**arguments)
-
-    def learn(
-        self: SelfTabularSARSA,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "TabularSARSA",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfTabularSARSA:
-        return super().learn(
-            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
-        )
-
-    def _make_batched_rule(self, step_size: PerVisitStepSize | None, n_envs: int) -> BatchedQLearning:
-        """The vector path's SARSA: each batch waits for the next actions (:class:`BatchedSARSA`)."""
-        return BatchedSARSA(
-            self.policy,
-            self.gamma,
-            self._td_stats,
-            step_size,
-            n_envs,
-            epsilon=current_epsilon(self),
-            pending=self._pending_updates,
-            resumed=self._continues_episode,
-        )
+    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+        if isinstance(write, BatchedWrite):
+            return BatchedSARSA(self, explorer, write)  # type: ignore[arg-type]
+        return SARSA(self, explorer, write)  # type: ignore[arg-type]

@@ -1,4 +1,3 @@
-from tabular_sb3.tabular_q.policies import TabularPolicy
-from tabular_sb3.tabular_q.tabular_q import TabularQ
+from tabular_sb3.tabular_q.tabular_q import QLearning, TabularQ, WatkinsQLambda
 
-__all__ = ["TabularPolicy", "TabularQ"]
+__all__ = ["QLearning", "TabularQ", "WatkinsQLambda"]

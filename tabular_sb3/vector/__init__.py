@@ -1,8 +1,9 @@
 """TabularQ on Gymnasium's native vector envs: batched discretization, autoreset and updates.
 
 ``TabularQ(envs)`` with a Gymnasium ``VectorEnv`` (discretized, e.g. by
-:class:`DiscretizeVectorObservation`) wraps it in a :class:`VectorEnvAdapter` and learns whole
-batches at a time in numpy (:func:`~tabular_sb3.vector.learn.learn_vector`)::
+:class:`DiscretizeVectorObservation`) wraps it in a
+:class:`~tabular_sb3.common.vector_adapter.VectorEnvAdapter` and learns whole batches at a time
+(:mod:`tabular_sb3.common.tabular.vector_path`)::
 
     envs = gym.make_vec("CartPole-v1", num_envs=256, vectorization_mode="vector_entry_point")
     envs = DiscretizeVectorObservation(envs, (1, 1, 6, 12), low=..., high=...)
@@ -17,17 +18,6 @@ while ``gym.make`` of the same id builds Gymnasium's own env (with its 200-step 
 
 from tabular_sb3.common.vector_wrappers import DiscretizeVectorObservation
 from tabular_sb3.envs.mountain_car import MountainCarVectorEnv
-from tabular_sb3.vector.adapter import VectorEnvAdapter, VectorStep
-from tabular_sb3.vector.learn import LOG_EVERY_VECTOR_STEPS, learn_vector
 from tabular_sb3.vector.make import MOUNTAIN_CAR_ID, make_vector_env
 
-__all__ = [
-    "LOG_EVERY_VECTOR_STEPS",
-    "MOUNTAIN_CAR_ID",
-    "DiscretizeVectorObservation",
-    "MountainCarVectorEnv",
-    "VectorEnvAdapter",
-    "VectorStep",
-    "learn_vector",
-    "make_vector_env",
-]
+__all__ = ["MOUNTAIN_CAR_ID", "DiscretizeVectorObservation", "MountainCarVectorEnv", "make_vector_env"]

@@ -1,5 +1,7 @@
-"""What TabularQ's constructor and ``learn`` check and resolve before anything of the model changes:
-the arguments, the env (a preset builds an env id's), and the hyperparameters' defaults.
+"""The one module of argument checks of the tabular algorithms: what the constructor, ``learn``,
+``load`` and ``set_parameters`` check and resolve before anything of the model changes (the env,
+which a preset builds from an env id, and the hyperparameters' defaults). Messages name the class
+in use.
 """
 
 from __future__ import annotations
@@ -15,20 +17,24 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
 
-from tabular_sb3.common.checks import check_int, check_range, shown
+from tabular_sb3.common.checks import MAX_VISITS, check_int, check_range, shown
 from tabular_sb3.common.presets import EnvSpec, get_preset
 from tabular_sb3.common.schedules import check_schedule, check_step_size
-from tabular_sb3.tabular_q.batched import vector_env_for_table
-from tabular_sb3.tabular_q.policies import TabularPolicy, check_spaces
+from tabular_sb3.common.table_spaces import check_spaces
+from tabular_sb3.common.tabular.policies import TabularPolicy
+from tabular_sb3.common.tabular.vector_path import vector_env_for_table
 
 __all__ = [
     "DEFAULTS",
     "EXPLORATION_ARGUMENTS",
     "LOAD_OVERRIDES",
+    "check_env_spaces",
     "check_learn_arguments",
+    "check_load_overrides",
     "check_plain_arguments",
     "exploration_schedule",
     "hyperparameters",
+    "parameters_dict",
     "refuse_extra_arguments",
     "resolve_env",
     "split_policy_and_env",
@@ -76,12 +82,13 @@ DEFAULTS: dict[str, Any] = {
 NETWORK_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
 
 
-def split_policy_and_env(policy: Any, env: Any, aliases: Any) -> tuple[Any, Any]:
+def split_policy_and_env(policy: Any, env: Any, aliases: Any, name: str) -> tuple[Any, Any]:
     """Apply the dispatch rule: the first argument is a policy only if it names one.
 
     :param policy: the constructor's first argument
     :param env: its ``env`` argument
     :param aliases: the class's ``policy_aliases``
+    :param name: the class name, for the messages
     :return: the policy and the env
     """
     if isinstance(policy, type):
@@ -92,19 +99,19 @@ def split_policy_and_env(policy: Any, env: Any, aliases: Any) -> tuple[Any, Any]
         return policy, env
     if isinstance(policy, str) and policy in NETWORK_POLICIES:
         raise TypeError(
-            f"{policy!r} is a neural-network policy; TabularQ's policy is 'TabularPolicy', "
-            "and it can be left out: TabularQ(env)"
+            f"{policy!r} is a neural-network policy; {name}'s policy is 'TabularPolicy', "
+            f"and it can be left out: {name}(env)"
         )
     if env is not None:
         raise TypeError(
-            f"TabularQ got an env twice: {policy!r} as its first argument (it is not a policy) "
+            f"{name} got an env twice: {policy!r} as its first argument (it is not a policy) "
             f"and env={env!r}"
         )
     return "TabularPolicy", policy
 
 
 def resolve_env(
-    env: GymEnv | VectorEnv | str | None, preset: str | None, verbose: int
+    env: GymEnv | VectorEnv | str | None, preset: str | None, verbose: int, name: str
 ) -> tuple[GymEnv | None, EnvSpec | None, dict[str, Any]]:
     """Build the env, and find its spec and preset hyperparameters.
 
@@ -114,15 +121,19 @@ def resolve_env(
     :param env: the constructor's env: an env, a vector env, an env id or None
     :param preset: the preset's name, only with an env id
     :param verbose: print the preset's description from 1
+    :param name: the class name, for the messages
     :return: the env, its spec (for an env id) and the preset's hyperparameters
     """
     if env is None or not isinstance(env, str):
         if preset is not None:
-            raise TypeError(f"preset={preset!r} needs an env id, e.g. TabularQ('MountainCar-v0', preset=...)")
+            raise TypeError(f"preset={preset!r} needs an env id, e.g. {name}('MountainCar-v0', preset=...)")
         if env is None:
             return None, None, {}
         adapted: GymEnv = vector_env_for_table(env)
-        check_spaces(adapted.observation_space, adapted.action_space)
+        try:
+            check_spaces(adapted.observation_space, adapted.action_space)
+        except TypeError as error:
+            raise TypeError(f"{error}{preset_hint(adapted, name)}") from None
         return adapted, None, {}
     found = get_preset(env, preset or "default")
     if found is None:
@@ -130,11 +141,11 @@ def resolve_env(
             raise ValueError(f"{env} has no presets, so preset={preset!r} cannot apply")
         made = maybe_make_env(env, verbose)
         if not isinstance(made.action_space, spaces.Discrete):
-            raise TypeError(f"TabularQ needs a Discrete action space, and {env} has {made.action_space}")
+            raise TypeError(f"{name} needs a Discrete action space, and {env} has {made.action_space}")
         if isinstance(made.observation_space, spaces.Box):
             raise TypeError(
                 f"{env} has a Box observation space ({made.observation_space}) and no preset: "
-                f"discretize it, e.g. TabularQ(DiscretizeObservation(gym.make({env!r}), bins=10))"
+                f"discretize it, e.g. {name}(DiscretizeObservation(gym.make({env!r}), bins=10))"
             )
         check_spaces(made.observation_space, made.action_space)
         return made, EnvSpec(env_id=env), {}
@@ -193,21 +204,88 @@ def exploration_schedule(initial: float, final: float, fraction: float) -> Sched
     return LinearSchedule(initial, final, fraction)
 
 
-def refuse_extra_arguments(kwargs: dict[str, Any]) -> None:
+def preset_hint(env: Any, name: str) -> str:
+    """How to build an env whose id has a preset, when the env given was built without it
+    (``make_vec_env("CartPole-v1")`` gives raw observations); empty if there is none.
+
+    :param env: the env given
+    :param name: the class name, for the message
+    """
+    try:
+        spec = env.get_attr("spec", [0])[0] if hasattr(env, "get_attr") else getattr(env, "spec", None)
+    except Exception:  # an env that cannot say: no hint
+        return ""
+    env_id = getattr(spec, "id", None)
+    if not isinstance(env_id, str) or get_preset(env_id) is None:
+        return ""
+    n_envs = getattr(env, "num_envs", 1)
+    return (
+        f"; {env_id} has a preset that discretizes it: use {name}({env_id!r}), or for SB3's VecEnv "
+        f"make_vec_env({name}({env_id!r}).make_env, n_envs={n_envs})"
+    )
+
+
+def check_env_spaces(model: Any, env: Any, check: Any) -> None:
+    """SB3's ``check_for_correct_spaces``, pointing to the preset's env when the spaces differ.
+
+    :param model: the model
+    :param env: the new env (a VecEnv)
+    :param check: SB3's check
+    """
+    try:
+        check(env, model.observation_space, model.action_space)
+    except ValueError as error:
+        raise ValueError(f"{error}{preset_hint(env, type(model).__name__)}") from None
+
+
+def refuse_extra_arguments(kwargs: dict[str, Any], name: str) -> None:
+    """Refuse keyword arguments the constructor does not take, naming DQN's that a table has no use for."""
     if not kwargs:
         return
     dqn_only = sorted(set(kwargs) & DQN_ONLY_ARGUMENTS)
     if dqn_only:
-        raise TypeError(
-            f"TabularQ has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}"
-        )
-    raise TypeError(f"TabularQ got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
+        raise TypeError(f"{name} has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}")
+    raise TypeError(f"{name} got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
+
+
+def check_load_overrides(kwargs: dict[str, Any]) -> None:
+    """Refuse ``load(**kwargs)`` names that ``load`` cannot change."""
+    unknown = set(kwargs) - LOAD_OVERRIDES - {"policy_kwargs"}
+    if unknown:
+        raise TypeError(f"load() cannot change {sorted(unknown)}; it can change {sorted(LOAD_OVERRIDES)}")
+
+
+def parameters_dict(params: dict[str, Any], exact_match: bool) -> dict[str, np.ndarray]:
+    """The arrays of a ``set_parameters`` dict, ``{"policy": {"q_table": ..., "visits": ...}}``."""
+    if set(params) != {"policy"} or not isinstance(params["policy"], dict):
+        raise ValueError(f"parameters must be {{'policy': {{'q_table': ..., 'visits': ...}}}}, got keys {sorted(params)}")
+    given = params["policy"]
+    unknown = set(given) - {"q_table", "visits"}
+    if unknown or (exact_match and set(given) != {"q_table", "visits"}):
+        raise ValueError(f"policy parameters must be 'q_table' and 'visits', got {sorted(given)}")
+    return {name: np.asarray(array) for name, array in given.items()}
 
 
 def check_learn_arguments(
-    callback: Any, tb_log_name: Any, reset_num_timesteps: Any, progress_bar: Any
+    model: Any,
+    total_timesteps: Any,
+    log_interval: Any,
+    callback: Any,
+    tb_log_name: Any,
+    reset_num_timesteps: Any,
+    progress_bar: Any,
 ) -> None:
     """Refuse ``learn``'s bad arguments before anything of the model changes."""
+    name = type(model).__name__
+    # Counters are int64 in numpy and in the model file: a total that could not be counted is refused.
+    check_int("total_timesteps", total_timesteps, low=1, high=MAX_VISITS)
+    if log_interval is not None:
+        check_int("log_interval", log_interval, low=1)
+    if model.env is None:
+        raise ValueError(
+            f"learn() needs an environment: pass one to {name}(env) or {name}.load(path, env=env), "
+            "or call model.set_env(env)"
+        )
     callbacks = callback if isinstance(callback, list) else [callback]
     for item in callbacks:
         if item is not None and not isinstance(item, BaseCallback) and not callable(item):
@@ -217,9 +295,13 @@ def check_learn_arguments(
             )
     if not isinstance(tb_log_name, str):
         raise TypeError(f"tb_log_name must be a str, got {type(tb_log_name).__name__} {shown(tb_log_name)}")
-    for name, value in (("reset_num_timesteps", reset_num_timesteps), ("progress_bar", progress_bar)):
+    for argument, value in (("reset_num_timesteps", reset_num_timesteps), ("progress_bar", progress_bar)):
         if not isinstance(value, (bool, np.bool_)):
-            raise TypeError(f"{name} must be a bool, got {type(value).__name__} {shown(value)}")
+            raise TypeError(f"{argument} must be a bool, got {type(value).__name__} {shown(value)}")
+    if not reset_num_timesteps and model.num_timesteps + total_timesteps > MAX_VISITS:
+        raise ValueError(
+            f"total_timesteps={total_timesteps} added to num_timesteps={model.num_timesteps} passes 2**62"
+        )
 
 
 def no_traces(algorithm: str, trace_lambda: Any) -> float:
@@ -243,6 +325,8 @@ def check_q_init(q_init: Any) -> float | tuple[float, float]:
         check_range("q_init high", high, -np.inf, None)
         if low > high:
             raise ValueError(f"q_init must have low <= high, got ({low}, {high})")
+        if not np.isfinite(float(high) - float(low)):
+            raise ValueError(f"q_init's range ({low}, {high}) is wider than a float can hold")
         return float(low), float(high)
     check_range("q_init", q_init, -np.inf, None)
     return float(q_init)

@@ -27,10 +27,21 @@ from tabular_sb3.common.archive import (
     MemberLimit,
     read_archive,
     system_info,
+    write_archive,
 )
 from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_int, check_table, check_table_size, shown
-from tabular_sb3.common.file_fields import exact_keys, file_bool_list, file_int, file_object, file_str, from_file
-from tabular_sb3.common.file_fields import file_optional_str, file_progress, file_seed, file_unit
+from tabular_sb3.common.file_fields import (
+    exact_keys,
+    file_bool_list,
+    file_int,
+    file_object,
+    file_optional_str,
+    file_progress,
+    file_seed,
+    file_str,
+    file_unit,
+    from_file,
+)
 from tabular_sb3.common.presets import get_preset
 from tabular_sb3.common.schedules import schedule_to_json
 from tabular_sb3.common.spaces import observation_to_json, space_from_json, space_to_json
@@ -271,21 +282,25 @@ def read_model_file(
     values.update(custom)
 
     def field(name: str, stored: Stored | None = None) -> Any:
-        value, where = values[name], name if name not in custom else f"custom_objects[{name!r}]"
-        check = FIELDS[name].check
+        """The checked value of a field; a ``custom_objects`` entry's error is a ``ValueError``."""
+        where = name if name not in custom else f"custom_objects[{name!r}]"
         try:
-            return check(where, value, stored) if stored is not None else check(where, value, None)  # type: ignore[arg-type]
+            return FIELDS[name].check(where, values[name], stored)  # type: ignore[arg-type]
         except InvalidModelFile as error:
-            raise error if name not in custom else ValueError(error.reason) from None
+            if name not in custom:
+                raise
+            raise ValueError(error.reason) from None
 
     settings = field("policy_kwargs")
-    field("policy_class") if "policy_class" in values else None
+    if "policy_class" in values:
+        field("policy_class")
     observation_space, action_space = field("observation_space"), field("action_space")
     shape = _shape(observation_space, action_space)
     limit = settings.get("max_table_bytes")
     stored = Stored(observation_space, action_space, field("n_envs"), limit, int(np.prod(shape[:-1])), shape[-1])
     for name in ("q_table", *extra, "visits"):
-        from_file(lambda n, v: check_table(n, v, shape, "int64" if n == "visits" else _dtype(settings), InvalidModelFile), name, arrays[name])
+        dtype = "int64" if name == "visits" else _dtype(settings)
+        check_table(name, arrays[name], shape, dtype, InvalidModelFile)
     checked = {name: field(name, stored) for name in values if name not in TABLE_FIELDS}
     arguments = {f.argument: checked.pop(name) for name, f in FIELDS.items() if f.argument and name in checked}
     arguments.update(policy_kwargs=settings, **_preset_arguments(excluded, checked.get("env_spec")))
@@ -300,6 +315,107 @@ def read_model_file(
     except ValueError as error:
         raise InvalidModelFile(str(error)) from None
     return LoadedModel(stored, arguments, attributes, {name: arrays[name] for name in ("q_table", "visits", *extra)})
+
+
+def build_model(
+    model_class: type[TabularAlgorithm],
+    loaded: LoadedModel,
+    overrides: dict[str, Any],
+    device: Any,
+    rebuild_exploration: bool,
+) -> TabularAlgorithm:
+    """The model ``load`` returns (without an env), built from a checked file.
+
+    :param model_class: the class loading the file
+    :param loaded: the checked file (:func:`read_model_file`)
+    :param overrides: the hyperparameters given to ``load``, which replace the stored ones
+    :param device: ``load``'s device argument
+    :param rebuild_exploration: keep the exploration schedule the overrides rebuilt, not the stored one
+    """
+    stored_kwargs = loaded.arguments["policy_kwargs"]
+    if "policy_kwargs" in overrides and overrides.pop("policy_kwargs") != stored_kwargs:
+        raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
+    arguments = {**loaded.arguments, **overrides}
+    learning_rate = arguments.pop("learning_rate", None)
+    # A file's step size was checked as stored (one above 1 from an older version loads with a
+    # warning); one given here, or the default of an excluded one, is checked by the constructor.
+    from_file = learning_rate is not None and "learning_rate" not in overrides
+    model = model_class(
+        env=None, device=device, _init_setup_model=False, learning_rate=0.0 if from_file else learning_rate, **arguments
+    )
+    if from_file:
+        model.learning_rate = learning_rate
+    attributes = dict(loaded.attributes)
+    model.observation_space = attributes.pop("observation_space")
+    model.action_space = attributes.pop("action_space")
+    model.n_envs = attributes.pop("n_envs")
+    # No seed while the model is built: loading leaves the global generators alone, and the
+    # model's own generator comes back from the file.
+    seed, model.seed = model.seed, None
+    model._setup_model()
+    model.seed = seed
+    model.policy.set_arrays({name: loaded.arrays[name] for name in ("q_table", "visits")})
+    rebuilt_schedule = model.exploration_schedule
+    rng_state = attributes.pop("_rng", None)
+    if rng_state is not None:
+        model._rng.bit_generator.state = rng_state
+    for name in ("ep_info_buffer", "ep_success_buffer"):
+        if attributes.get(name) is not None:
+            attributes[name] = deque(attributes[name], maxlen=model._stats_window_size)
+    for name, value in {**attributes, **{name: loaded.arrays[name] for name in model.extra_tables}}.items():
+        setattr(model, name, value)
+    model._sync_encoder()
+    if rebuild_exploration:
+        model.exploration_schedule = rebuilt_schedule
+    return model
+
+
+# ========================================================================== the policy file
+_POLICY_FIELDS = frozenset({"observation_space", "action_space", "dtype", "max_table_bytes"})
+
+
+def write_policy_file(path: PathOrFile, policy: Any) -> None:
+    """Save a policy's table and spaces (``TabularPolicy.save``).
+
+    :param path: a path or a writable binary file object
+    :param policy: the :class:`~tabular_sb3.common.tabular.policies.TabularPolicy`
+    """
+    data = {
+        "observation_space": space_to_json(policy.observation_space),
+        "action_space": space_to_json(policy.action_space),
+        "dtype": policy.dtype,
+        "max_table_bytes": policy.max_table_bytes,
+    }
+    write_archive(path, data, {"q_table": policy.q_table, "visits": policy.visits}, kind="policy")
+
+
+def read_policy_file(path: PathOrFile) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read and check a policy file: the policy's constructor arguments, and its two arrays.
+
+    :param path: a path or a readable binary file object
+    :raises InvalidModelFile: for anything wrong in the file
+    """
+
+    def settings_of(data: dict[str, Any]) -> dict[str, Any]:
+        exact_keys("data", data, _POLICY_FIELDS | HEADER_FIELDS)
+        return _table_settings("data", {key: data[key] for key in ("dtype", "max_table_bytes")})
+
+    def limits(data: dict[str, Any]) -> dict[str, MemberLimit]:
+        settings = settings_of(data)
+        shape, _ = _declared_shape(data, settings, None)
+        return _table_limits(shape, _dtype(settings), ("q_table",))
+
+    data, arrays = read_archive(path, "policy", limits)
+    settings = settings_of(data)
+    shape, _ = _declared_shape(data, settings, None)
+    for name in ("q_table", "visits"):
+        check_table(name, arrays[name], shape, "int64" if name == "visits" else _dtype(settings), InvalidModelFile)
+    arguments = {
+        "observation_space": space_from_json(data["observation_space"], "observation_space"),
+        "action_space": space_from_json(data["action_space"], "action_space"),
+        **settings,
+    }
+    return arguments, {name: arrays[name] for name in ("q_table", "visits")}
 
 
 def _custom(custom_objects: Any) -> dict[str, Any]:

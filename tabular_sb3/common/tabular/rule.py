@@ -34,14 +34,13 @@ ScalarWrite = StepWrite | TraceWrite
 class TDRule:
     """An algorithm's update rule for one ``learn`` call, on one of the two paths.
 
-    The SB3 path gives it ``table`` (a scalar write) and the explorer; the vector path gives it
-    ``batch`` (a batched write) and the batched explorer. ``learn`` and ``learn_batch`` learn a
+    The SB3 path gives it a scalar write (:attr:`table`) and the explorer; the vector path a
+    batched write (:attr:`batch`) and the batched explorer. ``learn`` and ``learn_batch`` learn a
     transition at once by default; the hooks' defaults do nothing.
 
     :param model: the model learning
     :param explorer: the call's explorer (its draws are the model's random stream)
-    :param table: the SB3 path's write (None on the vector path)
-    :param batch: the vector path's write (None on the SB3 path)
+    :param write: the table write: a scalar one (SB3 path) or a batched one (vector path)
     """
 
     #: Whether the loop calls :meth:`after_actions` once the next actions are chosen.
@@ -56,21 +55,25 @@ class TDRule:
     values: Callable[[list[int]], list[float]]
 
     def __init__(
-        self,
-        model: TabularAlgorithm,
-        explorer: EpsilonGreedy | BatchedEpsilonGreedy,
-        table: ScalarWrite | None = None,
-        batch: BatchedWrite | None = None,
+        self, model: TabularAlgorithm, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
     ) -> None:
         self.model = model
         self.gamma = model.gamma
         self.explorer = explorer
         self.q_rows = model.policy.q_rows
-        if table is not None:
-            self.table = table
-            self.values = table.values
-        if batch is not None:
-            self.batch = batch
+        if isinstance(write, BatchedWrite):
+            self.batch = write
+        else:
+            self.table = write
+            self.values = write.values
+
+    def epsilon(self) -> float:
+        """The explorer's epsilon now (the targets of the on-policy algorithms read it)."""
+        return self.model.exploration_rate
+
+    def start(self) -> None:
+        """``learn`` starts, inside the loop's handling of non-finite updates (SARSA learns what
+        waited from a previous call here)."""
 
     # ------------------------------------------------------------------ the targets
     def target(self, reward: float, next_rows: list[int]) -> float:
@@ -91,21 +94,27 @@ class TDRule:
         raise NotImplementedError(f"{type(self).__name__} gives no batched TD target")
 
     # ------------------------------------------------------------------ the SB3 path
-    def learn(
+    def update(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
-        """Learn one transition of env ``env``; ``next_rows`` None: it terminated (no bootstrap).
+        """Write one transition of env ``env`` now; ``next_rows`` None: it terminated (no bootstrap).
 
         :raises FloatingPointError: if the write would make the table non-finite (nothing written)
         """
         target = reward if next_rows is None else self.target(reward, next_rows)
         self.table.write(env, rows, action, target, lr, next_rows)
 
+    def learn(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        """Learn a transition that did not end its episode (at once, unless it waits)."""
+        self.update(env, rows, action, reward, next_rows, lr)
+
     def learn_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
-        """Learn an episode's last transition (``next_rows``: the truncated state, or None)."""
-        self.learn(env, rows, action, reward, next_rows, lr)
+        """Learn an episode's last transition (``next_rows``: the truncated state, or None), at once."""
+        self.update(env, rows, action, reward, next_rows, lr)
         self.table.end_episode(env)
 
     def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None) -> None:

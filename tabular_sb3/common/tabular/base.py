@@ -1,0 +1,482 @@
+"""The tabular base class: what every algorithm of the family shares, as one SB3 ``BaseAlgorithm``.
+
+:class:`TabularAlgorithm` owns construction and its checks, env handling, ``predict``, the two
+learn loops (:mod:`~tabular_sb3.common.tabular.sb3_path` for SB3 VecEnvs and
+:mod:`~tabular_sb3.common.tabular.vector_path` for Gymnasium vector envs), DQN's logs and the
+model file. An algorithm subclasses it and gives its update rule through :meth:`_make_rule`
+(a :class:`~tabular_sb3.common.tabular.rule.TDRule`); everything else is written here once.
+"""
+
+from __future__ import annotations
+
+import io
+import pathlib
+from collections.abc import Iterable
+from typing import Any, ClassVar, TypeVar
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium.vector import VectorEnv
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import check_for_correct_spaces
+from stable_baselines3.common.vec_env import VecEnv
+
+from tabular_sb3.common.archive import system_info, write_archive
+from tabular_sb3.common.env_ids import LoadedEnvSpec
+from tabular_sb3.common.presets import SuccessCriterion
+from tabular_sb3.common.tabular import arguments as args
+from tabular_sb3.common.tabular import logs, model_file, sb3_path, vector_path
+from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
+from tabular_sb3.common.tabular.policies import TabularPolicy
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
+from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
+from tabular_sb3.common.tabular.td_write import TDStats
+from tabular_sb3.common.tile_coding import find_tile_coder
+from tabular_sb3.common.vector_adapter import VectorEnvAdapter
+from tabular_sb3.common.wrappers import describe_grid_difference, find_discretizer
+
+__all__ = ["TabularAlgorithm"]
+
+SelfTabular = TypeVar("SelfTabular", bound="TabularAlgorithm")
+
+
+# set_parameters also takes a model file, which BaseAlgorithm's signature does not name.
+class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
+    """The base of the tabular algorithms: a table of action values with DQN's interface.
+
+    Subclasses set :attr:`algorithm_name` and give their update rule in :meth:`_make_rule`; the
+    arguments are those of :class:`~tabular_sb3.TabularQ`, which documents them.
+
+    :param policy: the policy class or alias, ``"TabularPolicy"``, or the env when no policy is named
+    :param env: a ``gym.Env``, a ``VecEnv``, a discretized Gymnasium ``VectorEnv`` or an env id
+    :param learning_rate: the step size: a float or a picklable schedule (default: the preset's, else 0.1)
+    :param gamma: the discount factor (default: the preset's, else 0.99)
+    :param exploration_fraction: fraction of training over which epsilon decays (default 0.1)
+    :param exploration_initial_eps: initial probability of a random action (default 1.0)
+    :param exploration_final_eps: final probability of a random action (default 0.05)
+    :param q_init: initial action values: a constant, or a ``(low, high)`` uniform range (default 0.0)
+    :param trace_lambda: lambda of the eligibility traces, where the algorithm has them (default 0)
+    :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``
+    :param tensorboard_log: the folder for TensorBoard runs (None: no TensorBoard)
+    :param policy_kwargs: arguments of :class:`TabularPolicy` (``dtype``, ``max_table_bytes``)
+    :param verbose: 0 silent, 1 training logs, 2 debug
+    :param seed: seed for the model's generator and SB3's ``set_random_seed``
+    :param device: accepted as in SB3; the table always lives on the CPU
+    :param preset: the preset of an env id to use (default ``"default"``)
+    :param _init_setup_model: whether to build the table now (``load`` builds it later)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
+    #: The name a saved file records, and ``--algo``/``--algos`` accept (``tabular_sb3.algorithms``).
+    algorithm_name: ClassVar[str] = ""
+    #: Whether ``trace_lambda > 0`` is an algorithm of the family (a preset's lambda is dropped if not).
+    supports_traces: ClassVar[bool] = False
+    #: Whether the rule has a batched form, for the vector path (a Gymnasium VectorEnv).
+    batched_rule: ClassVar[bool] = True
+    #: Arrays of ``q_table``'s shape and dtype, attributes of the model, saved and loaded beside it.
+    extra_tables: ClassVar[tuple[str, ...]] = ()
+    policy: TabularPolicy
+    exploration_schedule: Schedule
+
+    def __init__(
+        self,
+        policy: str | type[TabularPolicy] | GymEnv | VectorEnv = "TabularPolicy",
+        env: GymEnv | VectorEnv | str | None = None,
+        learning_rate: float | Schedule | None = None,
+        gamma: float | None = None,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float | None = None,
+        exploration_final_eps: float | None = None,
+        q_init: float | tuple[float, float] | None = None,
+        trace_lambda: float | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        preset: str | None = None,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        name = type(self).__name__
+        args.refuse_extra_arguments(kwargs, name)
+        policy, env = args.split_policy_and_env(policy, env, self.policy_aliases, name)
+        args.check_plain_arguments(verbose, seed, tensorboard_log, policy_kwargs, stats_window_size)
+        env, self.env_spec, preset_values = args.resolve_env(env, preset, verbose, name)
+        if env is None and _init_setup_model:
+            raise TypeError(f"{name} needs an env to size its table (or use {name}.load(path))")
+        given = {
+            "learning_rate": learning_rate,
+            "gamma": gamma,
+            "exploration_fraction": exploration_fraction,
+            "exploration_initial_eps": exploration_initial_eps,
+            "exploration_final_eps": exploration_final_eps,
+            "q_init": q_init,
+            "trace_lambda": trace_lambda,
+        }
+        values = args.hyperparameters(given, preset_values, name, self.supports_traces)
+        self.q_init = values["q_init"]
+        super().__init__(
+            policy=policy,  # type: ignore[arg-type]
+            env=env,
+            learning_rate=values["learning_rate"],
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device="cpu",
+            support_multi_env=True,
+            seed=seed,
+        )
+        self.device = th.device("cpu")
+        self._init_state(values, seed)
+        if _init_setup_model:
+            self._setup_model()
+        if isinstance(self.env, VectorEnvAdapter):
+            vector_path.check_supported(self)
+
+    def _init_state(self, values: dict[str, Any], seed: int | None) -> None:
+        """The hyperparameters as attributes, and the state a new model starts from."""
+        self.gamma = float(values["gamma"])
+        self.exploration_fraction = float(values["exploration_fraction"])
+        self.exploration_initial_eps = float(values["exploration_initial_eps"])
+        self.exploration_final_eps = float(values["exploration_final_eps"])
+        self.trace_lambda = float(values["trace_lambda"])
+        self._traces: np.ndarray | None = None
+        self._pending_updates: list[Any] | None = None  # SARSA's transitions awaiting their next action
+        self._continues_episode = False
+        self.exploration_rate = self.exploration_initial_eps
+        self.discretizer = find_discretizer(self.env) if self.env is not None else None
+        self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
+        self._active_explorer: EpsilonGreedy | None = None  # learn's, while it runs
+        self._td_stats = TDStats()
+        self._updates_at_rate_record = 0
+        self._applied_rate: float | None = None  # the last mean per-visit step size logged
+        self._rng = np.random.default_rng(seed)
+        self._pending_draws: list[float] = []
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        )
+        if isinstance(self.q_init, tuple):
+            low, high = self.q_init
+            self.policy.q_table[...] = self._rng.uniform(low, high, size=self.policy.q_table.shape)
+        else:
+            self.policy.q_table.fill(self.q_init)
+        self.exploration_schedule = args.exploration_schedule(
+            self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
+        )
+        self._sync_encoder()
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """Seed SB3's generators (as ``BaseAlgorithm`` does) and the model's own generator.
+
+        :param seed: the seed; None leaves every generator as it is
+        """
+        super().set_random_seed(seed)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            self._pending_draws = []
+
+    @property
+    def q_table(self) -> np.ndarray:
+        """The action values, shaped ``(*observation_sizes, n_actions)``; the last axis is the actions."""
+        return self.policy.q_table
+
+    # ------------------------------------------------------------------ the update rule
+    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+        """The algorithm's update rule for one ``learn`` call: the seam where the family differs.
+
+        :param explorer: the call's explorer (its draws are the model's random stream)
+        :param write: the table write the loop built: a scalar one (the SB3 path, with traces when
+            ``trace_lambda > 0``) or a batched one (the vector path)
+        """
+        raise NotImplementedError(f"{type(self).__name__} gives no update rule")
+
+    @classmethod
+    def _check_extra_tables(cls, tables: dict[str, np.ndarray]) -> None:
+        """Refuse a file's tables that disagree with each other (``q_table`` and :attr:`extra_tables`).
+
+        :param tables: the checked arrays, by name
+        :raises ValueError: naming the disagreement
+        """
+
+    # ------------------------------------------------------------------ prediction
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Epsilon-greedy actions with the current ``exploration_rate``, or greedy ones.
+
+        Greedy ties go to the lowest action index, as ``numpy.argmax``; epsilon-greedy actions are
+        drawn as ``learn`` draws them, from the model's generator, so a saved model resumes exactly.
+
+        :param observation: one observation or a batch, as the training env gives them; integers
+            are encoded observations (table rows, or tile indices), floats raw observations of the
+            env before the model's discretizer or tile coder, encoded first
+        :param state: unused (no recurrent state), returned as given
+        :param episode_start: unused
+        :param deterministic: greedy actions if True
+        :return: the actions (an array of shape ``()`` for one observation, as DQN's) and ``state``
+        """
+        rows, vectorized = self.policy.obs_to_index(observation)
+        if deterministic:
+            actions = self.policy.greedy_actions(rows)
+        else:
+            actions = self._explore(rows.reshape(len(rows), -1).tolist())
+        return (actions if vectorized else actions.reshape(())), state
+
+    def _explore(self, states: list[list[int]]) -> np.ndarray:
+        """Epsilon-greedy actions (action-space values) for states given as their active rows."""
+        explorer = self._active_explorer or EpsilonGreedy(self.policy.n_actions, self._rng, self._pending_draws)
+        values_of = self.policy.state_values
+        chosen = [explorer.choose(rows, self.exploration_rate, values_of) for rows in states]
+        if explorer is not self._active_explorer:
+            self._pending_draws = explorer.pending()
+        return np.array(chosen, dtype=np.int64) + self.policy.action_start
+
+    def q_values(self, observation: Any) -> np.ndarray:
+        """The action values of each observation.
+
+        :param observation: one observation or a batch, encoded or raw (as in :meth:`predict`)
+        :return: shape ``(n_actions,)`` for one observation, ``(batch, n_actions)`` for a batch
+        """
+        rows, vectorized = self.policy.obs_to_index(observation)
+        values = self.policy.values(rows)
+        return values if vectorized else values[0]
+
+    # ------------------------------------------------------------------ learn
+    def learn(
+        self: SelfTabular,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfTabular:
+        """Learn for ``total_timesteps`` env steps (summed over the VecEnv's envs).
+
+        :param total_timesteps: env steps to learn for; with ``reset_num_timesteps=False`` they
+            are added to ``num_timesteps`` (the last VecEnv step may go past by ``n_envs - 1``)
+        :param callback: callback(s) called at every step, as in SB3
+        :param log_interval: dump the logs every ``log_interval`` episodes (None: never); on a
+            Gymnasium vector env, every ``log_interval * 1000`` vector steps' worth of timesteps
+        :param tb_log_name: the TensorBoard run name (default: the class name, as ``TabularQ_1``)
+        :param reset_num_timesteps: restart the counters and the TensorBoard run (the table is kept)
+        :param progress_bar: display a progress bar (tqdm and rich)
+        :return: the model itself
+        """
+        name = type(self).__name__
+        tb_log_name = name if tb_log_name is None else tb_log_name
+        args.check_learn_arguments(
+            self, total_timesteps, log_interval, callback, tb_log_name, reset_num_timesteps, progress_bar
+        )
+        on_vector_env = isinstance(self.env, VectorEnvAdapter)
+        if on_vector_env:
+            vector_path.check_supported(self)
+        # Every argument is checked: from here on, learning changes the model.
+        # The env is reset unless this call continues the last one: no episode goes on then.
+        self._continues_episode = not (reset_num_timesteps or self._last_obs is None)
+        if not self._continues_episode:
+            self._traces = None
+        total_timesteps, callback = self._setup_learn(
+            int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+        self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
+        callback.on_training_start(locals(), globals())
+        if on_vector_env:
+            vector_path.learn_vector(self, callback, total_timesteps, log_interval)
+        else:
+            sb3_path.learn_vec_env(self, callback, total_timesteps, log_interval)
+        self._record_train()
+        callback.on_training_end()
+        return self
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        if progress_bar and isinstance(self.env, VectorEnvAdapter):
+            callback, progress_bar = vector_path.with_progress_bar(callback), False
+        return super()._init_callback(callback, progress_bar)
+
+    def dump_logs(self) -> None:
+        """Write the logs, with DQN's keys and DQN's choice of what goes to TensorBoard."""
+        logs.dump_logs(self)
+
+    def _record_train(self, exact: bool = True) -> None:
+        """Record DQN's ``train/*`` keys (:func:`~tabular_sb3.common.tabular.logs.record_train`)."""
+        logs.record_train(self, exact)
+
+    # ------------------------------------------------------------------ envs
+    @staticmethod
+    def _wrap_env(env: GymEnv | VectorEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        # SB3 would put a Gymnasium vector env in a Monitor and a DummyVecEnv, as if it were one env.
+        return BaseAlgorithm._wrap_env(vector_path.vector_env_for_table(env), verbose, monitor_wrapper)
+
+    def set_env(self, env: GymEnv | VectorEnv, force_reset: bool = True) -> None:
+        """Use another env with the same spaces and number of envs (a ``ValueError`` otherwise).
+
+        :param env: the new env
+        :param force_reset: reset it before the next ``learn`` (False keeps the last observation,
+            for continuing on the same env object)
+        """
+        env = self._wrap_env(env, self.verbose)
+        if env.num_envs != self.n_envs:
+            raise ValueError(
+                f"set_env needs {self.n_envs} envs like the model, got {env.num_envs}; "
+                f"use {type(self).__name__}.load(path, env=env) to change the number of envs"
+            )
+        self._check_env(env)
+        super().set_env(env, force_reset=force_reset)
+
+    def _check_env(self, env: VecEnv) -> None:
+        """Refuse an env whose spaces, discretizer or tile coder differ from the model's."""
+        args.check_env_spaces(self, env, check_for_correct_spaces)
+        if self.tile_coder is not None:
+            coder = find_tile_coder(env)
+            if coder != self.tile_coder:
+                raise ValueError(f"the env's TileCoding ({coder!r}) differs from the model's ({self.tile_coder!r})")
+        if self.discretizer is None:
+            return
+        found = find_discretizer(env)
+        if found is None:
+            raise ValueError(
+                f"the model was trained through DiscretizeObservation ({self.discretizer!r}), "
+                "but the env has no DiscretizeObservation"
+            )
+        if found != self.discretizer:
+            difference = describe_grid_difference(self.discretizer.config(), found.config())
+            raise ValueError(f"the env's DiscretizeObservation differs from the model's: {difference}")
+
+    def make_env(self, allow_import: bool = False, **make_kwargs: Any) -> gym.Env:
+        """Build a new env like the one this model was trained on (preset, discretizer and all).
+
+        For a loaded model the env id comes from the file, so it is made only if Gymnasium's
+        registry has it and it names no module (``"module:Env"`` would import ``module``).
+
+        :param allow_import: for a loaded model, make an id that names a module or is not
+            registered (only for a file you trust)
+        :param make_kwargs: extra ``gym.make`` arguments, e.g. ``render_mode="rgb_array"``
+        :return: the env (not vectorized)
+        """
+        if self.env_spec is None:
+            raise ValueError(
+                "this model was built from an env object, not an env id, so it cannot rebuild its env; "
+                "build it yourself, with the same DiscretizeObservation"
+            )
+        if isinstance(self.env_spec, LoadedEnvSpec):
+            return self.env_spec.make_env(allow_import=allow_import, **make_kwargs)
+        return self.env_spec.make_env(**make_kwargs)
+
+    @property
+    def success_criterion(self) -> SuccessCriterion | None:
+        """The success criterion of the model's preset (None without a preset)."""
+        return None if self.env_spec is None else self.env_spec.success
+
+    def _sync_encoder(self) -> None:
+        """Let ``predict`` encode raw observations with the model's tile coder or discretizer."""
+        self.policy.rows.encode_with(self.tile_coder if self.tile_coder is not None else self.discretizer)
+
+    # ------------------------------------------------------------------ save and load
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """Save the model to a zip of JSON and ``.npy`` members; nothing is pickled.
+
+        As in SB3, ``.zip`` is appended to a path without a suffix. A path is written atomically:
+        the previous file stays intact if saving fails.
+
+        :param path: a path or a writable binary file object
+        :param exclude: saved attributes to leave out, as in SB3 (``gamma``, ``_rng``, ...); names
+            the file does not hold are ignored, the table's own fields are refused. ``load`` gives
+            an excluded field the preset's value if the file names a preset, else the default
+        :param include: names to keep even if ``exclude`` lists them
+        """
+        excluded = model_file.excluded_fields(type(self), exclude, include)
+        data, arrays = model_file.model_to_file(self, excluded)
+        write_archive(path, data, arrays, kind="model")
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfTabular],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | VectorEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        max_table_bytes: int | None = None,
+        **kwargs: Any,
+    ) -> SelfTabular:
+        """Load a model saved by :meth:`save`. Loading never runs code from the file.
+
+        :param path: a path (``.zip`` is tried too) or a readable binary file object
+        :param env: the env to continue on; its spaces must equal the saved ones
+        :param device: accepted for SB3's signature; the table lives on the CPU
+        :param custom_objects: saved fields to take from this dict instead of the file, checked
+            as the file's would be
+        :param print_system_info: print the saving system's and this system's versions
+        :param force_reset: reset ``env`` before the next ``learn`` (False continues from the saved
+            last observation, for the same env object)
+        :param max_table_bytes: accept tables up to this size (default: the library's limit)
+        :param kwargs: constructor hyperparameters to change on the loaded model (e.g. ``gamma=0.9``)
+        :return: the model
+        """
+        args.check_load_overrides(kwargs)
+        loaded = model_file.read_model_file(path, cls, custom_objects, max_table_bytes)
+        wrapped = None if env is None else cls._wrap_env(env, int(loaded.arguments.get("verbose", 0)))
+        if print_system_info:
+            print("== SAVED SYSTEM INFO ==")
+            print(loaded.system_info or "(not stored)")
+            print("== CURRENT SYSTEM INFO ==")
+            print(system_info())
+        rebuild_exploration = bool(args.EXPLORATION_ARGUMENTS & set(kwargs))
+        model = model_file.build_model(cls, loaded, kwargs, device, rebuild_exploration)
+        if wrapped is not None:
+            model._check_env(wrapped)
+            if force_reset or wrapped.num_envs != model.n_envs:
+                model._last_obs = None
+            model.env = wrapped
+            model.n_envs = wrapped.num_envs
+        return model  # type: ignore[return-value]
+
+    def get_parameters(self) -> dict[str, dict]:
+        """The table, as ``{"policy": {"q_table": array, "visits": array}}`` (copies)."""
+        return {"policy": {"q_table": self.policy.q_table.copy(), "visits": self.policy.visits.copy()}}
+
+    def set_parameters(
+        self,
+        load_path_or_dict: str | pathlib.Path | io.BufferedIOBase | dict[str, dict],
+        exact_match: bool = True,
+        device: th.device | str = "auto",
+    ) -> None:
+        """Set the table from :meth:`get_parameters`'s dict or from a saved model file.
+
+        :param load_path_or_dict: a dict like ``get_parameters()``'s, or a path or file object
+            (checked whole, as ``load`` checks it)
+        :param exact_match: require both ``q_table`` and ``visits`` (otherwise either may be given)
+        :param device: accepted for SB3's signature; the table lives on the CPU
+        """
+        if isinstance(load_path_or_dict, dict):
+            given = args.parameters_dict(load_path_or_dict, exact_match)
+        else:
+            loaded = model_file.read_model_file(load_path_or_dict, type(self), None, self.policy.max_table_bytes)
+            given = {name: loaded.arrays[name] for name in ("q_table", "visits")}
+        self.policy.set_arrays(given)
+        # Tables derived from q_table (Double Q's) start again from it.
+        for name in self.extra_tables:
+            setattr(self, name, self.policy.q_table.copy())
