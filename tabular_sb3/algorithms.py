@@ -11,17 +11,18 @@ import pathlib
 from typing import Any
 
 from tabular_sb3.common.archive import InvalidModelFile, read_archive
+from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.double_q import DoubleQ
 from tabular_sb3.expected_sarsa import ExpectedSARSA
 from tabular_sb3.sarsa import TabularSARSA
 from tabular_sb3.tabular_q import TabularQ
 
-TABULAR_ALGORITHMS: dict[str, type[TabularQ]] = {
+TABULAR_ALGORITHMS: dict[str, type[TabularAlgorithm]] = {
     algorithm.algorithm_name: algorithm for algorithm in (TabularQ, TabularSARSA, ExpectedSARSA, DoubleQ)
 }
 
 
-def get_algorithm(name: str) -> type[TabularQ]:
+def get_algorithm(name: str) -> type[TabularAlgorithm]:
     """The algorithm class registered under ``name``.
 
     :param name: a key of :data:`TABULAR_ALGORITHMS`, e.g. ``"tabular_q"``
@@ -64,7 +65,7 @@ def file_algorithm_name(path: str | pathlib.Path | io.BufferedIOBase) -> str:
     raise InvalidModelFile("the file was read without its data being checked")  # pragma: no cover
 
 
-def load_model(path: str | pathlib.Path, env: Any = None, **kwargs: Any) -> TabularQ:
+def load_model(path: str | pathlib.Path, env: Any = None, **kwargs: Any) -> TabularAlgorithm:
     """Load a model file saved by any algorithm of the package, with the class that saved it.
 
     :param path: the model file

@@ -51,6 +51,7 @@ from tabular_sb3.common.schedules import (
     schedule_from_json,
     schedule_to_json,
 )
+from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.extras import MissingExtraError, require
 from tabular_sb3.tabular_q import TabularQ
 
@@ -198,10 +199,10 @@ def _kept_custom_objects(custom_objects: dict[str, Any] | None) -> dict[str, Any
     return {key: value for key, value in (custom_objects or {}).items() if key not in _ZOO_CUSTOM_OBJECTS}
 
 
-_ZOO_CLASSES: dict[type[TabularQ], type[TabularQ]] = {TabularQ: ZooTabularQ}
+_ZOO_CLASSES: dict[type[TabularAlgorithm], type[TabularAlgorithm]] = {TabularQ: ZooTabularQ}
 
 
-def zoo_algorithm(name: str) -> type[TabularQ]:
+def zoo_algorithm(name: str) -> type[TabularAlgorithm]:
     """The class the launcher puts in rl-zoo3's table for a registry algorithm.
 
     ``tabular_q`` gets :class:`ZooTabularQ`; another algorithm ``Class`` gets ``ZooClass``, a
@@ -213,7 +214,7 @@ def zoo_algorithm(name: str) -> type[TabularQ]:
     algorithm = get_algorithm(name)
     if algorithm not in _ZOO_CLASSES:
 
-        def load(cls: type[TabularQ], path: Any, *args: Any, **kwargs: Any) -> TabularQ:
+        def load(cls: type[TabularAlgorithm], path: Any, *args: Any, **kwargs: Any) -> TabularAlgorithm:
             kwargs["custom_objects"] = _kept_custom_objects(kwargs.get("custom_objects"))
             kwargs.pop("q_init", None)
             # The algorithm's own load, given the subclass, as super().load would be.

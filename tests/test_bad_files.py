@@ -30,7 +30,7 @@ from conftest import frozen_lake
 from stable_baselines3 import DQN
 
 from tabular_sb3 import TabularPolicy, TabularQ
-from tabular_sb3.serialization import FORMAT_VERSION, InvalidModelFile
+from tabular_sb3.common.archive import FORMAT_VERSION, InvalidModelFile
 
 # A float32 table with its own size limit, so the nested policy_kwargs fields get checked too.
 POLICY_KWARGS = {"dtype": "float32", "max_table_bytes": 2**20}

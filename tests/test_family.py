@@ -20,7 +20,8 @@ from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
 from tabular_sb3.double_q.double_q import DoubleQLearning
 from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
-from tabular_sb3.tabular_q.updates import TDStats, expected_value
+from tabular_sb3.common.tabular.explorer import expected_value
+from tabular_sb3.common.tabular.td_write import TDStats
 
 FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
 LR, GAMMA = 0.5, 0.9

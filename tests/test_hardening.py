@@ -45,7 +45,8 @@ from tabular_sb3.schedules import (
     check_step_size,
     schedule_bounds,
 )
-from tabular_sb3.serialization import InvalidModelFile, check_env_id
+from tabular_sb3.common.archive import InvalidModelFile
+from tabular_sb3.common.env_ids import check_env_id
 from tabular_sb3.tile_coding import TileCoder, TileCoding
 
 REPOSITORY = pathlib.Path(__file__).parent.parent

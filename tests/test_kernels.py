@@ -7,12 +7,15 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from tabular_sb3 import TabularQ, kernels
+from tabular_sb3 import TabularQ
 from tabular_sb3.bench import VECTOR_HYPERPARAMETERS
-from tabular_sb3.tabular_q.updates import TDStats
-from tabular_sb3.vector import VectorEnvAdapter, make_vector_env
-from tabular_sb3.vector.learn import BatchedEpsilonGreedy, BatchedQLearning
-from tabular_sb3.wrappers import Discretizer
+from tabular_sb3.common import kernels
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.tabular.batched_write import BatchedWrite, row_max
+from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy
+from tabular_sb3.common.tabular.td_write import TDStats
+from tabular_sb3.common.vector_adapter import VectorEnvAdapter
+from tabular_sb3.vector import make_vector_env
 
 pytest.importorskip("numba")
 
@@ -64,24 +67,23 @@ def test_an_out_of_range_row_is_refused():
         explorer.select(np.array([1, 4]), 0.0)
 
 
-class _Policy:
-    def __init__(self, q_table):
-        self.q_rows = q_table
-        self.visits = np.zeros(q_table.shape, dtype=np.int64)
+def _q_learning_write(write, table, cells, rewards, next_rows):
+    targets = rewards + 0.9 * row_max(table.take(next_rows, axis=0))
+    write.write(cells, targets, rewards, np.zeros(len(cells), dtype=np.bool_), 0.5)
 
 
 def test_a_non_finite_batch_is_refused_alike_and_leaves_the_table(compiled):
-    policy = _Policy(np.zeros((3, 2)))
-    learner = BatchedQLearning(policy, 0.9, TDStats(), n_envs=3)  # type: ignore[arg-type]
-    cells = np.array([0, 3, 3])
+    table, visits = np.zeros((3, 2)), np.zeros((3, 2), dtype=np.int64)
+    write = BatchedWrite(table, visits, TDStats(), n_envs=3, compiled=compiled)
+    cells, next_rows = np.array([0, 3, 3]), np.array([1, 2, 0])
     rewards = np.array([1.0, np.inf, 0.0], dtype=np.float32)
     with pytest.raises(ValueError, match=r"table entry 3: reward=inf, TD error=inf; the table was left"):
-        learner.update(cells, rewards, np.array([1, 2, 0]), np.zeros(3, dtype=np.bool_), 0.5)
-    assert not policy.q_rows.any()
-    assert not policy.visits.any()
-    learner.update(cells, np.ones(3, dtype=np.float32), np.array([1, 2, 0]), np.zeros(3, dtype=np.bool_), 0.5)
-    assert policy.q_rows.reshape(-1).tolist() == [0.5, 0.0, 0.0, 0.5, 0.0, 0.0]  # the scratch was cleared
-    assert policy.visits.reshape(-1).tolist() == [1, 0, 0, 2, 0, 0]
+        _q_learning_write(write, table, cells, rewards, next_rows)
+    assert not table.any()
+    assert not visits.any()
+    _q_learning_write(write, table, cells, np.ones(3, dtype=np.float32), next_rows)
+    assert table.reshape(-1).tolist() == [0.5, 0.0, 0.0, 0.5, 0.0, 0.0]  # the scratch was cleared
+    assert visits.reshape(-1).tolist() == [1, 0, 0, 2, 0, 0]
 
 
 def _assert_grid_indices_agree(grid, batch, monkeypatch):

@@ -16,7 +16,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from tabular_sb3 import DoubleQ, TabularQ, TabularSARSA
 from tabular_sb3.common.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q.online import buffer_mean
+from tabular_sb3.common.tabular.logs import buffer_mean
 
 TENSORBOARD_KEYS = {
     "rollout/ep_rew_mean",

@@ -20,8 +20,8 @@ from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.schedules import schedule_to_json
-from tabular_sb3.serialization import EXCLUDABLE, InvalidModelFile
-from tabular_sb3.tabular_q.save_schema import FORMAT_2_FIELDS, TABLE_FIELDS
+from tabular_sb3.common.archive import InvalidModelFile
+from tabular_sb3.common.tabular.model_file import EXCLUDABLE, FIELDS, TABLE_FIELDS
 
 SEED = 5
 # Non-default hyperparameters (FrozenLake's preset sets learning_rate, gamma, exploration_fraction).
@@ -235,7 +235,7 @@ def rewritten(path: Any, edit: Any, drop: tuple[str, ...] = ()) -> Any:
     return out
 
 
-@pytest.mark.parametrize("field", sorted(FORMAT_2_FIELDS))
+@pytest.mark.parametrize("field", sorted(set(FIELDS) | {"algorithm", "excluded"}))
 def test_a_missing_field_not_recorded_as_excluded_is_damage(field, saved, tmp_path):
     saved.save(tmp_path / "model.zip")
     path = rewritten(tmp_path / "model.zip", lambda data: data.pop(field))

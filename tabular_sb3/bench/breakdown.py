@@ -1,10 +1,11 @@
 """The per-step cost of each part of ``TabularQ.learn``'s loop, against the whole, in one run.
 
 The whole is ``learn``'s time per step minus the bare loop's, in chunks interleaved with the
-parts' timings. The parts are the calls ``TabularQ._steps`` and ``_learn_step`` make, each timed
+parts' timings. The parts are the calls the SB3 path's loop makes
+(:mod:`tabular_sb3.common.tabular.sb3_path`), each timed
 on its own over transitions recorded from the model's own training: the same states, actions,
 episode ends and time-limit bootstraps as in ``learn``, with the preset's real rule (its per-visit
-step sizes and traces) learning on a copy of the table.
+step sizes and traces) learning on a copy of the table (and of Double Q's two tables).
 """
 
 from __future__ import annotations
@@ -17,13 +18,13 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from tabular_sb3 import TabularQ
 from tabular_sb3.bench.timing import CHUNK_STEPS, bench_model, make_bench_env
 from tabular_sb3.common.schedules import step_size_parts
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy
-from tabular_sb3.tabular_q.online import step_callbacks
-from tabular_sb3.tabular_q.q_lambda import make_rule
-from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.tabular_q.updates import TDStats
+from tabular_sb3.common.tabular.base import TabularAlgorithm
+from tabular_sb3.common.tabular.explorer import EpsilonGreedy
+from tabular_sb3.common.tabular.learn_run import LearnRun, step_callbacks
+from tabular_sb3.common.tabular.sb3_path import bootstrap_rows, make_write
 
 __all__ = ["ENV_EXTRA", "WHOLE", "step_breakdown"]
 
@@ -65,33 +66,26 @@ def _median_us(function: Callable[[], Any], n_steps: int, repeat: int = 5) -> fl
     return statistics.median(runs) / n_steps * 1e6
 
 
-def _record(model: TabularQ, n_steps: int) -> tuple[list[list[list[int]]], list[dict[str, Any]]]:
+def _record(model: TabularAlgorithm, n_steps: int) -> tuple[list[list[list[int]]], list[dict[str, Any]]]:
     """``n_steps`` more steps of the model's training: each step's rows and ``on_step`` locals."""
-    first = model.policy.feature_rows(model._last_obs)
+    to_rows = model.policy.rows.rows
+    first = to_rows(model._last_obs)
     recorder = _Recorder()
     model.learn(n_steps, callback=recorder, reset_num_timesteps=False)
-    rows = [first] + [model.policy.feature_rows(step["new_obs"]) for step in recorder.steps[:-1]]
+    rows = [first] + [to_rows(step["new_obs"]) for step in recorder.steps[:-1]]
     return rows, recorder.steps
 
 
 def _rule_parts(
-    model: TabularQ, rows: list[Any], steps: list[dict[str, Any]]
+    model: TabularAlgorithm, rows: list[Any], steps: list[dict[str, Any]]
 ) -> dict[str, Callable[[], Any]]:
     """Acting and learning over the recorded steps, with the preset's real rule on a table copy."""
     policy, n = model.policy, len(steps)
-    step_size, constant_lr = step_size_parts(model.lr_schedule)
+    constant_lr = step_size_parts(model.lr_schedule)[1]
     lr = constant_lr if constant_lr is not None else model.lr_schedule(0.5)
-    rule = make_rule(
-        policy.q_rows.copy(),
-        policy.visits.copy(),
-        model.gamma,
-        TDStats(),
-        model.trace_lambda,
-        1,
-        step_size,
-        one_row=not policy.tiled,
-    )
+    write = make_write(model, 1, policy.q_rows.copy(), policy.visits.reshape(policy.q_rows.shape).copy())
     explorer = EpsilonGreedy(policy.n_actions, np.random.default_rng(0), [])
+    rule = model._make_rule(explorer, write)
     explorer.track_greedy = rule.reads_greedy  # as the loop sets it
     epsilon, start = model.exploration_rate, policy.action_start
     chosen = [[int(a) - start for a in step["actions"].tolist()] for step in steps]
@@ -106,10 +100,10 @@ def _rule_parts(
     def td_update() -> None:
         for k in range(n):
             step, done = steps[k], bool(steps[k]["dones"][0])
-            ahead = model._bootstrap_rows(step["infos"][0]) if done else rows[(k + 1) % n][0]
+            ahead = bootstrap_rows(model, step["infos"][0]) if done else rows[(k + 1) % n][0]
             rule.update(0, rows[k][0], chosen[k][0], float(step["rewards"][0]), ahead, lr)
-            if done and rule.traces:
-                rule.end_episode(0)
+            if done:
+                rule.table.end_episode(0)
 
     def loop_statements() -> None:  # what _steps and _learn_step do besides calling the parts
         for k in range(n):
@@ -126,17 +120,18 @@ def _rule_parts(
 
     return {
         "action selection": action_selection,
-        "observation to row": lambda: [policy.row_lists.rows_one_env(step["new_obs"]) for step in steps],
+        "observation to row": lambda: [policy.rows.one_env(step["new_obs"]) for step in steps],
         "TD update": td_update,
-        "loop statements (the rest of _steps and _learn_step)": loop_statements,
+        "loop statements (the rest of the SB3 path's loop)": loop_statements,
     }
 
 
-def _sb3_parts(model: TabularQ, steps: list[dict[str, Any]]) -> dict[str, Callable[[], Any]]:
+def _sb3_parts(model: TabularAlgorithm, steps: list[dict[str, Any]]) -> dict[str, Callable[[], Any]]:
     """SB3's per-step obligations over the recorded steps: callbacks, schedules, episode ends."""
     n, per_visit = len(steps), step_size_parts(model.lr_schedule)[1] is None
     callback = model._init_callback(None)
     call_back = step_callbacks(callback, {"self": model})  # None: learn() calls nothing per step
+    run = LearnRun(model, model.get_env(), callback, model.num_timesteps + n, None, None)  # type: ignore[arg-type]
     ends = [k for k in range(n) if steps[k]["dones"].any()]
 
     def callbacks() -> None:
@@ -160,9 +155,8 @@ def _sb3_parts(model: TabularQ, steps: list[dict[str, Any]]) -> dict[str, Callab
 
     def episode_ends() -> None:
         for _ in ends:
-            model._episodes_ended(1, 4)  # with its train/* record
-            callback.on_rollout_end()
-            callback.on_rollout_start()
+            run.going()  # opens the rollout
+            run.learned(1)  # the count, the train/* record, the rollout's end
 
     return {
         "callbacks": callbacks,
@@ -173,7 +167,7 @@ def _sb3_parts(model: TabularQ, steps: list[dict[str, Any]]) -> dict[str, Callab
 
 
 def step_breakdown(
-    name: str, steps: int = 20_000, seed: int = 0, algorithm: type[TabularQ] = TabularQ
+    name: str, steps: int = 20_000, seed: int = 0, algorithm: type[TabularAlgorithm] = TabularQ
 ) -> dict[str, float]:
     """Microseconds per step of each part of the learn loop, and of the whole they should add up to.
 
@@ -193,13 +187,20 @@ def step_breakdown(
     model = bench_model(name, seed, algorithm)
     model.learn(steps)
     rows, recorded = _record(model, 2_000)
+    extra = {name: getattr(model, name).copy() for name in model.extra_tables}  # Double Q's rule writes them
     runs = {**_rule_parts(model, rows, recorded), **_sb3_parts(model, recorded)}
-    rounds = _rounds(model, name, seed, runs, len(recorded))
+    rounds = _rounds(model, name, seed, runs, len(recorded), restore=extra)
     return {part: statistics.median(figures) for part, figures in rounds.items()}
 
 
 def _rounds(
-    model: TabularQ, name: str, seed: int, runs: dict[str, Callable[[], Any]], n_recorded: int, count: int = 5
+    model: TabularAlgorithm,
+    name: str,
+    seed: int,
+    runs: dict[str, Callable[[], Any]],
+    n_recorded: int,
+    count: int = 5,
+    restore: dict[str, np.ndarray] | None = None,
 ) -> dict[str, list[float]]:
     """Each part's microseconds per step in each round, then the env step inside ``learn`` beyond
     the bare loop's and the whole (``learn`` minus the bare loop), from interleaved chunks."""
@@ -222,6 +223,8 @@ def _rounds(
         for _ in range(count):
             for part, run in runs.items():
                 figures[part].append(_median_us(run, n_recorded, repeat=1))
+            for table, values in (restore or {}).items():
+                getattr(model, table)[...] = values
             figures[SETUP].append(
                 _median_us(lambda: model.learn(1, reset_num_timesteps=False), CHUNK_STEPS, 1)
             )

@@ -14,6 +14,7 @@ from typing import Any
 import gymnasium as gym
 import stable_baselines3 as sb3
 
+from tabular_sb3 import TabularQ
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
 from tabular_sb3.bench.breakdown import ENV_EXTRA, WHOLE, step_breakdown
 from tabular_sb3.bench.timing import (
@@ -24,7 +25,7 @@ from tabular_sb3.bench.timing import (
     interleaved_seconds,
 )
 from tabular_sb3.bench.vector import VECTOR_BENCH_ENVS, bench_vector
-from tabular_sb3.tabular_q.tabular_q import TabularQ
+from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.version import __version__
 
 __all__ = ["ALGORITHM_ENVS", "algorithm_names", "algorithm_rows", "bench_env", "bench_rows", "run_bench"]
@@ -125,7 +126,7 @@ def bench_rows(
     return [{**row, "peak_rss_bytes": peak} for row in rows]
 
 
-def _table_bytes(model: TabularQ) -> int:
+def _table_bytes(model: TabularAlgorithm) -> int:
     """The bytes of a model's tables: its Q-table, visit counts and any tables of its own."""
     tables = [model.q_table, model.policy.visits, *(getattr(model, name) for name in model.extra_tables)]
     return sum(int(table.nbytes) for table in tables)

@@ -17,8 +17,9 @@ import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from tabular_sb3 import TabularQ
 from tabular_sb3.common.presets import Preset, get_preset
-from tabular_sb3.tabular_q.tabular_q import TabularQ
+from tabular_sb3.common.tabular.base import TabularAlgorithm
 
 __all__ = [
     "BENCH_ENVS",
@@ -87,8 +88,8 @@ def make_bench_env(name: str, seed: int = 0) -> ActionRecorder:
 
 
 def bench_model(
-    name: str, seed: int, algorithm: type[TabularQ] = TabularQ, env: VecEnv | None = None
-) -> TabularQ:
+    name: str, seed: int, algorithm: type[TabularAlgorithm] = TabularQ, env: VecEnv | None = None
+) -> TabularAlgorithm:
     """The model a row trains: ``algorithm`` with the preset's hyperparameters on :func:`make_bench_env`.
 
     :param name: ``"ENV_ID"`` or ``"ENV_ID:PRESET"`` (see :func:`bench_preset`)
@@ -102,7 +103,11 @@ def bench_model(
 
 
 def paired_seconds(
-    name: str, steps: int, seed: int = 0, chunk: int = CHUNK_STEPS, algorithm: type[TabularQ] = TabularQ
+    name: str,
+    steps: int,
+    seed: int = 0,
+    chunk: int = CHUNK_STEPS,
+    algorithm: type[TabularAlgorithm] = TabularQ,
 ) -> list[tuple[float, float]]:
     """Seconds of the bare loop and of ``TabularQ.learn``, chunk by chunk, interleaved.
 
@@ -126,7 +131,7 @@ def paired_seconds(
 def interleaved_seconds(
     name: str,
     steps: int,
-    algorithms: tuple[type[TabularQ], ...],
+    algorithms: tuple[type[TabularAlgorithm], ...],
     seed: int = 0,
     chunk: int = CHUNK_STEPS,
 ) -> list[list[tuple[float, float]]]:

@@ -346,7 +346,8 @@ def _refuse_step_arrays(expected: tuple[int], **arrays: np.ndarray) -> None:
     for name, array in arrays.items():
         if array.shape != expected:
             raise ValueError(
-                f"the vector env's step returned {name} of shape {array.shape}; expected {expected}, one per env"
+                f"the vector env's step returned {name} of shape {array.shape}; "
+                f"expected {expected}, one per env"
             )
 
 
@@ -357,7 +358,8 @@ def _check_observations(obs: Any, n_envs: int) -> None:
         if length != n_envs:
             shape = getattr(part, "shape", None)
             raise ValueError(
-                f"the vector env returned observations of shape {shape} (length {length}); expected {n_envs}, one per env"
+                f"the vector env returned observations of shape {shape} (length {length}); "
+                f"expected {n_envs}, one per env"
             )
 
 
@@ -373,10 +375,14 @@ def _split_infos(info: dict[str, Any], n_envs: int) -> dict[int, dict[str, Any]]
             continue
         mask = info.get(f"_{key}")
         if mask is not None and np.shape(mask) != (n_envs,):
-            raise ValueError(f"the vector env's info mask '_{key}' has shape {np.shape(mask)}; expected ({n_envs},)")
+            raise ValueError(
+                f"the vector env's info mask '_{key}' has shape {np.shape(mask)}; expected ({n_envs},)"
+            )
         try:
             for i in np.flatnonzero(mask).tolist() if mask is not None else range(n_envs):
                 out.setdefault(i, {})[key] = value[i]
         except (IndexError, TypeError, KeyError):
-            raise ValueError(f"the vector env's info[{key!r}] does not hold a value per env ({n_envs})") from None
+            raise ValueError(
+                f"the vector env's info[{key!r}] does not hold a value per env ({n_envs})"
+            ) from None
     return out

@@ -128,7 +128,9 @@ class DoubleQ(TabularAlgorithm):
         self.q_table_a = self.policy.q_table.copy()
         self.q_table_b = self.policy.q_table.copy()
 
-    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+    def _make_rule(
+        self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
+    ) -> TDRule:
         if isinstance(write, BatchedWrite):
             return BatchedDoubleQLearning(self, explorer, write)  # type: ignore[arg-type]
         return DoubleQLearning(self, explorer, write)  # type: ignore[arg-type]
@@ -142,6 +144,7 @@ class DoubleQ(TabularAlgorithm):
         if not np.allclose(found, expected, rtol=1e-6, atol=1e-12):
             worst = np.unravel_index(int(np.argmax(np.abs(found - expected))), found.shape)
             raise ValueError(
-                f"q_table must be the mean of q_table_a and q_table_b, but at {tuple(int(i) for i in worst)} it "
+                "q_table must be the mean of q_table_a and q_table_b, but at "
+                f"{tuple(int(i) for i in worst)} it "
                 f"holds {found[worst]} where their mean is {expected[worst]}"
             )

@@ -15,7 +15,12 @@ import numpy as np
 
 from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
-from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy, expected_value, expected_values
+from tabular_sb3.common.tabular.explorer import (
+    BatchedEpsilonGreedy,
+    EpsilonGreedy,
+    expected_value,
+    expected_values,
+)
 from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 
 __all__ = ["ExpectedSARSA", "ExpectedSARSARule"]
@@ -47,5 +52,7 @@ class ExpectedSARSA(TabularAlgorithm):
 
     algorithm_name: ClassVar[str] = "expected_sarsa"
 
-    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+    def _make_rule(
+        self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
+    ) -> TDRule:
         return ExpectedSARSARule(self, explorer, write)

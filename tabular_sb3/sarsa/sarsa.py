@@ -16,7 +16,12 @@ import numpy as np
 
 from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
-from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy, expected_value, expected_values
+from tabular_sb3.common.tabular.explorer import (
+    BatchedEpsilonGreedy,
+    EpsilonGreedy,
+    expected_value,
+    expected_values,
+)
 from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 
 __all__ = ["SARSA", "BatchedSARSA", "TabularSARSA"]
@@ -217,7 +222,9 @@ class TabularSARSA(TabularAlgorithm):
     algorithm_name: ClassVar[str] = "sarsa"
     supports_traces: ClassVar[bool] = True
 
-    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+    def _make_rule(
+        self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
+    ) -> TDRule:
         if isinstance(write, BatchedWrite):
             return BatchedSARSA(self, explorer, write)  # type: ignore[arg-type]
         return SARSA(self, explorer, write)  # type: ignore[arg-type]

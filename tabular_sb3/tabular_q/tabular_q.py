@@ -102,7 +102,9 @@ class TabularQ(TabularAlgorithm):
     algorithm_name: ClassVar[str] = "tabular_q"
     supports_traces: ClassVar[bool] = True
 
-    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+    def _make_rule(
+        self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
+    ) -> TDRule:
         if isinstance(write, TraceWrite):
             return WatkinsQLambda(self, explorer, write)
         return QLearning(self, explorer, write)

@@ -12,9 +12,9 @@ from gymnasium import spaces
 from tabular_sb3.algorithms import get_algorithm
 from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.common.presets import EnvSpec, get_preset
+from tabular_sb3.common.table_spaces import check_spaces
 from tabular_sb3.common.tile_coding import TileCoding
 from tabular_sb3.common.wrappers import DiscretizeObservation
-from tabular_sb3.common.table_spaces import check_spaces
 from tabular_sb3.tune.config import (
     FINAL_EPS_HIGH,
     GAMMAS,

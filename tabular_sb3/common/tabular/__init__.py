@@ -1,1 +1,1 @@
-"""The tabular base: the class every algorithm of the family subclasses, its learn loops, table writes and model file."""
+"""The tabular base: the class every algorithm subclasses, its learn loops, table writes and model file."""

@@ -104,8 +104,7 @@ def split_policy_and_env(policy: Any, env: Any, aliases: Any, name: str) -> tupl
         )
     if env is not None:
         raise TypeError(
-            f"{name} got an env twice: {policy!r} as its first argument (it is not a policy) "
-            f"and env={env!r}"
+            f"{name} got an env twice: {policy!r} as its first argument (it is not a policy) and env={env!r}"
         )
     return "TabularPolicy", policy
 
@@ -244,7 +243,9 @@ def refuse_extra_arguments(kwargs: dict[str, Any], name: str) -> None:
         return
     dqn_only = sorted(set(kwargs) & DQN_ONLY_ARGUMENTS)
     if dqn_only:
-        raise TypeError(f"{name} has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}")
+        raise TypeError(
+            f"{name} has no replay buffer or network, so it does not take DQN's {', '.join(dqn_only)}"
+        )
     raise TypeError(f"{name} got unexpected keyword arguments: {', '.join(sorted(kwargs))}")
 
 
@@ -258,7 +259,9 @@ def check_load_overrides(kwargs: dict[str, Any]) -> None:
 def parameters_dict(params: dict[str, Any], exact_match: bool) -> dict[str, np.ndarray]:
     """The arrays of a ``set_parameters`` dict, ``{"policy": {"q_table": ..., "visits": ...}}``."""
     if set(params) != {"policy"} or not isinstance(params["policy"], dict):
-        raise ValueError(f"parameters must be {{'policy': {{'q_table': ..., 'visits': ...}}}}, got keys {sorted(params)}")
+        raise ValueError(
+            f"parameters must be {{'policy': {{'q_table': ..., 'visits': ...}}}}, got keys {sorted(params)}"
+        )
     given = params["policy"]
     unknown = set(given) - {"q_table", "visits"}
     if unknown or (exact_match and set(given) != {"q_table", "visits"}):

@@ -30,9 +30,9 @@ from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.common.presets import SuccessCriterion
 from tabular_sb3.common.tabular import arguments as args
 from tabular_sb3.common.tabular import logs, model_file, sb3_path, vector_path
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
 from tabular_sb3.common.tabular.policies import TabularPolicy
-from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 from tabular_sb3.common.tabular.td_write import TDStats
 from tabular_sb3.common.tile_coding import find_tile_coder
@@ -44,8 +44,7 @@ __all__ = ["TabularAlgorithm"]
 SelfTabular = TypeVar("SelfTabular", bound="TabularAlgorithm")
 
 
-# set_parameters also takes a model file, which BaseAlgorithm's signature does not name.
-class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
+class TabularAlgorithm(BaseAlgorithm):
     """The base of the tabular algorithms: a table of action values with DQN's interface.
 
     Subclasses set :attr:`algorithm_name` and give their update rule in :meth:`_make_rule`; the
@@ -192,7 +191,9 @@ class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
         return self.policy.q_table
 
     # ------------------------------------------------------------------ the update rule
-    def _make_rule(self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite) -> TDRule:
+    def _make_rule(
+        self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
+    ) -> TDRule:
         """The algorithm's update rule for one ``learn`` call: the seam where the family differs.
 
         :param explorer: the call's explorer (its draws are the model's random stream)
@@ -239,7 +240,9 @@ class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
 
     def _explore(self, states: list[list[int]]) -> np.ndarray:
         """Epsilon-greedy actions (action-space values) for states given as their active rows."""
-        explorer = self._active_explorer or EpsilonGreedy(self.policy.n_actions, self._rng, self._pending_draws)
+        explorer = self._active_explorer or EpsilonGreedy(
+            self.policy.n_actions, self._rng, self._pending_draws
+        )
         values_of = self.policy.state_values
         chosen = [explorer.choose(rows, self.exploration_rate, values_of) for rows in states]
         if explorer is not self._active_explorer:
@@ -346,7 +349,9 @@ class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
         if self.tile_coder is not None:
             coder = find_tile_coder(env)
             if coder != self.tile_coder:
-                raise ValueError(f"the env's TileCoding ({coder!r}) differs from the model's ({self.tile_coder!r})")
+                raise ValueError(
+                    f"the env's TileCoding ({coder!r}) differs from the model's ({self.tile_coder!r})"
+                )
         if self.discretizer is None:
             return
         found = find_discretizer(env)
@@ -411,7 +416,7 @@ class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
         write_archive(path, data, arrays, kind="model")
 
     @classmethod
-    def load(  # type: ignore[override]
+    def load(
         cls: type[SelfTabular],
         path: str | pathlib.Path | io.BufferedIOBase,
         env: GymEnv | VectorEnv | None = None,
@@ -458,7 +463,8 @@ class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
         """The table, as ``{"policy": {"q_table": array, "visits": array}}`` (copies)."""
         return {"policy": {"q_table": self.policy.q_table.copy(), "visits": self.policy.visits.copy()}}
 
-    def set_parameters(
+    # BaseAlgorithm's signature names torch tensors; a table takes numpy arrays.
+    def set_parameters(  # type: ignore[override]
         self,
         load_path_or_dict: str | pathlib.Path | io.BufferedIOBase | dict[str, dict],
         exact_match: bool = True,
@@ -474,7 +480,9 @@ class TabularAlgorithm(BaseAlgorithm):  # type: ignore[misc]
         if isinstance(load_path_or_dict, dict):
             given = args.parameters_dict(load_path_or_dict, exact_match)
         else:
-            loaded = model_file.read_model_file(load_path_or_dict, type(self), None, self.policy.max_table_bytes)
+            loaded = model_file.read_model_file(
+                load_path_or_dict, type(self), None, self.policy.max_table_bytes
+            )
             given = {name: loaded.arrays[name] for name in ("q_table", "visits")}
         self.policy.set_arrays(given)
         # Tables derived from q_table (Double Q's) start again from it.

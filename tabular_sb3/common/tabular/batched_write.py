@@ -216,7 +216,9 @@ class BatchedWrite:
         else:
             self._flat_visits[entries] += counts
 
-    def _refuse(self, cells: np.ndarray, new_values: np.ndarray, delta: np.ndarray, rewards: np.ndarray) -> None:
+    def _refuse(
+        self, cells: np.ndarray, new_values: np.ndarray, delta: np.ndarray, rewards: np.ndarray
+    ) -> None:
         bad = np.flatnonzero(~np.isfinite(new_values))
         if len(bad):  # else a finite table whose sum overflowed
             raise self._refusal(cells, int(bad[0]), delta, rewards)

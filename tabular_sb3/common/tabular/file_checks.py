@@ -19,7 +19,14 @@ from tabular_sb3.common.archive import InvalidModelFile
 from tabular_sb3.common.checks import shown
 from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.common.env_ids import LoadedEnvSpec
-from tabular_sb3.common.file_fields import exact_keys, file_finite, file_int, file_object, file_unit, from_file
+from tabular_sb3.common.file_fields import (
+    exact_keys,
+    file_finite,
+    file_int,
+    file_object,
+    file_unit,
+    from_file,
+)
 from tabular_sb3.common.presets import EnvSpec
 from tabular_sb3.common.schedules import check_step_size, schedule_bounds, schedule_from_json
 from tabular_sb3.common.spaces import observation_from_json
@@ -97,7 +104,9 @@ def rng_state_field(name: str, value: Any, stored: Stored) -> dict[str, Any]:
     fields = file_object(value, name)
     exact_keys(name, fields, {"bit_generator", "state", "has_uint32", "uinteger"})
     if fields["bit_generator"] != "PCG64":
-        raise InvalidModelFile(f"{name}.bit_generator must be 'PCG64', got {shown(fields['bit_generator'], 80)}")
+        raise InvalidModelFile(
+            f"{name}.bit_generator must be 'PCG64', got {shown(fields['bit_generator'], 80)}"
+        )
     inner = file_object(fields["state"], f"{name}.state")
     exact_keys(f"{name}.state", inner, {"state", "inc"})
     for key in ("state", "inc"):
@@ -105,7 +114,9 @@ def rng_state_field(name: str, value: Any, stored: Stored) -> dict[str, Any]:
     # PCG64 steps its state by an odd increment (numpy's seeding always makes it odd); an even
     # one, 0 say, gives a generator that repeats a few values forever.
     if inner["inc"] % 2 == 0:
-        raise InvalidModelFile(f"{name}.state.inc must be odd, as PCG64's increment is, got {shown(inner['inc'])}")
+        raise InvalidModelFile(
+            f"{name}.state.inc must be odd, as PCG64's increment is, got {shown(inner['inc'])}"
+        )
     file_int(f"{name}.has_uint32", fields["has_uint32"], low=0, high=1)
     file_int(f"{name}.uinteger", fields["uinteger"], low=0, high=2**32 - 1)
     return fields
@@ -189,7 +200,10 @@ def waiting_field(name: str, value: Any, stored: Stored) -> list[Any] | None:
         return None
     if not isinstance(value, list) or len(value) != stored.n_envs:
         raise InvalidModelFile(f"{name} must be a list of {stored.n_envs} entries, got {shown(value)}")
-    return [None if entry is None else _waiting(f"{name}[{env}]", entry, stored) for env, entry in enumerate(value)]
+    return [
+        None if entry is None else _waiting(f"{name}[{env}]", entry, stored)
+        for env, entry in enumerate(value)
+    ]
 
 
 def _waiting(name: str, entry: Any, stored: Stored) -> tuple[Any, ...]:

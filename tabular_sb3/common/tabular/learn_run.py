@@ -85,7 +85,9 @@ class LearnRun:
             self.in_rollout = True
         return True
 
-    def stepped(self, n_steps: int, actions: Any, new_obs: Any, rewards: Any, dones: Any, infos: Any) -> float:
+    def stepped(
+        self, n_steps: int, actions: Any, new_obs: Any, rewards: Any, dones: Any, infos: Any
+    ) -> float:
         """Count a step's timesteps, run the callbacks, and return the step size to learn it with.
 
         :param n_steps: the timesteps it made (transitions)
@@ -128,12 +130,15 @@ class LearnRun:
             self.callback.on_rollout_end()
             self.in_rollout = False
 
-    def non_finite(self, error: FloatingPointError, env_index: int, reward: float | None = None) -> ValueError:
+    def non_finite(
+        self, error: FloatingPointError, env_index: int, reward: float | None = None
+    ) -> ValueError:
         """The error for an update that would have made the table non-finite (nothing was written)."""
         where = f"timestep {self.model.num_timesteps} (env {env_index})"
         given = "" if reward is None else f"reward={reward}, "
         return ValueError(
-            f"non-finite TD update at {where}: {given}{error}; the table was left as it was before this transition"
+            f"non-finite TD update at {where}: {given}{error}; "
+            "the table was left as it was before this transition"
         )
 
 
@@ -151,5 +156,11 @@ def check_step(n_envs: int, rewards: Any, dones: Any, infos: Any) -> None:
                 f"the VecEnv's step returned {name} of shape {shape} and dtype {dtype}; "
                 f"expected a numeric array of shape ({n_envs},)"
             )
-    if not isinstance(infos, (list, tuple)) or len(infos) != n_envs or not all(isinstance(i, dict) for i in infos):
-        raise ValueError(f"the VecEnv's step returned infos that are not {n_envs} dicts: {type(infos).__name__}")
+    if (
+        not isinstance(infos, (list, tuple))
+        or len(infos) != n_envs
+        or not all(isinstance(i, dict) for i in infos)
+    ):
+        raise ValueError(
+            f"the VecEnv's step returned infos that are not {n_envs} dicts: {type(infos).__name__}"
+        )

@@ -80,7 +80,9 @@ def _table_settings(name: str, value: Any) -> dict[str, Any]:
     if unknown:
         raise InvalidModelFile(f"{name} has unknown keys {shown(sorted(unknown))}")
     if fields.get("dtype", "float64") not in TABLE_DTYPES:
-        raise InvalidModelFile(f"{name}.dtype must be 'float64' or 'float32', got {shown(fields['dtype'], 80)}")
+        raise InvalidModelFile(
+            f"{name}.dtype must be 'float64' or 'float32', got {shown(fields['dtype'], 80)}"
+        )
     if "max_table_bytes" in fields:
         file_int(f"{name}.max_table_bytes", fields["max_table_bytes"], low=1)
     return dict(fields)
@@ -118,7 +120,9 @@ def _listed(convert: Callable[[Any], Any]) -> Callable[[Any], Any]:
 def _episode(info: dict[str, Any]) -> dict[str, float]:
     """Monitor's ``r``, ``l``, ``t``, plus any numeric info_keywords; other values cannot be stored."""
     number = (int, float, np.integer, np.floating)
-    return {k: float(v) for k, v in info.items() if isinstance(v, number) and not isinstance(v, (bool, np.bool_))}
+    return {
+        k: float(v) for k, v in info.items() if isinstance(v, number) and not isinstance(v, (bool, np.bool_))
+    }
 
 
 def _waiting(transition: Any) -> dict[str, Any] | None:
@@ -126,7 +130,9 @@ def _waiting(transition: Any) -> dict[str, Any] | None:
     return None if transition is None else dict(zip(keys, transition, strict=True))
 
 
-def _argument(check: Callable[[str, Any], Any], argument: str, to_json: Callable[[Any], Any] = float) -> Field:
+def _argument(
+    check: Callable[[str, Any], Any], argument: str, to_json: Callable[[Any], Any] = float
+) -> Field:
     return Field(argument, _plain(check), to_json, argument)
 
 
@@ -134,7 +140,9 @@ _COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_e
 #: The model file's ``data`` fields (besides ``algorithm`` and ``excluded``, format 2's records).
 FIELDS: dict[str, Field] = {
     "policy_class": Field(None, _plain(_policy_class)),
-    "observation_space": Field("observation_space", _plain(lambda n, v: space_from_json(v, n)), space_to_json),
+    "observation_space": Field(
+        "observation_space", _plain(lambda n, v: space_from_json(v, n)), space_to_json
+    ),
     "action_space": Field("action_space", _plain(lambda n, v: space_from_json(v, n)), space_to_json),
     "policy_kwargs": Field(None, _plain(_table_settings), dict, "policy_kwargs"),
     "n_envs": Field("n_envs", _plain(lambda n, v: file_int(n, v, low=1)), int),
@@ -146,19 +154,27 @@ FIELDS: dict[str, Field] = {
     "exploration_initial_eps": _argument(file_unit, "exploration_initial_eps"),
     "exploration_final_eps": _argument(file_unit, "exploration_final_eps"),
     "trace_lambda": _argument(file_unit, "trace_lambda"),
-    "q_init": Field("q_init", checks.q_init_field, lambda v: list(v) if isinstance(v, tuple) else v, "q_init"),
+    "q_init": Field(
+        "q_init", checks.q_init_field, lambda v: list(v) if isinstance(v, tuple) else v, "q_init"
+    ),
     "_stats_window_size": Field(None, _plain(lambda n, v: file_int(n, v, low=1)), int, "stats_window_size"),
     "verbose": _argument(_nonnegative, "verbose", int),
     "seed": _argument(file_seed, "seed", lambda v: v),
     "tensorboard_log": _argument(file_optional_str, "tensorboard_log", lambda v: v),
     "exploration_rate": Field("exploration_rate", _plain(file_unit), float),
-    "exploration_schedule": Field("exploration_schedule", checks.exploration_schedule_field, schedule_to_json),
+    "exploration_schedule": Field(
+        "exploration_schedule", checks.exploration_schedule_field, schedule_to_json
+    ),
     "rng_state": Field("_rng", checks.rng_state_field, lambda rng: rng.bit_generator.state),
-    "env_spec": Field("env_spec", checks.env_spec_field, lambda spec: None if spec is None else spec.to_json()),
+    "env_spec": Field(
+        "env_spec", checks.env_spec_field, lambda spec: None if spec is None else spec.to_json()
+    ),
     "discretizer": Field("discretizer", checks.discretizer_field, _config),
     "tile_coder": Field("tile_coder", checks.tile_coder_field, _config),
     "system_info": Field(None, _plain(file_str)),
-    "_last_obs": Field("_last_obs", checks.last_obs_field, lambda o: None if o is None else observation_to_json(o)),
+    "_last_obs": Field(
+        "_last_obs", checks.last_obs_field, lambda o: None if o is None else observation_to_json(o)
+    ),
     "ep_info_buffer": Field("ep_info_buffer", checks.episode_list, _listed(_episode)),
     "ep_success_buffer": Field(
         "ep_success_buffer", _plain(lambda n, v: None if v is None else file_bool_list(n, v)), _listed(bool)
@@ -170,9 +186,16 @@ _ARRAYS = ("pending_draws", "traces")
 #: What ``save(exclude=...)`` may leave out: every field but the table's, and the state arrays.
 EXCLUDABLE = frozenset(FIELDS) - TABLE_FIELDS | set(_ARRAYS)
 # Format 1 had no pending_updates, and could leave these out.
-_FORMAT_1_OPTIONAL = frozenset({"_last_obs", "ep_info_buffer", "ep_success_buffer", "system_info", "tensorboard_log"})
+_FORMAT_1_OPTIONAL = frozenset(
+    {"_last_obs", "ep_info_buffer", "ep_success_buffer", "system_info", "tensorboard_log"}
+)
 # Attribute names that save(exclude=...) takes for the fields stored under another name.
-_ALIASES = {"_rng": "rng_state", "_pending_draws": "pending_draws", "_traces": "traces", "_pending_updates": "pending_updates"}
+_ALIASES = {
+    "_rng": "rng_state",
+    "_pending_draws": "pending_draws",
+    "_traces": "traces",
+    "_pending_updates": "pending_updates",
+}
 
 
 # ========================================================================== writing
@@ -199,15 +222,21 @@ def _names(argument: str, names: Any) -> set[str]:
     if names is None:
         return set()
     if isinstance(names, (str, bytes)) or not isinstance(names, Iterable):
-        raise TypeError(f"{argument} must be a list of field names, got {type(names).__name__} {shown(names)}")
+        raise TypeError(
+            f"{argument} must be a list of field names, got {type(names).__name__} {shown(names)}"
+        )
     found = list(names)
     for name in found:
         if not isinstance(name, str):
-            raise TypeError(f"{argument} must hold field names (str), got {type(name).__name__} {shown(name)}")
+            raise TypeError(
+                f"{argument} must hold field names (str), got {type(name).__name__} {shown(name)}"
+            )
     return {_ALIASES.get(name, name) for name in found}
 
 
-def model_to_file(model: TabularAlgorithm, exclude: frozenset[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def model_to_file(
+    model: TabularAlgorithm, exclude: frozenset[str]
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Everything needed to rebuild ``model`` exactly, as ``data`` fields and arrays, less ``exclude``.
 
     :raises ValueError: for a table (or extra table) holding NaN or inf
@@ -219,7 +248,11 @@ def model_to_file(model: TabularAlgorithm, exclude: frozenset[str]) -> tuple[dic
         check_table(name, array, table.shape, table.dtype.name)
     arrays["pending_draws"] = np.asarray(model._pending_draws, dtype=np.float64)
     arrays["traces"] = model._traces if model._traces is not None else np.zeros((0, 0))
-    data = {name: field.to_json(getattr(model, field.attribute)) for name, field in FIELDS.items() if field.attribute}
+    data = {
+        name: field.to_json(getattr(model, field.attribute))
+        for name, field in FIELDS.items()
+        if field.attribute
+    }
     data.update(
         algorithm=model.algorithm_name,
         policy_class=POLICY_CLASSES[0],
@@ -243,6 +276,7 @@ class LoadedModel:
     arguments: dict[str, Any]
     attributes: dict[str, Any]
     arrays: dict[str, np.ndarray]
+    system_info: str | None = None
 
 
 def read_model_file(
@@ -297,14 +331,21 @@ def read_model_file(
     observation_space, action_space = field("observation_space"), field("action_space")
     shape = _shape(observation_space, action_space)
     limit = settings.get("max_table_bytes")
-    stored = Stored(observation_space, action_space, field("n_envs"), limit, int(np.prod(shape[:-1])), shape[-1])
+    stored = Stored(
+        observation_space, action_space, field("n_envs"), limit, int(np.prod(shape[:-1])), shape[-1]
+    )
     for name in ("q_table", *extra, "visits"):
         dtype = "int64" if name == "visits" else _dtype(settings)
         check_table(name, arrays[name], shape, dtype, InvalidModelFile)
     checked = {name: field(name, stored) for name in values if name not in TABLE_FIELDS}
-    arguments = {f.argument: checked.pop(name) for name, f in FIELDS.items() if f.argument and name in checked}
+    saved_system = checked.pop("system_info", None)
+    arguments: dict[str, Any] = {
+        str(f.argument): checked.pop(name) for name, f in FIELDS.items() if f.argument and name in checked
+    }
     arguments.update(policy_kwargs=settings, **_preset_arguments(excluded, checked.get("env_spec")))
-    attributes = {FIELDS[name].attribute: value for name, value in checked.items() if FIELDS[name].attribute}
+    attributes: dict[str, Any] = {
+        str(FIELDS[name].attribute): value for name, value in checked.items() if FIELDS[name].attribute
+    }
     attributes.update(observation_space=observation_space, action_space=action_space, n_envs=stored.n_envs)
     if "traces" in arrays:
         attributes["_traces"] = _traces(arrays["traces"], stored)
@@ -314,7 +355,8 @@ def read_model_file(
         model_class._check_extra_tables({name: arrays[name] for name in ("q_table", *extra)})
     except ValueError as error:
         raise InvalidModelFile(str(error)) from None
-    return LoadedModel(stored, arguments, attributes, {name: arrays[name] for name in ("q_table", "visits", *extra)})
+    tables = {name: arrays[name] for name in ("q_table", "visits", *extra)}
+    return LoadedModel(stored, arguments, attributes, tables, saved_system)
 
 
 def build_model(
@@ -341,7 +383,11 @@ def build_model(
     # warning); one given here, or the default of an excluded one, is checked by the constructor.
     from_file = learning_rate is not None and "learning_rate" not in overrides
     model = model_class(
-        env=None, device=device, _init_setup_model=False, learning_rate=0.0 if from_file else learning_rate, **arguments
+        env=None,
+        device=device,
+        _init_setup_model=False,
+        learning_rate=0.0 if from_file else learning_rate,
+        **arguments,
     )
     if from_file:
         model.learning_rate = learning_rate
@@ -409,7 +455,9 @@ def read_policy_file(path: PathOrFile) -> tuple[dict[str, Any], dict[str, np.nda
     settings = settings_of(data)
     shape, _ = _declared_shape(data, settings, None)
     for name in ("q_table", "visits"):
-        check_table(name, arrays[name], shape, "int64" if name == "visits" else _dtype(settings), InvalidModelFile)
+        check_table(
+            name, arrays[name], shape, "int64" if name == "visits" else _dtype(settings), InvalidModelFile
+        )
     arguments = {
         "observation_space": space_from_json(data["observation_space"], "observation_space"),
         "action_space": space_from_json(data["action_space"], "action_space"),
@@ -446,7 +494,9 @@ def _shape(observation_space: Any, action_space: Any) -> tuple[int, ...]:
         raise InvalidModelFile(str(error)) from None
 
 
-def _declared_shape(data: dict[str, Any], settings: dict[str, Any], limit: int | None) -> tuple[tuple[int, ...], int]:
+def _declared_shape(
+    data: dict[str, Any], settings: dict[str, Any], limit: int | None
+) -> tuple[tuple[int, ...], int]:
     """The table shape the stored spaces declare, refused over the smaller of the caller's size
     limit (the library's by default) and the one stored with it."""
     missing = [key for key in ("observation_space", "action_space") if key not in data]
@@ -473,7 +523,8 @@ def check_algorithm(data: dict[str, Any], model_class: type[TabularAlgorithm]) -
     found = file_str("algorithm", found)
     if found != model_class.algorithm_name:
         raise ValueError(
-            f"this file holds a {shown(found, 80)} model; {model_class.__name__}.load cannot load it (it loads "
+            f"this file holds a {shown(found, 80)} model; {model_class.__name__}.load cannot load it "
+            f"(it loads "
             f"{model_class.algorithm_name!r} models); use the class registered as {shown(found, 80)}: "
             f"tabular_sb3.algorithms.get_algorithm({shown(found, 80)}).load(path)"
         )
@@ -495,7 +546,9 @@ def _check_names(data: dict[str, Any], arrays: dict[str, np.ndarray], custom: di
         raise InvalidModelFile(f"'data' lacks the fields {sorted(missing)}")
     unknown = set(data) - known - HEADER_FIELDS
     if unknown:
-        raise InvalidModelFile(f"'data' has fields unknown to format_version {version}: {shown(sorted(unknown))}")
+        raise InvalidModelFile(
+            f"'data' has fields unknown to format_version {version}: {shown(sorted(unknown))}"
+        )
     for member in _ARRAYS:
         if member not in arrays and member not in excluded:
             raise InvalidModelFile(f"the member '{member}.npy' is missing")
@@ -512,9 +565,14 @@ def _excluded_record(data: dict[str, Any], arrays: dict[str, np.ndarray]) -> set
     if len(excluded) != len(record):
         raise InvalidModelFile(f"'excluded' names a field twice: {shown(record)}")
     if excluded - EXCLUDABLE:
-        raise InvalidModelFile(f"'excluded' names {shown(sorted(excluded - EXCLUDABLE))}, which every file holds")
+        raise InvalidModelFile(
+            f"'excluded' names {shown(sorted(excluded - EXCLUDABLE))}, which every file holds"
+        )
     if excluded & (set(data) | set(arrays)):
-        raise InvalidModelFile(f"'excluded' names {shown(sorted(excluded & (set(data) | set(arrays))))}, which the file holds too")
+        raise InvalidModelFile(
+            f"'excluded' names {shown(sorted(excluded & (set(data) | set(arrays))))}, "
+            "which the file holds too"
+        )
     return excluded
 
 
@@ -528,7 +586,9 @@ def _preset_arguments(excluded: set[str], env_spec: Any) -> dict[str, Any]:
     except (TypeError, ValueError) as error:
         raise InvalidModelFile(f"env_spec names a preset this version does not have ({error})") from None
     if preset is None:
-        raise InvalidModelFile(f"env_spec names the preset {env_spec.preset!r}, but {env_spec.env_id} has none")
+        raise InvalidModelFile(
+            f"env_spec names the preset {env_spec.preset!r}, but {env_spec.env_id} has none"
+        )
     return {name: value for name, value in preset.hyperparameters.items() if name in wanted}
 
 

@@ -12,7 +12,12 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
-from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_positive_int, check_table, check_table_size
+from tabular_sb3.common.checks import (
+    DEFAULT_MAX_TABLE_BYTES,
+    check_positive_int,
+    check_table,
+    check_table_size,
+)
 from tabular_sb3.common.table_spaces import observation_sizes
 from tabular_sb3.common.tabular.model_file import read_policy_file, write_policy_file
 from tabular_sb3.common.tabular.rows import ObservationRows

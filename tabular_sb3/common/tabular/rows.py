@@ -67,7 +67,9 @@ class ObservationRows:
         self._strides = np.array([math.prod(sizes[i + 1 :]) for i in range(len(self._parts))], dtype=np.int64)
         self._n_states = math.prod(sizes)
         # Under tile coding, tiling t's tile k is row t * tiles_per_tiling + k.
-        self._offsets = np.arange(sizes[0], dtype=np.int64) * sizes[1] if self.tiled else np.zeros(1, np.int64)
+        self._offsets = (
+            np.arange(sizes[0], dtype=np.int64) * sizes[1] if self.tiled else np.zeros(1, np.int64)
+        )
         self._offset_list: list[int] | None = self._offsets.tolist() if self.tiled else None
         self._tiles = sizes[1] if self.tiled else 0
         self._single = isinstance(observation_space, spaces.Discrete)
@@ -96,7 +98,9 @@ class ObservationRows:
         if isinstance(copy, TileCoder):
             self.encoder = copy.encode_batch
         else:
-            self.encoder = copy.indices_batch if isinstance(self._space, spaces.MultiDiscrete) else copy.index_batch
+            self.encoder = (
+                copy.indices_batch if isinstance(self._space, spaces.MultiDiscrete) else copy.index_batch
+            )
 
     @property
     def is_identity(self) -> bool:
@@ -174,7 +178,8 @@ class ObservationRows:
         if isinstance(space, spaces.Tuple):
             if not isinstance(observation, (tuple, list)) or len(observation) != len(space.spaces):
                 raise ValueError(
-                    f"observation must be a tuple of {len(space.spaces)} values for {space}, got {observation!r}"
+                    f"observation must be a tuple of {len(space.spaces)} values for {space}, "
+                    f"got {observation!r}"
                 )
             arrays = [_integer_array(value) for value in observation]
             ndims = {array.ndim for array in arrays}
@@ -189,7 +194,9 @@ class ObservationRows:
         array = _integer_array(observation)
         if isinstance(space, spaces.Discrete):
             if array.ndim > 1:
-                raise ValueError(f"observation must be a scalar or a 1-D batch for {space}, got shape {array.shape}")
+                raise ValueError(
+                    f"observation must be a scalar or a 1-D batch for {space}, got shape {array.shape}"
+                )
             return [array.reshape(-1)], array.ndim == 1
         width = len(self._parts)
         if isinstance(space, spaces.MultiBinary) and array.shape[-len(space.shape) :] == space.shape:
@@ -199,7 +206,9 @@ class ObservationRows:
             return list(array.reshape(1, width).T), False
         if array.ndim == 2 and array.shape[1] == width:
             return list(array.T), True
-        raise ValueError(f"observation must have shape ({width},) or (batch, {width}) for {space}, got {array.shape}")
+        raise ValueError(
+            f"observation must have shape ({width},) or (batch, {width}) for {space}, got {array.shape}"
+        )
 
     # ------------------------------------------------------------------ list rows
     def rows(self, observation: Any) -> list[list[int]]:

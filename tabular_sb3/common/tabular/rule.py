@@ -55,7 +55,10 @@ class TDRule:
     values: Callable[[list[int]], list[float]]
 
     def __init__(
-        self, model: TabularAlgorithm, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
+        self,
+        model: TabularAlgorithm,
+        explorer: EpsilonGreedy | BatchedEpsilonGreedy,
+        write: ScalarWrite | BatchedWrite,
     ) -> None:
         self.model = model
         self.gamma = model.gamma

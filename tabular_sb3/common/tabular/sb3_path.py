@@ -17,14 +17,14 @@ from stable_baselines3.common.vec_env import VecEnv
 from tabular_sb3.common.schedules import step_size_parts
 from tabular_sb3.common.tabular import learn_run
 from tabular_sb3.common.tabular.explorer import EpsilonGreedy
-from tabular_sb3.common.tabular.rule import TDRule
+from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 from tabular_sb3.common.tabular.td_write import StepWrite
 from tabular_sb3.common.tabular.traces import TraceWrite
 
 if TYPE_CHECKING:
     from tabular_sb3.common.tabular.base import TabularAlgorithm
 
-__all__ = ["learn_vec_env"]
+__all__ = ["bootstrap_rows", "learn_vec_env", "make_write"]
 
 
 def learn_vec_env(
@@ -39,15 +39,9 @@ def learn_vec_env(
     """
     env: VecEnv = model.env  # type: ignore[assignment]  # learn() checked it is set
     policy = model.policy
-    step_size, constant_lr = step_size_parts(model.lr_schedule)
+    constant_lr = step_size_parts(model.lr_schedule)[1]
     explorer = model._active_explorer = EpsilonGreedy(policy.n_actions, model._rng, model._pending_draws)
-    shape = policy.q_rows.shape
-    write: StepWrite | TraceWrite
-    if model.trace_lambda > 0.0:
-        arguments = (model.gamma, model.trace_lambda, env.num_envs, model._traces, step_size)
-        write = TraceWrite(policy.q_rows, policy.visits.reshape(shape), model._td_stats, *arguments)
-    else:
-        write = StepWrite(policy.q_rows, policy.visits.reshape(shape), model._td_stats, step_size)
+    write = make_write(model, env.num_envs, policy.q_rows, policy.visits.reshape(policy.q_rows.shape))
     rule = model._make_rule(explorer, write)
     explorer.track_greedy = rule.reads_greedy
     # The write's row caches must see every write: refuse writes from elsewhere meanwhile.
@@ -66,6 +60,21 @@ def learn_vec_env(
         model._traces = write.state()
         model._pending_updates = rule.pending_state()
     run.end()
+
+
+def make_write(model: TabularAlgorithm, n_envs: int, q_rows: np.ndarray, visits: np.ndarray) -> ScalarWrite:
+    """The SB3 path's table write for the model: with eligibility traces when it has them.
+
+    :param model: the model (its step sizes, traces and TD statistics)
+    :param n_envs: the number of envs
+    :param q_rows: the ``(rows, n_actions)`` table to write
+    :param visits: its visit counts, of the same shape
+    """
+    step_size = step_size_parts(model.lr_schedule)[0]
+    if model.trace_lambda > 0.0:
+        arguments = (model.gamma, model.trace_lambda, n_envs, model._traces, step_size)
+        return TraceWrite(q_rows, visits, model._td_stats, *arguments)
+    return StepWrite(q_rows, visits, model._td_stats, step_size)
 
 
 def _steps(
@@ -127,10 +136,12 @@ def _learn_step(
     n_done = done_list.count(True)
     if n_done:
         model._update_info_buffer(infos, dones)
-    for i, (state, action, reward, done) in enumerate(zip(rows, chosen, rewards.tolist(), done_list, strict=True)):
+    for i, (state, action, reward, done) in enumerate(
+        zip(rows, chosen, rewards.tolist(), done_list, strict=True)
+    ):
         try:
             if done:
-                rule.learn_final(i, state, action, reward, _bootstrap_rows(model, infos[i]), lr)
+                rule.learn_final(i, state, action, reward, bootstrap_rows(model, infos[i]), lr)
             else:
                 rule.learn(i, state, action, reward, next_rows[i], lr)
         except FloatingPointError as error:
@@ -139,7 +150,7 @@ def _learn_step(
     return n_done
 
 
-def _bootstrap_rows(model: TabularAlgorithm, info: dict[str, Any]) -> list[int] | None:
+def bootstrap_rows(model: TabularAlgorithm, info: dict[str, Any]) -> list[int] | None:
     """The state to bootstrap from at an episode's end: the terminal observation if truncated."""
     if info.get("TimeLimit.truncated", False) and "terminal_observation" in info:
         return model.policy.rows.rows(info["terminal_observation"])[0]

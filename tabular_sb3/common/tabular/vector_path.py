@@ -85,7 +85,8 @@ def check_supported(model: TabularAlgorithm) -> None:
     if not model.batched_rule:
         raise ValueError(
             f"{name} has no batched update rule, so it does not run on the vector path (a gymnasium "
-            "VectorEnv): use an SB3 VecEnv, e.g. stable_baselines3.common.env_util.make_vec_env(env_id, n_envs=8)"
+            "VectorEnv): use an SB3 VecEnv, e.g. "
+            "stable_baselines3.common.env_util.make_vec_env(env_id, n_envs=8)"
         )
     if model.trace_lambda > 0.0:
         raise ValueError(
@@ -174,7 +175,9 @@ def learn_vector(
     policy = model.policy
     step_size, constant_lr = step_size_parts(model.lr_schedule)
     explorer = BatchedEpsilonGreedy(policy.q_rows, model._rng, env.num_envs)
-    write = BatchedWrite(policy.q_rows, policy.visits.reshape(policy.q_rows.shape), model._td_stats, step_size, env.num_envs)
+    write = BatchedWrite(
+        policy.q_rows, policy.visits.reshape(policy.q_rows.shape), model._td_stats, step_size, env.num_envs
+    )
     rule = model._make_rule(explorer, write)
     run = LearnRun(model, env, callback, total_timesteps, log_interval, constant_lr)
     every = None if log_interval is None else log_interval * LOG_EVERY_VECTOR_STEPS * env.num_envs
