@@ -161,8 +161,9 @@ def vector_breakdown(
     ``recorded_steps`` further steps of its loop are recorded: the raw and the discretized
     observations, the actions, the masks. Each part that the vector path's loop
     (:func:`~tabular_sb3.common.tabular.vector_path.learn_vector`) runs is then timed over those
-    recorded steps (the env step over fresh steps of the same env), so episode ends and reset steps come as often as in training; the sum of the parts should come
-    close to the learn loop's time per vector step.
+    recorded steps (the env step over fresh steps of the same env), so episode ends and reset
+    steps come as often as in training; the sum of the parts should come close to the learn
+    loop's time per vector step.
 
     :param env_id: ``"CartPole-v1"`` or ``"MountainCar-v0"``
     :param n_envs: the number of envs
