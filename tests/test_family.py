@@ -6,6 +6,8 @@ own tools, like TabularQ.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -18,14 +20,21 @@ from stable_baselines3.common.monitor import Monitor
 
 from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
+from tabular_sb3.common.tabular.explorer import expected_value
+from tabular_sb3.common.tabular.td_write import StepWrite, TDStats
 from tabular_sb3.double_q.double_q import DoubleQLearning
 from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
-from tabular_sb3.common.tabular.explorer import expected_value
-from tabular_sb3.common.tabular.td_write import TDStats
 
 FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
 LR, GAMMA = 0.5, 0.9
 INITIAL = np.array([[0.2, 0.1], [0.0, 0.3], [0.0, 0.0]])
+
+
+def _rule_model(q_rows: np.ndarray, epsilon: float = 0.0, **tables: np.ndarray) -> SimpleNamespace:
+    """What a rule reads of its model: gamma, epsilon, the acting table (and Double Q's two)."""
+    return SimpleNamespace(
+        gamma=GAMMA, exploration_rate=epsilon, policy=SimpleNamespace(q_rows=q_rows), **tables
+    )
 
 
 def _chain_model(algo: type, env: gym.Env | None = None) -> TabularQ:
@@ -73,7 +82,8 @@ def test_sarsa_truncation_takes_the_epsilon_greedy_expectation():
 
 def test_expected_sarsa_rule_by_hand():
     q_rows = INITIAL.copy()
-    rule = ExpectedSARSARule(q_rows, np.zeros((3, 2), dtype=np.int64), GAMMA, TDStats(), epsilon=lambda: 0.4)
+    write = StepWrite(q_rows, np.zeros((3, 2), dtype=np.int64), TDStats())
+    rule = ExpectedSARSARule(_rule_model(q_rows, epsilon=0.4), None, write)
     rule.update(0, [0], 1, 0.0, [1], LR)
     expected_next = 0.6 * 0.3 + 0.4 * (0.0 + 0.3) / 2  # greedy share, and the uniform share
     assert q_rows[0, 1] == 0.1 + LR * (0.0 + GAMMA * expected_next - 0.1)
@@ -90,9 +100,9 @@ def test_double_q_rule_by_hand():
     """A moves with B's value of A's best next action, and the other way round."""
     q_rows, tables = np.zeros((3, 2)), np.zeros((2, 3, 2))
     picks = iter([0.1, 0.9, 0.1])  # A, B, A
-    rule = DoubleQLearning(
-        q_rows, np.zeros((3, 2), dtype=np.int64), GAMMA, TDStats(), tables=tables, draw=lambda: next(picks)
-    )
+    write = StepWrite(q_rows, np.zeros((3, 2), dtype=np.int64), TDStats())
+    model = _rule_model(q_rows, q_table_a=tables[0], q_table_b=tables[1])
+    rule = DoubleQLearning(model, SimpleNamespace(draw=lambda: next(picks)), write)
     rule.update(0, [0], 1, 1.0, [1], LR)
     rule.update(0, [1], 0, 2.0, [0], LR)  # B's best at 0 is action 0 (a tie: the lowest); A's value 0
     rule.update(0, [0], 1, 1.0, [1], LR)  # A's best at 1 is action 0; B's value of it is 1

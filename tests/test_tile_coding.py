@@ -155,14 +155,13 @@ def test_tile_coded_q_lambda_learns_mountain_car_in_seconds(seed):
 def test_a_refused_tile_update_leaves_every_tiling_as_it_was():
     # Two tilings: the first one's new value is finite, the second one's overflows float32. The
     # update must be refused before the first tiling is written.
-    from tabular_sb3.tabular_q.q_lambda import make_rule
-    from tabular_sb3.tabular_q.updates import TDStats
+    from tabular_sb3.common.tabular.td_write import StepWrite, TDStats
 
     q_rows = np.zeros((2, 1), dtype=np.float32)
     q_rows[1, 0] = 3.0e38
     visits = np.zeros((2, 1), dtype=np.int64)
-    learner = make_rule(q_rows, visits, gamma=1.0, stats=TDStats())
+    write = StepWrite(q_rows, visits, TDStats())
     with pytest.raises(FloatingPointError, match="TD error"):
-        learner.update(0, [0, 1], 0, 5.0e38, None, 1.0)  # delta 2e38: 1e38 and 4e38 (> float32 max)
+        write.write(0, [0, 1], 0, 5.0e38, 1.0, None)  # delta 2e38: 1e38 and 4e38 (> float32 max)
     assert q_rows.tolist() == [[0.0], [np.float32(3.0e38)]]
     assert visits.tolist() == [[0], [0]]

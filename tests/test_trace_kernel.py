@@ -8,15 +8,16 @@ table and compare every array after every transition, and check the golden table
 from __future__ import annotations
 
 import hashlib
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-import tabular_sb3.common.kernels as common_kernels
-from tabular_sb3 import kernels
-from tabular_sb3.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q.q_lambda import WatkinsQLambda, make_rule
-from tabular_sb3.tabular_q.updates import TDStats
+from tabular_sb3.common import kernels
+from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.common.tabular.td_write import TDStats
+from tabular_sb3.common.tabular.traces import TraceWrite
+from tabular_sb3.tabular_q import WatkinsQLambda
 
 needs_numba = pytest.mark.skipif(not kernels.AVAILABLE, reason="needs the fast extra (numba)")
 
@@ -34,8 +35,10 @@ def _rule(monkeypatch, compiled: bool, n_rows: int, dtype: str, step_size, seed:
     q_rows = rng.uniform(-1.0, 1.0, size=(n_rows, 3)).astype(dtype)
     visits = rng.integers(0, 50, size=(n_rows, 3)).astype(np.int64)
     stats = TDStats()
-    rule = make_rule(q_rows, visits, 0.97, stats, trace_lambda=0.9, n_envs=2, step_size=step_size)
-    return rule, q_rows, visits, stats
+    write = TraceWrite(q_rows, visits, stats, 0.97, trace_lambda=0.9, n_envs=2, step_size=step_size)
+    # The rule reads the model's gamma and table only.
+    model = SimpleNamespace(gamma=0.97, policy=SimpleNamespace(q_rows=q_rows), exploration_rate=0.1)
+    return WatkinsQLambda(model, None, write), q_rows, visits, stats
 
 
 def _transitions(n_rows: int, n_tilings: int, count: int, seed: int = 5):
@@ -60,22 +63,22 @@ def test_the_compiled_trace_update_is_the_numpy_code_bit_for_bit(monkeypatch, st
     n_rows = 40
     fast = _rule(monkeypatch, True, n_rows, "float64", STEP_SIZES[step_name])
     slow = _rule(monkeypatch, False, n_rows, "float64", STEP_SIZES[step_name])
-    assert fast[0]._kernel_floats is not None
-    assert slow[0]._kernel_floats is None
+    assert fast[0].table._floats is not None
+    assert slow[0].table._floats is None
     for k, (env, rows, action, reward, ahead, lr) in enumerate(_transitions(n_rows, n_tilings, 300)):
         for rule, *_ in (fast, slow):
             rule.update(env, rows, action, reward, ahead, lr)
             if k % 23 == 22:
-                rule.end_episode(env)
+                rule.table.end_episode(env)
             if k % 11 == 10:
                 rule.after_actions([0, 1], [True, False])
         for mine, theirs in zip(fast[1:3], slow[1:3], strict=True):
             assert mine.tobytes() == theirs.tobytes(), f"after transition {k}"
         if ahead is not None:  # the kernel's values of the state it moved to are numpy's
             assert fast[0].values(ahead) == slow[0].values(ahead) == slow[1][ahead].sum(axis=0).tolist()
-        assert fast[0].trace_state().tobytes() == slow[0].trace_state().tobytes()
-        if fast[0]._rates is not None:
-            assert fast[0]._rates.tobytes() == slow[0]._rates.tobytes()
+        assert fast[0].table.state().tobytes() == slow[0].table.state().tobytes()
+        if fast[0].table._rates is not None:
+            assert fast[0].table._rates.tobytes() == slow[0].table._rates.tobytes()
     assert fast[3].pending == slow[3].pending  # the same TD errors, as Python floats
 
 
@@ -88,11 +91,11 @@ def test_a_refused_trace_update_changes_nothing(monkeypatch, compiled, reward, m
     rule, q_rows, visits, stats = _rule(monkeypatch, compiled, 20, "float64", STEP_SIZES["per-visit power 1"])
     rule.update(0, [1, 4], 2, 0.5, [3, 6], 0.1)  # traces on two entries
     q_rows[1, 2] = 1.7e308  # finite, but a traced entry that a huge TD error pushes past the largest float
-    before = [array.copy() for array in (q_rows, visits, rule.trace_state(), rule._rates)]
+    before = [array.copy() for array in (q_rows, visits, rule.table.state(), rule.table._rates)]
     pending = list(stats.pending)
     with pytest.raises(FloatingPointError, match=message):
         rule.update(0, [2, 5], 1, reward, [7, 8], 0.1)
-    after = (q_rows, visits, rule.trace_state(), rule._rates)
+    after = (q_rows, visits, rule.table.state(), rule.table._rates)
     for old, new in zip(before, after, strict=True):
         assert old.tobytes() == new.tobytes()
     assert stats.pending == pending
@@ -102,13 +105,7 @@ def test_a_refused_trace_update_changes_nothing(monkeypatch, compiled, reward, m
 def test_a_float32_table_keeps_the_numpy_code(monkeypatch, compiled):
     rule, *_ = _rule(monkeypatch, compiled, 10, "float32", None)
     assert isinstance(rule, WatkinsQLambda)
-    assert rule._kernel_floats is None
-
-
-def test_the_old_kernels_path_is_the_same_module(monkeypatch):
-    assert kernels is common_kernels
-    monkeypatch.setattr(kernels, "AVAILABLE", not common_kernels.AVAILABLE)
-    assert kernels.AVAILABLE is common_kernels.AVAILABLE
+    assert rule.table._floats is None
 
 
 @pytest.mark.parametrize("case", ["MountainCar-default", "MountainCar-default-resume", "Taxi-traces"])

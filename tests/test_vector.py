@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -25,19 +26,23 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from tabular_sb3 import DiscretizeObservation, TabularPolicy, TabularQ, kernels
-from tabular_sb3.callbacks import PeriodicEvalCallback
-from tabular_sb3.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q import batched as vector_learn
-from tabular_sb3.tabular_q import batched_rule
-from tabular_sb3.tabular_q.updates import TDStats
-from tabular_sb3.tile_coding import TileSpace
+from tabular_sb3 import DiscretizeObservation, TabularPolicy, TabularQ
+from tabular_sb3.common import kernels
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
+from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.common.tabular import batched_write
+from tabular_sb3.common.tabular import vector_path as vector_learn
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
+from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy
+from tabular_sb3.common.tabular.td_write import TDStats
+from tabular_sb3.common.tile_coding import TileSpace
+from tabular_sb3.common.vector_adapter import VectorEnvAdapter
+from tabular_sb3.common.vector_step import VectorStep
+from tabular_sb3.tabular_q import QLearning
 from tabular_sb3.vector import (
     MOUNTAIN_CAR_ID,
     DiscretizeVectorObservation,
     MountainCarVectorEnv,
-    VectorEnvAdapter,
-    VectorStep,
     make_vector_env,
 )
 
@@ -393,7 +398,7 @@ def test_batched_epsilon_greedy_takes_each_action_with_its_probability(compiled,
     q_rows = np.zeros((2, n_actions))
     q_rows[0, -1] = 1.0
     epsilon, n_envs, repeats = 0.3, 1_000, 100
-    explorer = batched_rule.BatchedEpsilonGreedy(q_rows, np.random.default_rng(0), n_envs, compiled=compiled)
+    explorer = BatchedEpsilonGreedy(q_rows, np.random.default_rng(0), n_envs, compiled=compiled)
     rows = np.repeat([0, 1], n_envs // 2)
     counts = np.zeros((2, n_actions))
     for _ in range(repeats):
@@ -410,18 +415,24 @@ def test_batched_epsilon_greedy_takes_each_action_with_its_probability(compiled,
 # ---------------------------------------------------------------------------- duplicates
 
 
+def q_learning_batch(policy: TabularPolicy, gamma: float, n_envs: int, stats: TDStats) -> QLearning:
+    """Q-learning's batched rule on a policy's table (a stand-in model: what the rule reads)."""
+    write = BatchedWrite(policy.q_rows, policy.visits.reshape(policy.q_rows.shape), stats, None, n_envs)
+    return QLearning(SimpleNamespace(gamma=gamma, policy=policy, exploration_rate=0.0), None, write)
+
+
 def test_duplicates_move_by_the_mean_of_their_td_errors():
     policy = TabularPolicy(spaces.Discrete(3), spaces.Discrete(2))
     policy.q_table[:] = [[1.0, 0.0], [0.0, 4.0], [2.0, 2.0]]
     stats = TDStats()
-    learner = batched_rule.BatchedQLearning(policy, gamma=0.5, stats=stats, n_envs=5)
+    learner = q_learning_batch(policy, gamma=0.5, n_envs=5, stats=stats)
     before = policy.q_table.copy()
     # Three envs take (0, 1), two take (1, 0); every TD error comes from the table before the batch.
     cells = np.array([1, 1, 2, 1, 2])
     rewards = np.array([1.0, 2.0, 0.0, 6.0, -1.0], dtype=np.float32)
     next_rows = np.array([1, 2, 0, 0, 1])
     terminated = np.array([False, False, False, True, False])
-    learner.update(cells, rewards, next_rows, terminated, lr=0.1)
+    learner.learn_batch(cells, rewards, next_rows, terminated, terminated, None, 5, lr=0.1)
     deltas_01 = [1 + 0.5 * 4 - 0, 2 + 0.5 * 2 - 0, 6 - 0]
     deltas_10 = [0 + 0.5 * 1 - 0, -1 + 0.5 * 4 - 0]
     expected = before.copy()
@@ -429,7 +440,7 @@ def test_duplicates_move_by_the_mean_of_their_td_errors():
     expected[1, 0] += 0.1 * np.mean(deltas_10)
     np.testing.assert_allclose(policy.q_table, expected, rtol=1e-15)
     assert policy.visits.tolist() == [[0, 3], [2, 0], [0, 0]]
-    learner.flush_losses()
+    learner.batch.flush_losses()
     huber = [0.5 * d * d if abs(d) < 1 else abs(d) - 0.5 for d in deltas_01 + deltas_10]
     assert stats.count == 5
     assert stats.loss_sum == pytest.approx(sum(huber))
@@ -467,7 +478,7 @@ class SameStateVectorEnv(VectorEnv):
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_duplicates_on_a_tiny_env_do_not_multiply_the_step_size(monkeypatch, dense, dtype):
     if not dense:
-        monkeypatch.setattr(batched_rule, "_DENSE_CELLS", 0)
+        monkeypatch.setattr(batched_write, "_DENSE_CELLS", 0)
     n_envs, lr = 8, 0.5
     model = TabularQ(SameStateVectorEnv(n_envs), learning_rate=lr, policy_kwargs={"dtype": dtype}, seed=0)
     model.learn(n_envs)  # one batch: all 8 envs take the one (state, action), and end there
@@ -487,9 +498,12 @@ def test_per_visit_step_size_uses_the_next_visit_of_each_entry():
 
 def test_non_finite_update_is_refused_and_leaves_the_table():
     policy = TabularPolicy(spaces.Discrete(2), spaces.Discrete(2))
-    learner = batched_rule.BatchedQLearning(policy, gamma=0.9, stats=TDStats(), n_envs=2)
+    learner = q_learning_batch(policy, gamma=0.9, n_envs=2, stats=TDStats())
+    going = np.zeros(2, bool)
     with pytest.raises(ValueError, match="non-finite TD update"):
-        learner.update(np.array([0, 3]), np.array([1.0, np.inf]), np.array([1, 1]), np.zeros(2, bool), lr=0.1)
+        learner.learn_batch(
+            np.array([0, 3]), np.array([1.0, np.inf]), np.array([1, 1]), going, going, None, 2, 0.1
+        )
     assert not policy.q_table.any()
     assert not policy.visits.any()
 
@@ -565,11 +579,12 @@ def test_callbacks_follow_sb3_and_see_the_exact_table():
         assert {"terminal_observation", "TimeLimit.truncated"} <= set(info)
     assert model._episode_num == len(recorder.episode_infos)
     assert list(model.ep_info_buffer or ())[-1] == recorder.episode_infos[-1]["episode"]
-    # The table inside on_step at call k is the table of a run that stops at call k (before
-    # learning that step): exactly what the previous k - 1 batches wrote.
+    # The table inside on_step at call k is what the previous k - 1 batches wrote; a run that
+    # stops at call k still learns that call's batch, so it ends with the table call k + 1 sees.
     for stop_at in (1, 5, len(recorder.tables) // 2):
         stopped = TabularQ(cartpole_envs(8), **settings_).learn(4_000, callback=Recorder(stop_at=stop_at))
-        np.testing.assert_array_equal(recorder.tables[stop_at - 1], stopped.q_table)
+        assert not np.array_equal(recorder.tables[stop_at - 1], stopped.q_table)
+        np.testing.assert_array_equal(recorder.tables[stop_at], stopped.q_table)
 
 
 def test_default_callback_and_callback_list_learn_the_same_table():
@@ -646,7 +661,10 @@ def test_sb3_info_dicts_are_built_for_callbacks_that_may_read_them(make_callback
     )
     model.learn(2_000, callback=make_callback())
     assert bool(built) is expected
-    assert len(updated) >= 2_000 // 8  # SB3's protocol: update_locals before every on_step
+    if make_callback() is None:
+        assert not updated  # nothing listens: no callback call per step, as on the SB3 path
+    else:
+        assert len(updated) >= 2_000 // 8  # SB3's protocol: update_locals before every on_step
     assert model._episode_num == len(model.ep_info_buffer or ()) > 0  # episodes are counted in every case
 
 

@@ -6,6 +6,7 @@ vector envs and are run through SB3's own tools.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -20,15 +21,14 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularPolicy, TabularQ, TabularSARSA
-from tabular_sb3.schedules import PerVisitStepSize
-from tabular_sb3.tabular_q import batched_rule
-from tabular_sb3.tabular_q.batched_family import (
-    BatchedDoubleQ,
-    BatchedExpectedSARSA,
-    BatchedSARSA,
-    expected_values,
-)
-from tabular_sb3.tabular_q.updates import TDStats, expected_value
+from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.common.tabular import batched_write
+from tabular_sb3.common.tabular.batched_write import BatchedWrite
+from tabular_sb3.common.tabular.explorer import expected_value, expected_values
+from tabular_sb3.common.tabular.td_write import TDStats
+from tabular_sb3.double_q.double_q import BatchedDoubleQLearning
+from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
+from tabular_sb3.sarsa.sarsa import BatchedSARSA
 
 FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
 GAMMA, LR, EPS = 0.5, 0.1, 0.4
@@ -50,8 +50,28 @@ def table_policy(values: Any = Q0) -> TabularPolicy:
     return policy
 
 
+def batched_rule(
+    rule_class: type, policy: TabularPolicy, step_size: Any = None, n_envs: int = 6, **model: Any
+):
+    """The rule on a stand-in of its model (what a rule reads: gamma, epsilon, the tables, what
+    waits from a previous call), started as ``learn`` starts it."""
+    settings = {
+        "exploration_rate": EPS,
+        "_pending_updates": None,
+        "_continues_episode": False,
+        "n_envs": n_envs,
+    }
+    stand_in = SimpleNamespace(gamma=GAMMA, policy=policy, **{**settings, **model})
+    write = BatchedWrite(
+        policy.q_rows, policy.visits.reshape(policy.q_rows.shape), TDStats(), step_size, n_envs
+    )
+    rule = rule_class(stand_in, None, write)
+    rule.start()
+    return rule
+
+
 def update(rule: Any) -> None:
-    rule.update(CELLS, REWARDS, NEXT_ROWS, TERMINATED, LR, REAL, 5, DONES)
+    rule.learn_batch(CELLS, REWARDS, NEXT_ROWS, TERMINATED, DONES, REAL, 5, LR)
 
 
 def expectation(values: list[float], epsilon: float) -> float:
@@ -61,14 +81,14 @@ def expectation(values: list[float], epsilon: float) -> float:
 @pytest.fixture(params=["dense", "sparse"])
 def layout(request, monkeypatch):
     if request.param == "sparse":
-        monkeypatch.setattr(batched_rule, "_DENSE_CELLS", 0)
+        monkeypatch.setattr(batched_write, "_DENSE_CELLS", 0)
     return request.param
 
 
 # ------------------------------------------------------------------------- the rules by hand
 def test_expected_sarsa_batch_by_hand(layout):
     policy = table_policy()
-    update(BatchedExpectedSARSA(policy, GAMMA, TDStats(), None, 6, epsilon=lambda: EPS))
+    update(batched_rule(ExpectedSARSARule, policy))
     e0, e1, e2 = (expectation(row, EPS) for row in Q0)
     d01 = [1.0 + GAMMA * e1 - 0.5, 2.0 + GAMMA * e2 - 0.5]  # the duplicates: their mean moves (0, 1)
     d10 = 0.0 + GAMMA * e0 - 0.0
@@ -80,12 +100,12 @@ def test_expected_sarsa_batch_by_hand(layout):
 
 
 def test_sarsa_batch_waits_for_the_next_actions_by_hand(layout):
-    policy, epsilon = table_policy(), [EPS]
-    rule = BatchedSARSA(policy, GAMMA, TDStats(), None, 6, epsilon=lambda: epsilon[0])
+    policy = table_policy()
+    rule = batched_rule(BatchedSARSA, policy)
     update(rule)
     assert policy.q_table.tolist() == Q0  # the batch waits
-    epsilon[0] = 0.0  # the truncation's expectation was taken at the epsilon of its step
-    rule.after_actions(np.array([0, 1, 1, 0, 0, 1]))  # the next actions, one per env
+    rule.model.exploration_rate = 0.0  # the truncation's expectation was taken at the epsilon of its step
+    rule.after_actions(np.array([0, 1, 1, 0, 0, 1]), None)  # the next actions, one per env
     d01 = [1.0 + GAMMA * 0.0 - 0.5, 2.0 + GAMMA * 3.0 - 0.5]  # Q(1, 0) and Q(2, 1), from before
     d10 = 0.0 + GAMMA * 0.5 - 0.0  # Q(0, 1) before the batch moved it
     d21 = 6.0 - 3.0
@@ -98,7 +118,7 @@ def test_sarsa_batch_waits_for_the_next_actions_by_hand(layout):
 
 def test_sarsa_batch_at_the_end_of_learn_keeps_what_waits(layout):
     policy = table_policy()
-    rule = BatchedSARSA(policy, GAMMA, TDStats(), None, 6, epsilon=lambda: EPS)
+    rule = batched_rule(BatchedSARSA, policy)
     update(rule)
     rule.finish()  # the episodes' last transitions are learned; the others keep waiting
     d21, d11 = 6.0 - 3.0, -1.0 + GAMMA * expectation(Q0[2], EPS) - 4.0
@@ -106,11 +126,10 @@ def test_sarsa_batch_at_the_end_of_learn_keeps_what_waits(layout):
     waiting = [([0], 1, 1.0, [1], LR), ([0], 1, 2.0, [2], LR), ([1], 0, 0.0, [0], LR), None, None, None]
     assert rule.pending_state() == waiting
     # The next call continues the episodes: its first actions are their next ones.
-    resumed = BatchedSARSA(
-        policy, GAMMA, TDStats(), None, 6, epsilon=lambda: EPS, pending=waiting, resumed=True
-    )
     q = policy.q_table.copy()
-    resumed.after_actions(np.array([1, 0, 0, 1, 1, 1]))
+    resumed = batched_rule(BatchedSARSA, policy, _pending_updates=waiting, _continues_episode=True)
+    np.testing.assert_array_equal(policy.q_table, q)  # they wait for the next actions
+    resumed.after_actions(np.array([1, 0, 0, 1, 1, 1]), None)
     d01 = [1.0 + GAMMA * q[1, 1] - 0.5, 2.0 + GAMMA * q[2, 0] - 0.5]
     d10 = 0.0 + GAMMA * q[0, 0] - 0.0
     q[0, 1] += (d01[0] + d01[1]) / 2 * LR
@@ -121,7 +140,7 @@ def test_sarsa_batch_at_the_end_of_learn_keeps_what_waits(layout):
 def test_sarsa_waiting_transitions_take_the_expectation_when_the_episodes_do_not_go_on():
     policy = table_policy()
     waiting = [None, ([0], 1, 1.0, [1], LR)]
-    BatchedSARSA(policy, GAMMA, TDStats(), None, 2, epsilon=lambda: EPS, pending=waiting, resumed=False)
+    batched_rule(BatchedSARSA, policy, n_envs=2, _pending_updates=waiting, _continues_episode=False)
     expected = np.array(Q0)
     expected[0, 1] = 0.5 + (1.0 + GAMMA * expectation(Q0[1], EPS) - 0.5) * LR
     np.testing.assert_array_equal(policy.q_table, expected)
@@ -143,13 +162,14 @@ def test_double_q_batch_by_hand():
     table_a = np.array([[1.0, 0.5], [0.0, 4.0], [2.0, 2.0]])
     table_b = np.array([[0.0, 1.0], [3.0, 1.0], [1.0, 5.0]])
     policy = table_policy((table_a + table_b) / 2)
-    tables = np.stack([table_a, table_b])
     # Picks A, B, A, B, A, and B for the reset step (u < 0.5 picks A): one draw per env.
     draws = Draws([0.1, 0.7, 0.2, 0.9, 0.3, 0.5])
-    rule = BatchedDoubleQ(policy, GAMMA, TDStats(), None, 6, tables=tables, rng=draws)
+    tables = {"q_table_a": table_a, "q_table_b": table_b, "q_table": policy.q_table, "_rng": draws}
+    rule = batched_rule(BatchedDoubleQLearning, policy, **tables)
+    tables = rule.tables  # the rule's stacked copy, which the model's attributes now view
     cells, rewards = np.array([1, 1, 1, 5, 3, 0]), np.array([1.0, 2.0, 3.0, 6.0, -1.0, 0.0])
     next_rows = np.array([1, 2, 2, 0, 2, 0])
-    rule.update(cells, rewards, next_rows, TERMINATED, LR, REAL, 5, DONES)
+    rule.learn_batch(cells, rewards, next_rows, TERMINATED, DONES, REAL, 5, LR)
     assert draws.calls == [6]
     a01 = [1.0 + GAMMA * 1.0 - 0.5, 3.0 + GAMMA * 1.0 - 0.5]  # A's best at 1 is 1, at 2 a tie: 0
     b01 = 2.0 + GAMMA * 2.0 - 1.0  # B's best at 2 is action 1, valued by A
@@ -166,11 +186,11 @@ def test_double_q_batch_by_hand():
 def test_double_q_per_visit_step_sizes_count_the_pairs_visits():
     policy = table_policy(np.zeros((3, 2)))
     policy.visits[0, 1] = 1
-    tables = np.zeros((2, 3, 2))
-    rule = BatchedDoubleQ(
-        policy, GAMMA, TDStats(), PerVisitStepSize(1.0, power=1.0), 2, tables=tables, rng=Draws([0.1, 0.9])
-    )
-    rule.update(np.array([1, 1]), np.array([2.0, 4.0]), np.array([0, 0]), np.ones(2, dtype=bool), LR)
+    zeros = {"q_table_a": np.zeros((3, 2)), "q_table_b": np.zeros((3, 2)), "q_table": policy.q_table}
+    step_size = PerVisitStepSize(1.0, power=1.0)
+    rule = batched_rule(BatchedDoubleQLearning, policy, step_size, 2, _rng=Draws([0.1, 0.9]), **zeros)
+    tables, done = rule.tables, np.ones(2, dtype=bool)
+    rule.learn_batch(np.array([1, 1]), np.array([2.0, 4.0]), np.array([0, 0]), done, done, None, 2, LR)
     # Both moves take the pair's next step size, 1 / (1 + 1), counting its visits before the batch.
     assert tables[:, 0, 1].tolist() == [2.0 * 0.5, 4.0 * 0.5]
     assert policy.visits[0, 1] == 3

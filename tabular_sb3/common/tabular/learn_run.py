@@ -35,7 +35,9 @@ def step_callbacks(callback: BaseCallback, step_locals: dict[str, Any]) -> Calla
 
     def call_back(actions: Any, new_obs: Any, rewards: Any, dones: Any, infos: Any) -> bool:
         step_locals["actions"], step_locals["new_obs"], step_locals["rewards"] = actions, new_obs, rewards
-        step_locals["dones"], step_locals["infos"] = dones, infos
+        step_locals["dones"] = dones
+        if infos is not None:  # the vector path builds them only for callbacks that read them
+            step_locals["infos"] = infos
         update_locals(step_locals)
         return on_step()
 

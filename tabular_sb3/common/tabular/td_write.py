@@ -35,8 +35,15 @@ def huber_loss_sum(delta: np.ndarray) -> float:
     return float(magnitude.sum())
 
 
+# The smallest magnitude that float32 rounds to infinity: halfway between its largest and 2**128.
+_FLOAT32_OVERFLOW = 2.0**128 - 2.0**103
+
+
 def round_to_float32(value: float) -> float:
-    """``value`` as a float32 table stores it."""
+    """``value`` as a float32 table stores it (infinite past float32's range, without numpy's
+    overflow warning: the write refuses a non-finite value with its own error)."""
+    if abs(value) >= _FLOAT32_OVERFLOW:  # False for NaN, which stays NaN
+        return math.copysign(math.inf, value)
     return float(np.float32(value))
 
 
