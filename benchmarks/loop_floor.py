@@ -34,10 +34,9 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.bench import make_bench_env
-from tabular_sb3.presets import get_preset
-from tabular_sb3.tabular_q.exploration import EpsilonGreedy
-from tabular_sb3.tabular_q.q_lambda import make_rule
-from tabular_sb3.tabular_q.updates import TDStats
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.tabular.explorer import EpsilonGreedy
+from tabular_sb3.common.tabular.td_write import StepWrite, TDStats
 
 NAME = "MountainCar-v0:grid"
 PIECES = ("explorer", "update rule", "bookkeeping")
@@ -56,8 +55,9 @@ class StrippedLoop:
         _, self.callback = model._setup_learn(10**12, None, True, "stripped", False)
         self.callback.on_training_start({}, {})
         policy = model.policy
-        self.learner = make_rule(policy.q_rows, policy.visits, model.gamma, TDStats())
         self.explorer = EpsilonGreedy(policy.n_actions, model._rng, [])
+        write = StepWrite(policy.q_rows, policy.visits.reshape(policy.q_rows.shape), TDStats())
+        self.learner = model._make_rule(self.explorer, write)  # Q-learning's rule, as learn() builds it
         self.row = int(np.asarray(model._last_obs).item())
         self.draws: list[float] = []
         self.position = 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.tabular_q.exploration import DRAW_BLOCK, EpsilonGreedy
+from tabular_sb3.common.tabular.explorer import DRAW_BLOCK, EpsilonGreedy
 
 
 @pytest.mark.parametrize(

@@ -19,9 +19,9 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.schedules import schedule_to_json
 from tabular_sb3.common.archive import InvalidModelFile
 from tabular_sb3.common.tabular.model_file import EXCLUDABLE, FIELDS, TABLE_FIELDS
+from tabular_sb3.schedules import schedule_to_json
 
 SEED = 5
 # Non-default hyperparameters (FrozenLake's preset sets learning_rate, gamma, exploration_fraction).

@@ -22,9 +22,9 @@ import yaml
 from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularQ, zoo
+from tabular_sb3.common.tabular.arguments import DEFAULTS as _DEFAULTS
 from tabular_sb3.presets import get_preset
 from tabular_sb3.schedules import ExponentialSchedule, PerVisitStepSize
-from tabular_sb3.tabular_q.construction import DEFAULTS as _DEFAULTS
 from tabular_sb3.tile_coding import find_tile_coder
 from tabular_sb3.wrappers import find_discretizer
 

@@ -1,5 +1,5 @@
-"""The learn loop's form of the observation-to-rows route (``TabularPolicy.feature_rows``) gives
-``obs_to_index``'s rows, as lists, for every kind of observation space, and its errors."""
+"""The one observation-to-rows route (``TabularPolicy.rows``): the learn loop's lists
+(``rows``, ``one_env``) are ``obs_to_index``'s rows, for every kind of observation space, and its errors."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
+from tabular_sb3 import TabularPolicy
 from tabular_sb3.common.tile_coding import TileSpace
-from tabular_sb3.tabular_q.policies import TabularPolicy
 
 SPACES = {
     "Discrete(5)": spaces.Discrete(5),
@@ -32,15 +32,15 @@ def _expected(policy: TabularPolicy, observation: np.ndarray) -> list[list[int]]
 
 @pytest.mark.parametrize("name", list(SPACES))
 @pytest.mark.parametrize("n_envs", [1, 3])
-def test_feature_rows_are_obs_to_index_as_lists(name, n_envs):
+def test_rows_are_obs_to_index_as_lists(name, n_envs):
     space = SPACES[name]
     space.seed(0)
     policy = _policy(space)
     for _ in range(50):
         observation = np.array([space.sample() for _ in range(n_envs)])
-        assert policy.feature_rows(observation) == _expected(policy, observation)
+        assert policy.rows.rows(observation) == _expected(policy, observation)
     single = np.asarray(space.sample())
-    assert policy.feature_rows(single) == _expected(policy, single)
+    assert policy.rows.rows(single) == _expected(policy, single)
 
 
 @pytest.mark.parametrize("name", ["Discrete(5)", "Discrete(5, start=-2)", "Discrete(5000)"])
@@ -51,13 +51,13 @@ def test_an_out_of_range_discrete_value_is_refused_naming_it(name, offset):
     bad = int(space.start) - 1 if offset < 0 else int(space.start) + int(space.n)
     for observation in (np.array([bad]), np.array([int(space.start), bad])):
         with pytest.raises(ValueError, match=f"observation {bad} is out of range"):
-            policy.feature_rows(observation)
+            policy.rows.rows(observation)
 
 
 def test_an_out_of_range_tile_is_refused_naming_it():
     policy = _policy(SPACES["TileSpace(4 x 9)"])
     with pytest.raises(ValueError, match="observation 9 is out of range"):
-        policy.feature_rows(np.array([[0, 1, 2, 9]]))
+        policy.rows.rows(np.array([[0, 1, 2, 9]]))
 
 
 def test_non_integer_observations_take_obs_to_index_and_its_answer():
@@ -67,9 +67,9 @@ def test_non_integer_observations_take_obs_to_index_and_its_answer():
             expected = _expected(policy, observation)
         except (TypeError, ValueError) as error:
             with pytest.raises(type(error)):
-                policy.feature_rows(observation)
+                policy.rows.rows(observation)
         else:
-            assert policy.feature_rows(observation) == expected
+            assert policy.rows.rows(observation) == expected
 
 
 @pytest.mark.parametrize("name", list(SPACES))
@@ -79,7 +79,7 @@ def test_the_one_env_entry_gives_the_rows_of_a_batch_of_one(name):
     policy = _policy(space)
     for _ in range(50):
         observation = np.array([space.sample()])
-        assert policy.row_lists.rows_one_env(observation) == _expected(policy, observation)
+        assert policy.rows.one_env(observation) == _expected(policy, observation)
 
 
 @pytest.mark.parametrize(
@@ -90,9 +90,9 @@ def test_the_one_env_entry_gives_the_rows_of_a_batch_of_one(name):
 def test_the_one_env_entry_refuses_or_reads_what_rows_does(observation):
     policy = _policy(SPACES["Discrete(5)"])
     try:
-        expected = policy.row_lists.rows(observation)
+        expected = policy.rows.rows(observation)
     except (TypeError, ValueError) as error:
         with pytest.raises(type(error), match=re.escape(str(error))):
-            policy.row_lists.rows_one_env(observation)
+            policy.rows.one_env(observation)
     else:
-        assert policy.row_lists.rows_one_env(observation) == expected
+        assert policy.rows.one_env(observation) == expected
