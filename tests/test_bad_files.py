@@ -365,7 +365,12 @@ ARRAY_DEFECTS: dict[str, tuple[str, Callable[[str], bytes], str]] = {
     "negative visits": (
         "visits.npy",
         lambda kind: npy(np.full((16, 4), -1, dtype=np.int64)),
-        "visits holds negative counts",
+        r"visits must hold counts in \[0, 2\*\*62\], got -1",
+    ),
+    "visits at the int64 limit": (
+        "visits.npy",
+        lambda kind: npy(np.full((16, 4), 2**63 - 1, dtype=np.int64)),
+        r"visits must hold counts in \[0, 2\*\*62\]",
     ),
     "float visits": ("visits.npy", lambda kind: npy(np.zeros((16, 4))), "'visits.npy' has dtype float64"),
     "a header declaring 10**12 cells": (

@@ -165,17 +165,17 @@ def test_an_extra_table_is_not_a_member_another_class_accepts():
 
 
 @pytest.mark.parametrize(
-    ("value", "message"),
+    ("value", "error", "message"),
     [
-        (np.zeros((16, 5)), r"got ndarray \(16, 5\)"),
-        (np.zeros((16, 4), np.float32), "dtype float64"),
-        (None, "NoneType"),
+        (np.zeros((16, 5)), ValueError, r"has shape \(16, 5\) but the table's spaces need \(16, 4\)"),
+        (np.zeros((16, 4), np.float32), ValueError, "dtype float32, expected float64"),
+        (None, TypeError, "must be a numpy array, got NoneType"),
     ],
 )
-def test_saving_a_bad_extra_table_is_refused(value, message, tmp_path):
+def test_saving_a_bad_extra_table_is_refused(value, error, message, tmp_path):
     model = two_tables()
     model.q_table_b = value
-    with pytest.raises(ValueError, match=f"cannot save q_table_b: .*{message}"):
+    with pytest.raises(error, match=f"cannot save q_table_b: .*{message}"):
         model.save(tmp_path / "model.zip")
     assert not (tmp_path / "model.zip").exists()
 

@@ -15,7 +15,7 @@ from gymnasium.vector import VectorEnv
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
-from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
+from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, check_for_correct_spaces
 
 from tabular_sb3.common.checks import MAX_VISITS, check_int, check_range, shown
 from tabular_sb3.common.presets import EnvSpec, get_preset
@@ -23,12 +23,14 @@ from tabular_sb3.common.schedules import check_schedule, check_step_size
 from tabular_sb3.common.table_spaces import check_spaces
 from tabular_sb3.common.tabular.policies import TabularPolicy
 from tabular_sb3.common.tabular.vector_path import vector_env_for_table
+from tabular_sb3.common.tile_coding import find_tile_coder
+from tabular_sb3.common.wrappers import describe_grid_difference, find_discretizer
 
 __all__ = [
     "DEFAULTS",
     "EXPLORATION_ARGUMENTS",
     "LOAD_OVERRIDES",
-    "check_env_spaces",
+    "check_env",
     "check_learn_arguments",
     "check_load_overrides",
     "check_plain_arguments",
@@ -224,17 +226,34 @@ def preset_hint(env: Any, name: str) -> str:
     )
 
 
-def check_env_spaces(model: Any, env: Any, check: Any) -> None:
-    """SB3's ``check_for_correct_spaces``, pointing to the preset's env when the spaces differ.
+def check_env(model: Any, env: Any) -> None:
+    """Refuse an env whose spaces, discretizer or tile coder differ from the model's; a space
+    mismatch points to the preset's env (SB3's ``check_for_correct_spaces`` message first).
 
     :param model: the model
     :param env: the new env (a VecEnv)
-    :param check: SB3's check
     """
     try:
-        check(env, model.observation_space, model.action_space)
+        check_for_correct_spaces(env, model.observation_space, model.action_space)
     except ValueError as error:
         raise ValueError(f"{error}{preset_hint(env, type(model).__name__)}") from None
+    if model.tile_coder is not None:
+        coder = find_tile_coder(env)
+        if coder != model.tile_coder:
+            raise ValueError(
+                f"the env's TileCoding ({coder!r}) differs from the model's ({model.tile_coder!r})"
+            )
+    if model.discretizer is None:
+        return
+    found = find_discretizer(env)
+    if found is None:
+        raise ValueError(
+            f"the model was trained through DiscretizeObservation ({model.discretizer!r}), "
+            "but the env has no DiscretizeObservation"
+        )
+    if found != model.discretizer:
+        difference = describe_grid_difference(model.discretizer.config(), found.config())
+        raise ValueError(f"the env's DiscretizeObservation differs from the model's: {difference}")
 
 
 def refuse_extra_arguments(kwargs: dict[str, Any], name: str) -> None:

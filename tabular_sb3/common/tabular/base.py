@@ -22,14 +22,13 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import check_for_correct_spaces
 from stable_baselines3.common.vec_env import VecEnv
 
-from tabular_sb3.common.archive import system_info, write_archive
+from tabular_sb3.common.archive import write_archive
 from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.common.presets import SuccessCriterion
 from tabular_sb3.common.tabular import arguments as args
-from tabular_sb3.common.tabular import logs, model_file, sb3_path, vector_path
+from tabular_sb3.common.tabular import logs, model_file, model_load, sb3_path, vector_path
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
 from tabular_sb3.common.tabular.policies import TabularPolicy
@@ -37,7 +36,7 @@ from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 from tabular_sb3.common.tabular.td_write import TDStats
 from tabular_sb3.common.tile_coding import find_tile_coder
 from tabular_sb3.common.vector_adapter import VectorEnvAdapter
-from tabular_sb3.common.wrappers import describe_grid_difference, find_discretizer
+from tabular_sb3.common.wrappers import find_discretizer
 
 __all__ = ["TabularAlgorithm"]
 
@@ -50,23 +49,9 @@ class TabularAlgorithm(BaseAlgorithm):
     Subclasses set :attr:`algorithm_name` and give their update rule in :meth:`_make_rule`; the
     arguments are those of :class:`~tabular_sb3.TabularQ`, which documents them.
 
-    :param policy: the policy class or alias, ``"TabularPolicy"``, or the env when no policy is named
-    :param env: a ``gym.Env``, a ``VecEnv``, a discretized Gymnasium ``VectorEnv`` or an env id
-    :param learning_rate: the step size: a float or a picklable schedule (default: the preset's, else 0.1)
-    :param gamma: the discount factor (default: the preset's, else 0.99)
-    :param exploration_fraction: fraction of training over which epsilon decays (default 0.1)
-    :param exploration_initial_eps: initial probability of a random action (default 1.0)
-    :param exploration_final_eps: final probability of a random action (default 0.05)
-    :param q_init: initial action values: a constant, or a ``(low, high)`` uniform range (default 0.0)
-    :param trace_lambda: lambda of the eligibility traces, where the algorithm has them (default 0)
-    :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``
-    :param tensorboard_log: the folder for TensorBoard runs (None: no TensorBoard)
-    :param policy_kwargs: arguments of :class:`TabularPolicy` (``dtype``, ``max_table_bytes``)
-    :param verbose: 0 silent, 1 training logs, 2 debug
-    :param seed: seed for the model's generator and SB3's ``set_random_seed``
-    :param device: accepted as in SB3; the table always lives on the CPU
-    :param preset: the preset of an env id to use (default ``"default"``)
-    :param _init_setup_model: whether to build the table now (``load`` builds it later)
+    :param args: :class:`~tabular_sb3.TabularQ`'s positional arguments (``policy``, ``env``)
+    :param kwargs: :class:`~tabular_sb3.TabularQ`'s keyword arguments (``learning_rate``, ``gamma``,
+        ..., ``preset``); ``_init_setup_model=False`` leaves the table to be built later (``load``)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
@@ -345,24 +330,7 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _check_env(self, env: VecEnv) -> None:
         """Refuse an env whose spaces, discretizer or tile coder differ from the model's."""
-        args.check_env_spaces(self, env, check_for_correct_spaces)
-        if self.tile_coder is not None:
-            coder = find_tile_coder(env)
-            if coder != self.tile_coder:
-                raise ValueError(
-                    f"the env's TileCoding ({coder!r}) differs from the model's ({self.tile_coder!r})"
-                )
-        if self.discretizer is None:
-            return
-        found = find_discretizer(env)
-        if found is None:
-            raise ValueError(
-                f"the model was trained through DiscretizeObservation ({self.discretizer!r}), "
-                "but the env has no DiscretizeObservation"
-            )
-        if found != self.discretizer:
-            difference = describe_grid_difference(self.discretizer.config(), found.config())
-            raise ValueError(f"the env's DiscretizeObservation differs from the model's: {difference}")
+        args.check_env(self, env)
 
     def make_env(self, allow_import: bool = False, **make_kwargs: Any) -> gym.Env:
         """Build a new env like the one this model was trained on (preset, discretizer and all).
@@ -441,22 +409,9 @@ class TabularAlgorithm(BaseAlgorithm):
         :param kwargs: constructor hyperparameters to change on the loaded model (e.g. ``gamma=0.9``)
         :return: the model
         """
-        args.check_load_overrides(kwargs)
-        loaded = model_file.read_model_file(path, cls, custom_objects, max_table_bytes)
-        wrapped = None if env is None else cls._wrap_env(env, int(loaded.arguments.get("verbose", 0)))
-        if print_system_info:
-            print("== SAVED SYSTEM INFO ==")
-            print(loaded.system_info or "(not stored)")
-            print("== CURRENT SYSTEM INFO ==")
-            print(system_info())
-        rebuild_exploration = bool(args.EXPLORATION_ARGUMENTS & set(kwargs))
-        model = model_file.build_model(cls, loaded, kwargs, device, rebuild_exploration)
-        if wrapped is not None:
-            model._check_env(wrapped)
-            if force_reset or wrapped.num_envs != model.n_envs:
-                model._last_obs = None
-            model.env = wrapped
-            model.n_envs = wrapped.num_envs
+        model = model_load.load_model(
+            cls, path, env, device, custom_objects, print_system_info, force_reset, max_table_bytes, kwargs
+        )
         return model  # type: ignore[return-value]
 
     def get_parameters(self) -> dict[str, dict]:
@@ -480,7 +435,7 @@ class TabularAlgorithm(BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             given = args.parameters_dict(load_path_or_dict, exact_match)
         else:
-            loaded = model_file.read_model_file(
+            loaded = model_load.read_model_file(
                 load_path_or_dict, type(self), None, self.policy.max_table_bytes
             )
             given = {name: loaded.arrays[name] for name in ("q_table", "visits")}

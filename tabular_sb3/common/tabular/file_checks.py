@@ -228,3 +228,22 @@ def _state_rows(name: str, value: Any, stored: Stored) -> list[int]:
     ):
         raise InvalidModelFile(f"{name} must hold one row of each tiling, in order, got {shown(rows)}")
     return rows
+
+
+def traces_array(traces: np.ndarray, stored: Stored) -> np.ndarray | None:
+    """Saved eligibility traces: an empty array for none, else one replacing trace per env and entry."""
+    if traces.size == 0:
+        return None
+    expected = (stored.n_envs, stored.rows * stored.n_actions)
+    if traces.shape != expected:
+        raise InvalidModelFile(f"traces has shape {traces.shape}, expected {expected}")
+    if not np.all((traces >= 0.0) & (traces <= 1.0)):
+        raise InvalidModelFile("traces must lie in [0, 1]")
+    return traces
+
+
+def pending_draws_array(pending: np.ndarray) -> list[float]:
+    """Draws taken from the model's generator but not used yet: uniforms in [0, 1)."""
+    if pending.ndim != 1 or not np.all((pending >= 0.0) & (pending < 1.0)):
+        raise InvalidModelFile("pending_draws must be a 1-D array of uniforms in [0, 1)")
+    return pending.tolist()

@@ -1,11 +1,10 @@
-"""The model file and the policy file: one writer, one reader, one schema.
+"""The model file's schema and the writers of the model file and the policy file.
 
 A file is a pickle-free archive (:mod:`tabular_sb3.common.archive`). :data:`FIELDS` is the model
 file's schema: each ``data`` field, the model attribute (or constructor argument) it holds, how it
-is written and how it is checked on the way back. :func:`model_to_file` writes it,
-:func:`read_model_file` checks every field and array before anything is built, and
-:func:`build_model` makes the model. ``custom_objects`` go through the same checks. Format 2
-records the algorithm and what ``save(exclude=...)`` left out; format 1 files still load.
+is written and how it is checked on the way back (by
+:func:`~tabular_sb3.common.tabular.model_load.read_model_file`). :func:`model_to_file` writes it.
+Format 2 records the algorithm and what ``save(exclude=...)`` left out; format 1 files still load.
 ``docs/guide/save_format.md`` describes the format.
 """
 
@@ -14,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import pathlib
-from collections import deque
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
@@ -22,16 +20,12 @@ import numpy as np
 
 from tabular_sb3.common.archive import (
     HEADER_FIELDS,
-    NPY_HEADER_SLACK,
     InvalidModelFile,
-    MemberLimit,
-    read_archive,
     system_info,
     write_archive,
 )
-from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_int, check_table, check_table_size, shown
+from tabular_sb3.common.checks import check_table, shown
 from tabular_sb3.common.file_fields import (
-    exact_keys,
     file_bool_list,
     file_int,
     file_object,
@@ -40,19 +34,29 @@ from tabular_sb3.common.file_fields import (
     file_seed,
     file_str,
     file_unit,
-    from_file,
 )
 from tabular_sb3.common.presets import get_preset
 from tabular_sb3.common.schedules import schedule_to_json
 from tabular_sb3.common.spaces import observation_to_json, space_from_json, space_to_json
-from tabular_sb3.common.table_spaces import table_shape
 from tabular_sb3.common.tabular import file_checks as checks
-from tabular_sb3.common.tabular.file_checks import Check, Stored
+from tabular_sb3.common.tabular.file_checks import Check
 
 if TYPE_CHECKING:
     from tabular_sb3.common.tabular.base import TabularAlgorithm
 
-__all__ = ["EXCLUDABLE", "FIELDS", "Field", "LoadedModel", "build_model", "model_to_file", "read_model_file"]
+__all__ = [
+    "EXCLUDABLE",
+    "FIELDS",
+    "TABLE_FIELDS",
+    "Field",
+    "check_extra_table_names",
+    "check_names",
+    "custom_fields",
+    "excluded_fields",
+    "model_to_file",
+    "preset_arguments",
+    "write_policy_file",
+]
 
 PathOrFile = str | pathlib.Path | io.BufferedIOBase
 #: The ``policy_class`` labels a file may hold (never imported); the first is written.
@@ -61,8 +65,6 @@ POLICY_CLASSES = tuple(
     for module in ("tabular_sb3.common.tabular.policies", "tabular_sb3.tabular_q.policies")
 )
 TABLE_DTYPES = ("float64", "float32")
-# Fewer than two blocks of 4096 draws wait at a time (64 KiB); 1 MiB leaves room.
-_MAX_PENDING_DRAWS_BYTES = 2**20
 
 
 def _plain(check: Callable[[str, Any], Any]) -> Check:
@@ -73,7 +75,7 @@ def _nonnegative(name: str, value: Any) -> int:
     return file_int(name, value, low=0)
 
 
-def _table_settings(name: str, value: Any) -> dict[str, Any]:
+def table_settings(name: str, value: Any) -> dict[str, Any]:
     """Stored table settings (``policy_kwargs``): ``dtype`` and ``max_table_bytes``, each optional."""
     fields = file_object(value, name)
     unknown = set(fields) - {"dtype", "max_table_bytes"}
@@ -144,7 +146,7 @@ FIELDS: dict[str, Field] = {
         "observation_space", _plain(lambda n, v: space_from_json(v, n)), space_to_json
     ),
     "action_space": Field("action_space", _plain(lambda n, v: space_from_json(v, n)), space_to_json),
-    "policy_kwargs": Field(None, _plain(_table_settings), dict, "policy_kwargs"),
+    "policy_kwargs": Field(None, _plain(table_settings), dict, "policy_kwargs"),
     "n_envs": Field("n_envs", _plain(lambda n, v: file_int(n, v, low=1)), int),
     **{name: Field(name, _plain(_nonnegative), int) for name in _COUNTERS},
     "_current_progress_remaining": Field("_current_progress_remaining", _plain(file_progress), float),
@@ -182,11 +184,11 @@ FIELDS: dict[str, Field] = {
     "pending_updates": Field("_pending_updates", checks.waiting_field, _listed(_waiting)),
 }
 TABLE_FIELDS = frozenset({"policy_class", "observation_space", "action_space", "policy_kwargs", "n_envs"})
-_ARRAYS = ("pending_draws", "traces")
+STATE_ARRAYS = ("pending_draws", "traces")
 #: What ``save(exclude=...)`` may leave out: every field but the table's, and the state arrays.
-EXCLUDABLE = frozenset(FIELDS) - TABLE_FIELDS | set(_ARRAYS)
+EXCLUDABLE = frozenset(FIELDS) - TABLE_FIELDS | set(STATE_ARRAYS)
 # Format 1 had no pending_updates, and could leave these out.
-_FORMAT_1_OPTIONAL = frozenset(
+FORMAT_1_OPTIONAL = frozenset(
     {"_last_obs", "ep_info_buffer", "ep_success_buffer", "system_info", "tensorboard_log"}
 )
 # Attribute names that save(exclude=...) takes for the fields stored under another name.
@@ -234,6 +236,17 @@ def _names(argument: str, names: Any) -> set[str]:
     return {_ALIASES.get(name, name) for name in found}
 
 
+def check_extra_table_names(model_class: type[TabularAlgorithm]) -> None:
+    """Refuse an algorithm whose ``extra_tables`` would clash with the file's own arrays."""
+    taken = {"q_table", "visits", *STATE_ARRAYS}
+    for name in model_class.extra_tables:
+        if not isinstance(name, str) or not name.isidentifier() or name in taken:
+            raise TypeError(
+                f"{model_class.__name__}.extra_tables holds {name!r}, not a free array name "
+                f"(an identifier other than {sorted(taken)})"
+            )
+
+
 def model_to_file(
     model: TabularAlgorithm, exclude: frozenset[str]
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -241,11 +254,15 @@ def model_to_file(
 
     :raises ValueError: for a table (or extra table) holding NaN or inf
     """
+    check_extra_table_names(type(model))
     table = model.policy.q_table
     arrays = {"q_table": table, "visits": model.policy.visits}
     for name in ("q_table", *model.extra_tables):
         array = arrays.setdefault(name, getattr(model, name))
-        check_table(name, array, table.shape, table.dtype.name)
+        try:
+            check_table(name, array, table.shape, table.dtype.name)
+        except (TypeError, ValueError) as error:
+            raise type(error)(f"cannot save {name}: {error}") from None
     arrays["pending_draws"] = np.asarray(model._pending_draws, dtype=np.float64)
     arrays["traces"] = model._traces if model._traces is not None else np.zeros((0, 0))
     data = {
@@ -267,157 +284,8 @@ def model_to_file(
     return data, arrays
 
 
-# ========================================================================== reading
-@dataclasses.dataclass
-class LoadedModel:
-    """A checked model file: constructor arguments, attributes, arrays (see :func:`build_model`)."""
-
-    stored: Stored
-    arguments: dict[str, Any]
-    attributes: dict[str, Any]
-    arrays: dict[str, np.ndarray]
-    system_info: str | None = None
-
-
-def read_model_file(
-    path: PathOrFile,
-    model_class: type[TabularAlgorithm],
-    custom_objects: dict[str, Any] | None = None,
-    max_table_bytes: int | None = None,
-) -> LoadedModel:
-    """Read and check a model file for ``model_class``; nothing is built yet.
-
-    Another algorithm's file is refused before any array is read; ``custom_objects`` replace
-    stored fields, checked as the file's would be (a ``ValueError`` naming the key).
-
-    :raises InvalidModelFile: for anything wrong in the file
-    """
-    if max_table_bytes is not None:
-        check_int("max_table_bytes", max_table_bytes, low=1)
-    custom = _custom(custom_objects)
-    extra = model_class.extra_tables
-
-    def limits(data: dict[str, Any]) -> dict[str, MemberLimit]:
-        check_algorithm(data, model_class)
-        missing = [name for name in ("policy_kwargs", "n_envs") if name not in data]
-        if missing:
-            raise InvalidModelFile(f"'data' lacks the fields {missing}")
-        settings = _table_settings("policy_kwargs", data["policy_kwargs"])
-        shape, limit = _declared_shape(data, settings, max_table_bytes)
-        found = _table_limits(shape, settings.get("dtype", "float64"), ("q_table", *extra))
-        cells, n_envs = int(np.prod(shape)), file_int("n_envs", data["n_envs"], low=1)
-        found["traces"] = MemberLimit(min(n_envs * cells * 8, limit) + NPY_HEADER_SLACK, ("float64",))
-        found["pending_draws"] = MemberLimit(_MAX_PENDING_DRAWS_BYTES, ("float64",))
-        return found
-
-    data, arrays = read_archive(path, "model", limits)
-    excluded = _check_names(data, arrays, custom)
-    values = {name: value for name, value in data.items() if name in FIELDS}
-    values.update(custom)
-
-    def field(name: str, stored: Stored | None = None) -> Any:
-        """The checked value of a field; a ``custom_objects`` entry's error is a ``ValueError``."""
-        where = name if name not in custom else f"custom_objects[{name!r}]"
-        try:
-            return FIELDS[name].check(where, values[name], stored)  # type: ignore[arg-type]
-        except InvalidModelFile as error:
-            if name not in custom:
-                raise
-            raise ValueError(error.reason) from None
-
-    settings = field("policy_kwargs")
-    if "policy_class" in values:
-        field("policy_class")
-    observation_space, action_space = field("observation_space"), field("action_space")
-    shape = _shape(observation_space, action_space)
-    limit = settings.get("max_table_bytes")
-    stored = Stored(
-        observation_space, action_space, field("n_envs"), limit, int(np.prod(shape[:-1])), shape[-1]
-    )
-    for name in ("q_table", *extra, "visits"):
-        dtype = "int64" if name == "visits" else _dtype(settings)
-        check_table(name, arrays[name], shape, dtype, InvalidModelFile)
-    checked = {name: field(name, stored) for name in values if name not in TABLE_FIELDS}
-    saved_system = checked.pop("system_info", None)
-    arguments: dict[str, Any] = {
-        str(f.argument): checked.pop(name) for name, f in FIELDS.items() if f.argument and name in checked
-    }
-    arguments.update(policy_kwargs=settings, **_preset_arguments(excluded, checked.get("env_spec")))
-    attributes: dict[str, Any] = {
-        str(FIELDS[name].attribute): value for name, value in checked.items() if FIELDS[name].attribute
-    }
-    attributes.update(observation_space=observation_space, action_space=action_space, n_envs=stored.n_envs)
-    if "traces" in arrays:
-        attributes["_traces"] = _traces(arrays["traces"], stored)
-    if "pending_draws" in arrays:
-        attributes["_pending_draws"] = _pending_draws(arrays["pending_draws"])
-    try:
-        model_class._check_extra_tables({name: arrays[name] for name in ("q_table", *extra)})
-    except ValueError as error:
-        raise InvalidModelFile(str(error)) from None
-    tables = {name: arrays[name] for name in ("q_table", "visits", *extra)}
-    return LoadedModel(stored, arguments, attributes, tables, saved_system)
-
-
-def build_model(
-    model_class: type[TabularAlgorithm],
-    loaded: LoadedModel,
-    overrides: dict[str, Any],
-    device: Any,
-    rebuild_exploration: bool,
-) -> TabularAlgorithm:
-    """The model ``load`` returns (without an env), built from a checked file.
-
-    :param model_class: the class loading the file
-    :param loaded: the checked file (:func:`read_model_file`)
-    :param overrides: the hyperparameters given to ``load``, which replace the stored ones
-    :param device: ``load``'s device argument
-    :param rebuild_exploration: keep the exploration schedule the overrides rebuilt, not the stored one
-    """
-    stored_kwargs = loaded.arguments["policy_kwargs"]
-    if "policy_kwargs" in overrides and overrides.pop("policy_kwargs") != stored_kwargs:
-        raise ValueError(f"policy_kwargs must equal the stored ones, {stored_kwargs}")
-    arguments = {**loaded.arguments, **overrides}
-    learning_rate = arguments.pop("learning_rate", None)
-    # A file's step size was checked as stored (one above 1 from an older version loads with a
-    # warning); one given here, or the default of an excluded one, is checked by the constructor.
-    from_file = learning_rate is not None and "learning_rate" not in overrides
-    model = model_class(
-        env=None,
-        device=device,
-        _init_setup_model=False,
-        learning_rate=0.0 if from_file else learning_rate,
-        **arguments,
-    )
-    if from_file:
-        model.learning_rate = learning_rate
-    attributes = dict(loaded.attributes)
-    model.observation_space = attributes.pop("observation_space")
-    model.action_space = attributes.pop("action_space")
-    model.n_envs = attributes.pop("n_envs")
-    # No seed while the model is built: loading leaves the global generators alone, and the
-    # model's own generator comes back from the file.
-    seed, model.seed = model.seed, None
-    model._setup_model()
-    model.seed = seed
-    model.policy.set_arrays({name: loaded.arrays[name] for name in ("q_table", "visits")})
-    rebuilt_schedule = model.exploration_schedule
-    rng_state = attributes.pop("_rng", None)
-    if rng_state is not None:
-        model._rng.bit_generator.state = rng_state
-    for name in ("ep_info_buffer", "ep_success_buffer"):
-        if attributes.get(name) is not None:
-            attributes[name] = deque(attributes[name], maxlen=model._stats_window_size)
-    for name, value in {**attributes, **{name: loaded.arrays[name] for name in model.extra_tables}}.items():
-        setattr(model, name, value)
-    model._sync_encoder()
-    if rebuild_exploration:
-        model.exploration_schedule = rebuilt_schedule
-    return model
-
-
 # ========================================================================== the policy file
-_POLICY_FIELDS = frozenset({"observation_space", "action_space", "dtype", "max_table_bytes"})
+POLICY_FIELDS = frozenset({"observation_space", "action_space", "dtype", "max_table_bytes"})
 
 
 def write_policy_file(path: PathOrFile, policy: Any) -> None:
@@ -435,38 +303,14 @@ def write_policy_file(path: PathOrFile, policy: Any) -> None:
     write_archive(path, data, {"q_table": policy.q_table, "visits": policy.visits}, kind="policy")
 
 
-def read_policy_file(path: PathOrFile) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Read and check a policy file: the policy's constructor arguments, and its two arrays.
-
-    :param path: a path or a readable binary file object
-    :raises InvalidModelFile: for anything wrong in the file
-    """
-
-    def settings_of(data: dict[str, Any]) -> dict[str, Any]:
-        exact_keys("data", data, _POLICY_FIELDS | HEADER_FIELDS)
-        return _table_settings("data", {key: data[key] for key in ("dtype", "max_table_bytes")})
-
-    def limits(data: dict[str, Any]) -> dict[str, MemberLimit]:
-        settings = settings_of(data)
-        shape, _ = _declared_shape(data, settings, None)
-        return _table_limits(shape, _dtype(settings), ("q_table",))
-
-    data, arrays = read_archive(path, "policy", limits)
-    settings = settings_of(data)
-    shape, _ = _declared_shape(data, settings, None)
-    for name in ("q_table", "visits"):
-        check_table(
-            name, arrays[name], shape, "int64" if name == "visits" else _dtype(settings), InvalidModelFile
-        )
-    arguments = {
-        "observation_space": space_from_json(data["observation_space"], "observation_space"),
-        "action_space": space_from_json(data["action_space"], "action_space"),
-        **settings,
-    }
-    return arguments, {name: arrays[name] for name in ("q_table", "visits")}
+def table_dtype(settings: dict[str, Any]) -> str:
+    return settings.get("dtype", "float64")
 
 
-def _custom(custom_objects: Any) -> dict[str, Any]:
+# ========================================================================== names
+
+
+def custom_fields(custom_objects: Any) -> dict[str, Any]:
     if custom_objects is None:
         return {}
     if not isinstance(custom_objects, dict):
@@ -483,60 +327,13 @@ def _custom(custom_objects: Any) -> dict[str, Any]:
     return converted
 
 
-def _dtype(settings: dict[str, Any]) -> str:
-    return settings.get("dtype", "float64")
-
-
-def _shape(observation_space: Any, action_space: Any) -> tuple[int, ...]:
-    try:
-        return table_shape(observation_space, action_space)
-    except TypeError as error:
-        raise InvalidModelFile(str(error)) from None
-
-
-def _declared_shape(
-    data: dict[str, Any], settings: dict[str, Any], limit: int | None
-) -> tuple[tuple[int, ...], int]:
-    """The table shape the stored spaces declare, refused over the smaller of the caller's size
-    limit (the library's by default) and the one stored with it."""
-    missing = [key for key in ("observation_space", "action_space") if key not in data]
-    if missing:
-        raise InvalidModelFile(f"'data' lacks the fields {missing}")
-    observation_space = space_from_json(data["observation_space"], "observation_space")
-    shape = _shape(observation_space, space_from_json(data["action_space"], "action_space"))
-    limit = min(DEFAULT_MAX_TABLE_BYTES if limit is None else limit, settings.get("max_table_bytes", 2**63))
-    from_file(lambda n, v: check_table_size(v, np.dtype(_dtype(settings)).type, limit), "table", shape)
-    return shape, limit
-
-
-def _table_limits(shape: tuple[int, ...], dtype: str, tables: tuple[str, ...]) -> dict[str, MemberLimit]:
-    cells = int(np.prod(shape))
-    limit = MemberLimit(cells * np.dtype(dtype).itemsize + NPY_HEADER_SLACK, (dtype,))
-    return {**dict.fromkeys(tables, limit), "visits": MemberLimit(cells * 8 + NPY_HEADER_SLACK, ("int64",))}
-
-
-def check_algorithm(data: dict[str, Any], model_class: type[TabularAlgorithm]) -> None:
-    """Refuse a file of another algorithm than ``model_class``'s, naming both."""
-    found = "tabular_q" if data.get("format_version") == 1 else data.get("algorithm")
-    if found is None:
-        raise InvalidModelFile("'data' lacks the fields ['algorithm']")
-    found = file_str("algorithm", found)
-    if found != model_class.algorithm_name:
-        raise ValueError(
-            f"this file holds a {shown(found, 80)} model; {model_class.__name__}.load cannot load it "
-            f"(it loads "
-            f"{model_class.algorithm_name!r} models); use the class registered as {shown(found, 80)}: "
-            f"tabular_sb3.algorithms.get_algorithm({shown(found, 80)}).load(path)"
-        )
-
-
-def _check_names(data: dict[str, Any], arrays: dict[str, np.ndarray], custom: dict[str, Any]) -> set[str]:
+def check_names(data: dict[str, Any], arrays: dict[str, np.ndarray], custom: dict[str, Any]) -> set[str]:
     """Refuse missing and unknown fields and arrays; return the fields the file excluded."""
     version = data["format_version"]
     known, excluded = set(FIELDS), set()
     if version == 1:
         known -= {"pending_updates"}
-        required = known - _FORMAT_1_OPTIONAL
+        required = known - FORMAT_1_OPTIONAL
     else:
         known |= {"algorithm", "excluded"}
         excluded = _excluded_record(data, arrays)
@@ -549,7 +346,7 @@ def _check_names(data: dict[str, Any], arrays: dict[str, np.ndarray], custom: di
         raise InvalidModelFile(
             f"'data' has fields unknown to format_version {version}: {shown(sorted(unknown))}"
         )
-    for member in _ARRAYS:
+    for member in STATE_ARRAYS:
         if member not in arrays and member not in excluded:
             raise InvalidModelFile(f"the member '{member}.npy' is missing")
     return excluded
@@ -576,7 +373,7 @@ def _excluded_record(data: dict[str, Any], arrays: dict[str, np.ndarray]) -> set
     return excluded
 
 
-def _preset_arguments(excluded: set[str], env_spec: Any) -> dict[str, Any]:
+def preset_arguments(excluded: set[str], env_spec: Any) -> dict[str, Any]:
     """The preset's values of the excluded hyperparameters, if the file names a preset."""
     wanted = {FIELDS[name].argument for name in excluded if name in FIELDS and FIELDS[name].argument}
     if not wanted or env_spec is None or env_spec.preset is None:
@@ -590,22 +387,3 @@ def _preset_arguments(excluded: set[str], env_spec: Any) -> dict[str, Any]:
             f"env_spec names the preset {env_spec.preset!r}, but {env_spec.env_id} has none"
         )
     return {name: value for name, value in preset.hyperparameters.items() if name in wanted}
-
-
-def _traces(traces: np.ndarray, stored: Stored) -> np.ndarray | None:
-    """Saved eligibility traces: an empty array for none, else one replacing trace per env and entry."""
-    if traces.size == 0:
-        return None
-    expected = (stored.n_envs, stored.rows * stored.n_actions)
-    if traces.shape != expected:
-        raise InvalidModelFile(f"traces has shape {traces.shape}, expected {expected}")
-    if not np.all((traces >= 0.0) & (traces <= 1.0)):
-        raise InvalidModelFile("traces must lie in [0, 1]")
-    return traces
-
-
-def _pending_draws(pending: np.ndarray) -> list[float]:
-    """Draws taken from the model's generator but not used yet: uniforms in [0, 1)."""
-    if pending.ndim != 1 or not np.all((pending >= 0.0) & (pending < 1.0)):
-        raise InvalidModelFile("pending_draws must be a 1-D array of uniforms in [0, 1)")
-    return pending.tolist()

@@ -19,7 +19,8 @@ from tabular_sb3.common.checks import (
     check_table_size,
 )
 from tabular_sb3.common.table_spaces import observation_sizes
-from tabular_sb3.common.tabular.model_file import read_policy_file, write_policy_file
+from tabular_sb3.common.tabular.model_file import write_policy_file
+from tabular_sb3.common.tabular.model_load import read_policy_file
 from tabular_sb3.common.tabular.rows import ObservationRows
 from tabular_sb3.common.tile_coding import TileSpace
 
