@@ -25,7 +25,6 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3.common.archive import write_archive
-from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.common.presets import SuccessCriterion
 from tabular_sb3.common.tabular import arguments as args
 from tabular_sb3.common.tabular import logs, model_file, model_load, sb3_path, vector_path
@@ -203,14 +202,11 @@ class TabularAlgorithm(BaseAlgorithm):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """Epsilon-greedy actions with the current ``exploration_rate``, or greedy ones.
+        """Epsilon-greedy actions with the current ``exploration_rate`` (drawn as ``learn`` draws
+        them), or greedy ones (ties to the lowest action, as ``numpy.argmax``).
 
-        Greedy ties go to the lowest action index, as ``numpy.argmax``; epsilon-greedy actions are
-        drawn as ``learn`` draws them, from the model's generator, so a saved model resumes exactly.
-
-        :param observation: one observation or a batch, as the training env gives them; integers
-            are encoded observations (table rows, or tile indices), floats raw observations of the
-            env before the model's discretizer or tile coder, encoded first
+        :param observation: one observation or a batch: encoded (table rows, tile indices), or raw
+            observations of the env before the model's discretizer or tile coder
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: greedy actions if True
@@ -224,12 +220,12 @@ class TabularAlgorithm(BaseAlgorithm):
         return (actions if vectorized else actions.reshape(())), state
 
     def _explore(self, states: list[list[int]]) -> np.ndarray:
-        """Epsilon-greedy actions (action-space values) for states given as their active rows."""
+        """Epsilon-greedy actions for states given as their active rows, from the running
+        ``learn``'s explorer or one that resumes the model's pending draws."""
         explorer = self._active_explorer or EpsilonGreedy(
             self.policy.n_actions, self._rng, self._pending_draws
         )
-        values_of = self.policy.state_values
-        chosen = [explorer.choose(rows, self.exploration_rate, values_of) for rows in states]
+        chosen = [explorer.choose(rows, self.exploration_rate, self.policy.state_values) for rows in states]
         if explorer is not self._active_explorer:
             self._pending_draws = explorer.pending()
         return np.array(chosen, dtype=np.int64) + self.policy.action_start
@@ -256,11 +252,10 @@ class TabularAlgorithm(BaseAlgorithm):
     ) -> SelfTabular:
         """Learn for ``total_timesteps`` env steps (summed over the VecEnv's envs).
 
-        :param total_timesteps: env steps to learn for; with ``reset_num_timesteps=False`` they
-            are added to ``num_timesteps`` (the last VecEnv step may go past by ``n_envs - 1``)
+        :param total_timesteps: env steps to learn for (added to ``num_timesteps`` when it is not reset)
         :param callback: callback(s) called at every step, as in SB3
-        :param log_interval: dump the logs every ``log_interval`` episodes (None: never); on a
-            Gymnasium vector env, every ``log_interval * 1000`` vector steps' worth of timesteps
+        :param log_interval: dump the logs every ``log_interval`` episodes (None: never; on a
+            Gymnasium vector env, every ``log_interval * 1000`` vector steps)
         :param tb_log_name: the TensorBoard run name (default: the class name, as ``TabularQ_1``)
         :param reset_num_timesteps: restart the counters and the TensorBoard run (the table is kept)
         :param progress_bar: display a progress bar (tqdm and rich)
@@ -348,8 +343,8 @@ class TabularAlgorithm(BaseAlgorithm):
                 "this model was built from an env object, not an env id, so it cannot rebuild its env; "
                 "build it yourself, with the same DiscretizeObservation"
             )
-        if isinstance(self.env_spec, LoadedEnvSpec):
-            return self.env_spec.make_env(allow_import=allow_import, **make_kwargs)
+        if isinstance(self.env_spec, LoadedEnvSpec):  # a loaded spec checks its id first
+            make_kwargs["allow_import"] = allow_import
         return self.env_spec.make_env(**make_kwargs)
 
     @property
@@ -368,15 +363,12 @@ class TabularAlgorithm(BaseAlgorithm):
         exclude: Iterable[str] | None = None,
         include: Iterable[str] | None = None,
     ) -> None:
-        """Save the model to a zip of JSON and ``.npy`` members; nothing is pickled.
-
-        As in SB3, ``.zip`` is appended to a path without a suffix. A path is written atomically:
-        the previous file stays intact if saving fails.
+        """Save the model to a zip of JSON and ``.npy`` members (nothing pickled), atomically; as in
+        SB3, ``.zip`` is appended to a path without a suffix.
 
         :param path: a path or a writable binary file object
-        :param exclude: saved attributes to leave out, as in SB3 (``gamma``, ``_rng``, ...); names
-            the file does not hold are ignored, the table's own fields are refused. ``load`` gives
-            an excluded field the preset's value if the file names a preset, else the default
+        :param exclude: saved attributes to leave out, as in SB3 (``gamma``, ``_rng``, ...); ``load``
+            gives them the preset's value, else the default; the table's own fields are refused
         :param include: names to keep even if ``exclude`` lists them
         """
         excluded = model_file.excluded_fields(type(self), exclude, include)
@@ -409,10 +401,8 @@ class TabularAlgorithm(BaseAlgorithm):
         :param kwargs: constructor hyperparameters to change on the loaded model (e.g. ``gamma=0.9``)
         :return: the model
         """
-        model = model_load.load_model(
-            cls, path, env, device, custom_objects, print_system_info, force_reset, max_table_bytes, kwargs
-        )
-        return model  # type: ignore[return-value]
+        options = (device, custom_objects, print_system_info, force_reset, max_table_bytes, kwargs)
+        return model_load.load_model(cls, path, env, *options)  # type: ignore[return-value]
 
     def get_parameters(self) -> dict[str, dict]:
         """The table, as ``{"policy": {"q_table": array, "visits": array}}`` (copies)."""
@@ -435,11 +425,10 @@ class TabularAlgorithm(BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             given = args.parameters_dict(load_path_or_dict, exact_match)
         else:
-            loaded = model_load.read_model_file(
+            given = model_load.read_model_file(
                 load_path_or_dict, type(self), None, self.policy.max_table_bytes
-            )
-            given = {name: loaded.arrays[name] for name in ("q_table", "visits")}
-        self.policy.set_arrays(given)
+            ).arrays
+        self.policy.set_arrays({name: given[name] for name in ("q_table", "visits")})
         # Tables derived from q_table (Double Q's) start again from it.
         for name in self.extra_tables:
             setattr(self, name, self.policy.q_table.copy())
