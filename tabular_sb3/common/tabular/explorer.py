@@ -163,7 +163,7 @@ class BatchedEpsilonGreedy:
     :param q_rows: the ``(n_states, n_actions)`` table
     :param rng: the model's generator
     :param n_envs: the batch size
-    :param compiled: use :mod:`~tabular_sb3.kernels` (default: when numba is installed)
+    :param compiled: use :mod:`~tabular_sb3.common.kernels` (default: when numba is installed)
     """
 
     def __init__(
