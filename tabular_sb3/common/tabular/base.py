@@ -426,10 +426,11 @@ class TabularAlgorithm(BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             given = args.parameters_dict(load_path_or_dict, exact_match)
         else:
-            given = model_load.read_model_file(
+            arrays = model_load.read_model_file(
                 load_path_or_dict, type(self), None, self.policy.max_table_bytes
             ).arrays
-        self.policy.set_arrays({name: given[name] for name in ("q_table", "visits")})
+            given = {name: arrays[name] for name in ("q_table", "visits")}
+        self.policy.set_arrays(given)
         # Tables derived from q_table (Double Q's) start again from it.
         for name in self.extra_tables:
             setattr(self, name, self.policy.q_table.copy())
