@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pathlib
 import sys
+from collections.abc import Iterator
 
 from docutils import nodes
 
@@ -46,15 +47,25 @@ html_static_path = ["_static"]
 html_css_files = ["tables.css"]
 
 # An inline literal up to this long never breaks (a browser breaks `--n-eval-episodes` after any
-# hyphen); it fits on one line of any page or table column, so keeping it whole cannot overflow.
+# hyphen); it fits on one line of any page, so keeping it whole cannot overflow.
 UNBROKEN_LITERAL = 40
+# In a table, a column of a many-column table is narrower: only literals up to this long (an option,
+# an env id) stay whole, longer ones wrap at their spaces, so that the table fits the page.
+UNBROKEN_LITERAL_IN_TABLE = 20
 
 
 def keep_short_literals_whole(app: object, doctree: nodes.document) -> None:
     """Mark short inline literals with the class ``nowrap``, which ``_static/tables.css`` styles."""
     for literal in doctree.findall(nodes.literal):
-        if len(literal.astext()) <= UNBROKEN_LITERAL:
+        in_table = any(isinstance(parent, nodes.table) for parent in _parents(literal))
+        if len(literal.astext()) <= (UNBROKEN_LITERAL_IN_TABLE if in_table else UNBROKEN_LITERAL):
             literal["classes"].append("nowrap")
+
+
+def _parents(node: nodes.Node) -> Iterator[nodes.Node]:
+    while node.parent is not None:
+        node = node.parent
+        yield node
 
 
 def setup(app: object) -> None:

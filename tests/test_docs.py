@@ -207,22 +207,59 @@ def test_the_pages_use_no_emoji(html):
     assert "✗" in can_i_use
 
 
+_LITERAL = re.compile(r'<code class="([^"]*)">((?:<span class="pre">[^<]*</span>\s*)+)</code>')
+
+
+def literals(page: str) -> list[tuple[str, bool]]:
+    """The inline literals of a built page: each one's text and whether it has the class nowrap."""
+    return [
+        (" ".join(re.findall(r'<span class="pre">([^<]*)</span>', spans)), "nowrap" in css.split())
+        for css, spans in _LITERAL.findall(page)
+    ]
+
+
 def test_every_page_loads_the_table_style_sheet(html):
     css = (html / "_static" / "tables.css").read_text(encoding="utf-8")
     assert re.search(r"table td,\s*\.wy-table-responsive table th \{\s*white-space: normal;", css)
     assert re.search(r"code\.literal\.nowrap \{\s*white-space: nowrap;", css)
     # Short literals carry the class, so that an option never breaks after its dashes; long ones wrap.
+    # In a table, whose columns are narrower, only literals up to 20 characters stay whole.
     compare = (html / "guide" / "compare.html").read_text(encoding="utf-8")
-    literals = re.findall(r'<code class="([^"]*)">((?:<span class="pre">[^<]*</span>\s*)+)</code>', compare)
-    texts = {" ".join(re.findall(r'<span class="pre">([^<]*)</span>', spans)): css for css, spans in literals}
-    assert "nowrap" in texts["--n-eval-episodes"].split()
-    assert any(len(text) > 40 for text in texts)
-    for text, css_class in texts.items():
-        assert ("nowrap" in css_class.split()) == (len(text) <= 40), text
+    tables = re.findall(r"<table.*?</table>", compare, flags=re.DOTALL)
+    outside = literals(re.sub(r"<table.*?</table>", "", compare, flags=re.DOTALL))
+    inside = [literal for table in tables for literal in literals(table)]
+    assert ("--n-eval-episodes", True) in outside
+    assert any(len(text) > 40 for text, _ in outside)
+    assert any(len(text) > 20 for text, _ in inside)
+    assert [text for text, whole in outside if whole != (len(text) <= 40)] == []
+    assert [text for text, whole in inside if whole != (len(text) <= 20)] == []
     for page in built_pages(html):
         if page.name in ("search.html", "genindex.html") or "_modules" in page.parts:
             continue
         assert "_static/tables.css" in page.read_text(encoding="utf-8"), page
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, DOCS / "_scripts" / f"{name}.py")
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_width_check_opens_every_page_of_the_text_and_reports_what_it_finds(html):
+    # The browser part runs before a release (CONTRIBUTING.md), not here: the suite needs no browser.
+    check_widths = _script("check_widths")
+    pages = {page.relative_to(html).as_posix() for page in check_widths.pages(html)}
+    assert {f"{page}.html" for page in PAGES} <= pages
+    assert not {"search.html", "genindex.html"} & pages
+    assert not [page for page in pages if page.startswith(("_modules/", "_static/"))]
+    wide = {"element": "div.wy-table-responsive", "section": "every-preset", "text": "env id", "past": False}
+    text = check_widths.report({"guide/presets.html": [{**wide, "width": 1271, "column": 696}]}, len(pages))
+    assert "guide/presets.html#every-preset: div.wy-table-responsive 1271 px in a 696 px column" in text
+    assert text.endswith(f"{len(pages)} pages checked at 1280x800: 1 elements wider than their column")
+    assert "check_widths.py" in (ROOT / "CONTRIBUTING.md").read_text(encoding="utf-8")
 
 
 def test_changelog_page_includes_the_changelog(html):
@@ -271,12 +308,7 @@ def test_presets_page_runs_as_written(tmp_path, monkeypatch, capsys):
 
 
 def test_presets_page_shows_the_current_presets():
-    script = DOCS / "_scripts" / "presets_table.py"
-    spec = importlib.util.spec_from_file_location("presets_table", script)
-    assert spec is not None
-    assert spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _script("presets_table")
     page = (DOCS / "guide" / "presets.md").read_text(encoding="utf-8")
     start, end = page.index(module.START), page.index(module.END) + len(module.END)
     assert page[start:end] == module.presets_table(), (
