@@ -7,13 +7,14 @@ Nothing here depends on how fast the machine is: reports come every so many step
 from __future__ import annotations
 
 import io
+import re
 from typing import Any
 
 import pytest
 from rich.console import Console
 
 from tabular_sb3.compare import CompareConfig, LocalBackend, execute_run, run_compare
-from tabular_sb3.compare.command import StepProgress
+from tabular_sb3.compare.progress import PLAIN_EVERY, StepProgress, format_seconds
 from tabular_sb3.compare.runner import PROGRESS_REPORTS
 
 TIMESTEPS = 1_000
@@ -100,11 +101,124 @@ def test_without_a_listener_the_local_backend_sends_nothing(tmp_path):
 
 def test_the_bar_shows_steps_done_over_steps_planned_with_an_eta(tmp_path):
     output = io.StringIO()
-    console = Console(file=output, width=200, force_terminal=False)
+    console = Console(file=output, width=200, force_terminal=True, color_system=None)
     done = run_compare(config(tmp_path, seeds=1), console=console)
     assert done.exit_code == 0
-    text = output.getvalue()
-    bar = next(line for line in text.splitlines() if line.startswith("training"))
+    text = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", output.getvalue())  # the bar's cursor moves
+    bar = [line for line in text.splitlines() if "training" in line][-1]
+    assert "━" in bar  # a bar, not a plain line
     assert f"{2 * TIMESTEPS:,}/{2 * TIMESTEPS:,} steps" in bar
     assert "2/2 runs" in bar
     assert "ETA" in bar
+
+
+def test_off_a_terminal_progress_is_printed_as_lines_from_the_start(tmp_path):
+    # A rich bar off a terminal is printed once, at its end: piped through tee, nothing showed.
+    output = io.StringIO()
+    console = Console(file=output, width=200, force_terminal=False)
+    assert run_compare(config(tmp_path, seeds=1), console=console).exit_code == 0
+    lines = output.getvalue().splitlines()
+    progress = [index for index, line in enumerate(lines) if line.startswith("training: ")]
+    done = [index for index, line in enumerate(lines) if line.startswith("done ")]
+    assert lines[progress[0]].startswith(f"training: 0/{2 * TIMESTEPS:,} steps (0%), 0/2 runs")
+    assert progress[0] < done[0]
+    assert len(progress) >= 3  # the first, one after each run's end, the last
+    assert lines[progress[-1]].startswith(f"training: {2 * TIMESTEPS:,}/{2 * TIMESTEPS:,} steps (100%)")
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_the_time_left_follows_each_algorithms_own_runs(tmp_path, jobs):
+    # Two seeds of TabularQ (fast) and of DQN (slow): steps alone would make DQN's runs look fast.
+    specs = config(tmp_path, seeds=2).run_specs()
+    clock = FakeClock()
+    steps = StepProgress(specs, jobs=jobs, clock=clock)
+    by_algo = {algo: [spec.run_id for spec in specs if spec.algo == algo] for algo in ("tabular_q", "dqn")}
+    assert steps.seconds_left() is None  # nothing reported yet
+    first_q, second_q = by_algo["tabular_q"]
+    first_dqn, second_dqn = by_algo["dqn"]
+    steps.report(first_q, TIMESTEPS // 2)
+    clock.now += 2.0
+    assert steps.seconds_left() is None  # DQN has no estimate yet
+    steps.end(first_q)  # 2 s from its first report
+    steps.report(first_dqn, TIMESTEPS // 4)
+    clock.now += 10.0
+    # DQN's run: 10 s for a quarter, so 30 s to come; the second TabularQ run 2 s, the second DQN 40.
+    left = steps.seconds_left()
+    expected = 30.0 + 2.0 + 40.0 if jobs == 1 else max(30.0, 2.0 + 40.0)
+    assert left == pytest.approx(expected)
+    clock.now += 30.0
+    steps.end(first_dqn)  # 40 s in all, as estimated: its own time now
+    steps.report(second_q, 1)
+    clock.now += 1.0
+    assert steps.seconds_left() == pytest.approx(1.0 + 40.0 if jobs == 1 else 40.0)
+    steps.end(second_q)
+    steps.end(second_dqn, finished=False)
+    assert steps.seconds_left() == 0.0
+    assert steps.durations == {"tabular_q": [2.0, 1.0], "dqn": [40.0]}  # the failed run not counted
+
+
+@pytest.mark.parametrize(
+    ("seconds", "text"), [(None, "-:--:--"), (0.4, "0:00:00"), (97.0, "0:01:37"), (3725.6, "1:02:06")]
+)
+def test_times_are_shown_as_hours_minutes_seconds(seconds, text):
+    assert format_seconds(seconds) == text
+
+
+def test_plain_lines_come_at_most_every_few_seconds(tmp_path):
+    from tabular_sb3.compare.progress import _PlainLines
+
+    output = io.StringIO()
+    clock = FakeClock()
+    steps = StepProgress(config(tmp_path).run_specs(), clock=clock)
+    plain = _PlainLines(Console(file=output, force_terminal=False), steps)
+    plain.show()
+    clock.now += PLAIN_EVERY / 2
+    plain.show()
+    plain.show(force=True)
+    clock.now += PLAIN_EVERY / 2
+    plain.show()
+    clock.now += PLAIN_EVERY
+    plain.show()
+    assert len(output.getvalue().splitlines()) == 3
+
+
+# ------------------------------------------------------------------- the pictures' cost
+
+
+def test_the_pictures_are_drawn_at_a_few_evaluations_and_their_time_is_in_the_summary(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from tabular_sb3.compare.tb_logging import FIGURE_DRAWS
+
+    evaluations = 2 * FIGURE_DRAWS  # twice as many evaluations as drawings
+    options = {"eval_freq": TIMESTEPS // evaluations, "jobs": 1}
+    done = run_compare(config(tmp_path, **options), console=Console(file=io.StringIO()))
+    assert done.exit_code == 0
+    (run,) = (path for path in (tmp_path / "tb").iterdir() if path.name.startswith("TabularQ"))
+    accumulator = EventAccumulator(str(run), size_guidance={"images": 0})
+    accumulator.Reload()
+    steps = [event.step for event in accumulator.Images("tabular/visits")]
+    # One at the first evaluation past each fifth of the budget: the last at the last evaluation.
+    every = TIMESTEPS // FIGURE_DRAWS
+    assert steps == list(range(every, TIMESTEPS + 1, every))
+    summary = (tmp_path / "summary.md").read_text(encoding="utf-8")
+    row = next(line for line in summary.splitlines() if line.startswith("| TensorBoard pictures"))
+    tabular_cell, dqn_cell = row.split("|")[2:4]
+    assert re.fullmatch(r" \d+\.\d+ s ", tabular_cell), row
+    assert dqn_cell == " none ", row
+
+
+@pytest.mark.parametrize("draws", [0, -1, 1.5, True, "5"])
+def test_the_pictures_callback_refuses_a_bad_number_of_drawings(draws):
+    from tabular_sb3.compare.tb_logging import EvalFigures
+
+    with pytest.raises(ValueError, match="draws must be a positive int"):
+        EvalFigures(draws=draws)

@@ -9,10 +9,10 @@ from typing import Any
 
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.extras import check_extra
+from tabular_sb3.compare.progress import StepProgress, progress_display
 from tabular_sb3.compare.report import results_table, write_report
 from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, read_result, write_result
 from tabular_sb3.compare.settings import algorithm_label
@@ -51,68 +51,18 @@ def _describe(outcome: RunOutcome) -> str:
         where = escape(str(outcome.traceback_path))
         return f"[red]failed[/] {name}: {escape(str(outcome.error))} (traceback: {where})"
     result = outcome.result
+    pictures = result.get("figure_seconds") or 0.0
+    drawn = f", {pictures:.1f} s of TensorBoard pictures" if pictures else ""
     return (
         f"[green]done[/] {name}: final return {result['final']['mean_reward']:.1f}, "
         f"{result['steps_per_second']:,.0f} steps/s, training {result['train_seconds']:.1f} s "
-        f"({result['wall_seconds']:.1f} s with evaluation)"
+        f"({result['wall_seconds']:.1f} s with evaluation{drawn})"
     )
 
 
-class StepProgress:
-    """The steps done over the steps planned, across runs: what the progress bar shows.
-
-    A run counts its reported steps, at most its budget (DQN may pass it by a rollout), and its
-    whole budget once it has ended, finished or failed; reports that come after are ignored.
-
-    :param specs: the runs to execute
-    """
-
-    def __init__(self, specs: Sequence[RunSpec]) -> None:
-        self.planned = {spec.run_id: spec.timesteps for spec in specs}
-        self.steps = dict.fromkeys(self.planned, 0)
-        self.ended: set[str] = set()
-
-    @property
-    def total(self) -> int:
-        return sum(self.planned.values())
-
-    @property
-    def completed(self) -> int:
-        return sum(self.steps.values())
-
-    def report(self, run_id: str, steps: int) -> None:
-        """:param run_id: the run
-        :param steps: the steps it has taken so far
-        """
-        if run_id in self.ended or run_id not in self.planned:
-            return
-        self.steps[run_id] = max(self.steps[run_id], min(int(steps), self.planned[run_id]))
-
-    def end(self, run_id: str) -> None:
-        """:param run_id: a run that finished or failed"""
-        self.ended.add(run_id)
-        self.steps[run_id] = self.planned[run_id]
-
-    def runs_text(self) -> str:
-        return f"{len(self.ended)}/{len(self.planned)} runs"
-
-
-def _execute(backend: Backend, specs: Sequence[RunSpec], console: Console) -> list[RunOutcome]:
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
-        TextColumn("{task.fields[runs]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
-    steps = StepProgress(specs)
-    with Progress(*columns, console=console, transient=False) as progress:
-        task = progress.add_task("training", total=steps.total, runs=steps.runs_text())
-
-        def show() -> None:
-            progress.update(task, completed=steps.completed, runs=steps.runs_text())
+def _execute(backend: Backend, specs: Sequence[RunSpec], console: Console, jobs: int) -> list[RunOutcome]:
+    steps = StepProgress(specs, jobs)
+    with progress_display(console, steps) as show:
 
         def on_progress(run_id: str, taken: int) -> None:
             steps.report(run_id, taken)
@@ -123,9 +73,9 @@ def _execute(backend: Backend, specs: Sequence[RunSpec], console: Console) -> li
             if outcome.result is not None and load_result(outcome.spec) is None:
                 outcome.spec.run_dir.mkdir(parents=True, exist_ok=True)
                 write_result(outcome.spec.run_dir, outcome.result)
-            progress.console.print(_describe(outcome), soft_wrap=True)
-            steps.end(outcome.spec.run_id)
-            show()
+            console.print(_describe(outcome), soft_wrap=True)
+            steps.end(outcome.spec.run_id, finished=outcome.status == "finished")
+            show(force=True)
 
         return backend.run(specs, on_outcome, on_progress)
 
@@ -161,7 +111,7 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
         console.print(
             f"Running {len(todo)} runs of {config.env_id}, {min(config.jobs, len(todo))} at a time."
         )
-        outcomes = _execute(backend, todo, console)
+        outcomes = _execute(backend, todo, console, min(config.jobs, len(todo)))
     results.update({o.spec.run_id: o.result for o in outcomes if o.status == "finished" and o.result})
     failures = [outcome for outcome in outcomes if outcome.status != "finished"]
     summary = write_report(config, specs, results, failures, command)

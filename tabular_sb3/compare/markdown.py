@@ -93,6 +93,13 @@ def _threshold_rows(entries: list[dict[str, Any]], threshold: float, ratios: dic
     ]
 
 
+def _pictures(metric: dict[str, Any]) -> str:
+    """The pictures' seconds, or "none" for an algorithm that draws none (DQN has no table)."""
+    if metric["iqm"] is None:
+        return "n/a"
+    return f"{_number(metric['iqm'])} s" if metric["iqm"] > 0 else "none"
+
+
 def _training_rows(entries: list[dict[str, Any]], ratios: dict[str, Any]) -> list[Row]:
     return [
         (
@@ -108,6 +115,11 @@ def _training_rows(entries: list[dict[str, Any]], ratios: dict[str, Any]) -> lis
                 else f"{_number(entry['train_seconds']['iqm'])} s / {_number(entry['wall_seconds']['iqm'])} s"
                 for entry in entries
             ],
+            "",
+        ),
+        (
+            "TensorBoard pictures per run, IQM (after the above)",
+            [_pictures(entry["figure_seconds"]) for entry in entries],
             "",
         ),
         ("Timesteps per run", [f"{entry['timesteps']:,}" for entry in entries], ""),
@@ -163,7 +175,7 @@ def per_seed_table(summary: dict[str, Any]) -> str:
     header = ["Algorithm", "Seed", "Final return", "Final success rate"]
     if threshold is not None:
         header += [f"Steps to {threshold:g}", f"Training time to {threshold:g} (s)"]
-    header += ["Steps/s", "Training time (s)", "Wall time (s)"]
+    header += ["Steps/s", "Training time (s)", "Wall time (s)", "Pictures (s)"]
     rows = []
     for entry in summary["algorithms"].values():
         for seed in entry["finished_seeds"]:
@@ -186,6 +198,7 @@ def per_seed_table(summary: dict[str, Any]) -> str:
                 _number(entry["steps_per_second"]["per_seed"][key], 0),
                 _number(entry["train_seconds"]["per_seed"][key]),
                 _number(entry["wall_seconds"]["per_seed"][key]),
+                _number(entry["figure_seconds"]["per_seed"][key]),
             ]
             rows.append(cells)
     return _markdown_table(header, rows)

@@ -79,6 +79,8 @@ def algorithm_summary(
         "steps_per_second": _iqm_metric(seeds, [run["steps_per_second"] for run in runs]),
         "train_seconds": _iqm_metric(seeds, [run["train_seconds"] for run in runs]),
         "wall_seconds": _iqm_metric(seeds, [run["wall_seconds"] for run in runs]),
+        # Drawing TabularQ's table for TensorBoard, outside both (results before it count none).
+        "figure_seconds": _iqm_metric(seeds, [run.get("figure_seconds", 0.0) for run in runs]),
         "optimality": optimality.summarize(runs),
     }
     successes = [run["final"]["success_rate"] for run in runs]

@@ -1,6 +1,6 @@
 """What a compare run writes to TensorBoard besides SB3's and the evaluation callback's scalars.
 
-- TabularQ's table as pictures at each evaluation (:class:`EvalFigures`): the value map, the greedy
+- TabularQ's table as pictures at a few evaluations (:class:`EvalFigures`): the value map, the greedy
   policy and the visit counts, drawn by :mod:`tabular_sb3.plotting`, under ``tabular/`` in the
   Images tab, at the step of the evaluation's ``eval/`` scalars.
 - The final evaluation (:func:`log_final_evaluation`): ``eval/final_mean_reward`` and
@@ -23,13 +23,23 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Figure as LoggerFigure
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 
-__all__ = ["FIGURE_TAGS", "EvalFigures", "log_final_evaluation", "remove_earlier_attempts", "table_maps"]
+__all__ = [
+    "FIGURE_DRAWS",
+    "FIGURE_TAGS",
+    "EvalFigures",
+    "log_final_evaluation",
+    "remove_earlier_attempts",
+    "table_maps",
+]
 
 FIGURE_TAGS = ("tabular/value", "tabular/policy", "tabular/visits")
 # Figures go to TensorBoard only, as TabularFigureCallback logs them.
 _NOT_TENSORBOARD = ("stdout", "log", "json", "csv")
-# Smaller than plotting's default figure: one is drawn per map at every evaluation.
+# Smaller than plotting's default figure, at a screen's resolution: TensorBoard shows them small.
 _FIGURE_SIZE = (5.2, 3.9)
+_FIGURE_DPI = 80
+#: The most evaluations whose maps :class:`EvalFigures` draws in a run.
+FIGURE_DRAWS = 5
 Draw = Callable[..., Any]
 
 
@@ -77,17 +87,25 @@ def _has_tensorboard(callback: BaseCallback) -> bool:
 
 
 class EvalFigures(BaseCallback):
-    """Log a TabularQ's maps (:func:`table_maps`) to TensorBoard after each evaluation.
+    """Log a TabularQ's maps (:func:`table_maps`) to TensorBoard after some evaluations.
 
     Given as ``PeriodicEvalCallback(callback_after_eval=...)``: it runs inside the evaluation, so
-    its drawing counts as evaluation time and never as training time. The evaluation has already
-    dumped its scalars; the figures are dumped at the same step, so the Images tab's slider and the
-    ``eval/`` curves share their steps. Drawing reads the table and changes nothing in the model.
+    its drawing never counts as training time (the runner takes it out of the evaluation's time
+    too). The evaluation has already dumped its scalars; the figures are dumped at the same step,
+    so the Images tab's slider and the ``eval/`` curves share their steps. Drawing reads the table
+    and changes nothing in the model.
 
+    Drawing three maps takes longer than a TabularQ evaluation, so it draws at no more than
+    ``draws`` evaluations, the first one past each equal share of the budget, not at each.
+
+    :param draws: the most evaluations drawn, >= 1
     """
 
-    def __init__(self) -> None:
+    def __init__(self, draws: int = FIGURE_DRAWS) -> None:
         super().__init__(verbose=0)
+        if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
+            raise ValueError(f"draws must be a positive int, got {draws!r}")
+        self.draws = draws
         self.maps: list[tuple[str, Draw, dict[str, Any]]] = []
         self.n_logged = 0
         # After each evaluation, the seconds spent drawing so far: the runner takes them out of
@@ -97,9 +115,15 @@ class EvalFigures(BaseCallback):
     def _init_callback(self) -> None:
         self.maps = table_maps(self.model)
 
+    def _due(self) -> bool:
+        """Whether this evaluation is past the next of ``draws`` equal shares of the budget."""
+        total = max(1, int(getattr(self.model, "_total_timesteps", 0) or 0))
+        share = -(-total * (self.n_logged + 1) // self.draws)  # ceil: the last share is the budget
+        return self.n_logged < self.draws and self.num_timesteps >= share
+
     def _on_step(self) -> bool:
         started = time.perf_counter()
-        if self.maps and _has_tensorboard(self):
+        if self.maps and _has_tensorboard(self) and self._due():
             self._log_maps()
         spent = time.perf_counter() - started
         self.seconds_after.append((self.seconds_after[-1] if self.seconds_after else 0.0) + spent)
@@ -109,7 +133,7 @@ class EvalFigures(BaseCallback):
         from matplotlib.figure import Figure
 
         for name, draw, kwargs in self.maps:
-            figure = Figure(figsize=_FIGURE_SIZE, layout="constrained")
+            figure = Figure(figsize=_FIGURE_SIZE, dpi=_FIGURE_DPI, layout="constrained")
             draw(self.model, ax=figure.add_subplot(), **kwargs)
             self.logger.record(f"tabular/{name}", LoggerFigure(figure, close=True), exclude=_NOT_TENSORBOARD)
         self.logger.dump(self.num_timesteps)
