@@ -44,6 +44,7 @@ from lab_common import (
     TEST_SEED,
     Evaluation,
     StopAfterEpisodes,
+    check_picture_modules,
     describe_solved,
     greedy_evaluation,
     seeded_vec_env,
@@ -52,10 +53,10 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import DiscretizeObservation, EarlyTerminationPenalty, TabularQ
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.wrappers import find_discretizer
 from tabular_sb3.plotting import plot_learning_curve, plot_success_rate, plot_visit_map
-from tabular_sb3.presets import get_preset
-from tabular_sb3.wrappers import find_discretizer
 
 # The lab is written for CartPole-v0, on purpose: Gymnasium's warning that v0 is out of date is noise here.
 warnings.filterwarnings(
@@ -458,6 +459,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> dict[str, Run]:
     """Run the lab from the command line's arguments; return the two runs."""
     args = parse_args(argv)
+    check_picture_modules(render=False)  # the PNGs, before minutes of training
     limit = time_limit(args.env)
     print(AS_WRITTEN if args.as_written else INTENDED)
     if args.quick:

@@ -6,6 +6,8 @@ Not part of the package: ``mountain_car_lab.py`` and ``cartpole_lab.py`` import 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import os
 import pathlib
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -17,9 +19,31 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+# The labs render to arrays only (the GIFs), so SDL needs no display: without this, pygame warns
+# "XDG_RUNTIME_DIR is invalid or not set" in a notebook or over ssh. A driver the user set wins.
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
 # Seeds of the final greedy evaluation's env: apart from the training seeds, the same for every run.
 EVAL_SEED = 10_000
 TEST_SEED = 20_000
+
+
+def check_picture_modules(render: bool) -> None:
+    """Stop before any training if the pictures made at the end could not be: a lab that trains
+    for a minute and then fails on a missing module has wasted that minute.
+
+    :param render: whether the run renders the env (a GIF), which needs pygame
+    :raises SystemExit: naming the missing modules and the extra that installs them
+    """
+    needed = {"matplotlib": "matplotlib", "PIL": "pillow"}
+    if render:
+        needed["pygame"] = "pygame"  # Gymnasium renders classic control with it
+    missing = [package for module, package in needed.items() if importlib.util.find_spec(module) is None]
+    if missing:
+        raise SystemExit(
+            f"the pictures need {', '.join(missing)}, which the plot extra installs: "
+            'pip install ".[plot]" (nothing was trained)'
+        )
 
 
 class StopAfterEpisodes(BaseCallback):

@@ -32,6 +32,7 @@ from lab_common import (
     TEST_SEED,
     Evaluation,
     StopAfterEpisodes,
+    check_picture_modules,
     describe_solved,
     greedy_evaluation,
     greedy_frames,
@@ -42,7 +43,7 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
 from tabular_sb3.plotting import (
     plot_learning_curve,
     plot_policy_map,
@@ -267,7 +268,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         )
     )
     parser.add_argument("--episodes", type=int, help="training episodes (default: the lab's 2000)")
-    parser.add_argument("--as-written", action="store_true", help="reproduce the lab's code as printed")
+    parser.add_argument(
+        "--as-written",
+        action="store_true",
+        help="run the printed code as it is; for MountainCar the same run as the default, since "
+        "the printed MountainCar code has none of the CartPole code's bugs (only the labels differ)",
+    )
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("lab_outputs"), help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="seed of the models and the envs")
     parser.add_argument("--print-every", type=int, help="episodes per progress line (default: 100)")
@@ -293,6 +299,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> dict[str, Run]:
     """Run the lab from the command line's arguments; return the two runs."""
     args = parse_args(argv)
+    check_picture_modules(render=True)  # the PNGs and the GIF, before a minute of training
     print(AS_WRITTEN if args.as_written else INTENDED)
     if args.quick:
         print(f"\n--quick: {args.episodes} episodes, tests of {args.test_episodes} every {args.test_every}")

@@ -20,7 +20,7 @@ from PIL import Image
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import EarlyTerminationPenalty, TabularQ
-from tabular_sb3.presets import get_preset
+from tabular_sb3.common.presets import get_preset
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -166,6 +166,50 @@ def test_mountain_car_quick_runs(tmp_path):
         "300",
     ] * 2
     check_png(tmp_path / "mountain_car_value.png")
+
+
+@pytest.mark.parametrize(
+    ("script", "hidden", "stops"),
+    [
+        ("mountain_car_lab", "pygame", True),  # the GIF renders the env
+        ("mountain_car_lab", "PIL", True),
+        ("cartpole_lab", "matplotlib", True),
+        ("cartpole_lab", "pygame", False),  # no GIF: CartPole's lab never renders
+    ],
+)
+def test_a_missing_picture_module_stops_the_lab_before_training(
+    examples_path, monkeypatch, tmp_path, script, hidden, stops
+):
+    module = importlib.import_module(script)
+    find_spec = importlib.util.find_spec
+
+    def without(name, *args, **kwargs):
+        return None if name == hidden else find_spec(name, *args, **kwargs)
+
+    class Trained(Exception):
+        pass
+
+    def no_training(*args, **kwargs):
+        raise Trained
+
+    monkeypatch.setattr(importlib.util, "find_spec", without)
+    for name in ("train", "train_lab"):
+        if hasattr(module, name):
+            monkeypatch.setattr(module, name, no_training)
+    package = {"PIL": "pillow"}.get(hidden, hidden)
+    expected = pytest.raises(
+        SystemExit, match=rf"the pictures need {package}, .*plot extra.*nothing was trained"
+    )
+    with expected if stops else pytest.raises(Trained):
+        module.main(["--quick", "--out", str(tmp_path)])
+
+
+def test_mountain_cars_as_written_is_said_to_be_the_same_run(mountain_car_lab, capsys):
+    with pytest.raises(SystemExit):
+        mountain_car_lab.parse_args(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "for MountainCar the same run as the default" in text
+    assert "none of the bugs" in " ".join(mountain_car_lab.AS_WRITTEN.split())
 
 
 # ------------------------------------------------------------------------------ CartPole
@@ -373,7 +417,9 @@ def test_notebook_runs_headless_with_tiny_budgets(tmp_path, monkeypatch):
 
     monkeypatch.setenv("LABS_BUDGET", "tiny")
     monkeypatch.setenv("LABS_OUT", str(tmp_path))
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    # As a notebook started outside a desktop session meets it: pygame used to warn on stderr.
+    monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+    monkeypatch.delenv("XDG_RUNTIME_DIR", raising=False)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
     notebook = nbformat.read(EXAMPLES / "labs.ipynb", as_version=4)
