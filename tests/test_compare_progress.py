@@ -144,25 +144,28 @@ def test_the_time_left_follows_each_algorithms_own_runs(tmp_path, jobs):
     assert steps.seconds_left() is None  # nothing reported yet
     first_q, second_q = by_algo["tabular_q"]
     first_dqn, second_dqn = by_algo["dqn"]
-    steps.report(first_q, TIMESTEPS // 2)
+    steps.report(first_q, TIMESTEPS // 4)
     clock.now += 2.0
+    steps.report(first_q, TIMESTEPS // 2)
     assert steps.seconds_left() is None  # DQN has no estimate yet
     steps.end(first_q)  # 2 s from its first report
     steps.report(first_dqn, TIMESTEPS // 4)
     clock.now += 10.0
-    # DQN's run: 10 s for a quarter, so 30 s to come; the second TabularQ run 2 s, the second DQN 40.
-    left = steps.seconds_left()
-    expected = 30.0 + 2.0 + 40.0 if jobs == 1 else max(30.0, 2.0 + 40.0)
-    assert left == pytest.approx(expected)
-    clock.now += 30.0
-    steps.end(first_dqn)  # 40 s in all, as estimated: its own time now
+    assert steps.seconds_left() is None  # one report gives no pace: not an ETA of 0
+    steps.report(first_dqn, TIMESTEPS // 2)
+    # DQN's run: 10 s for a quarter, so 20 s to come and 30 in all; the second TabularQ run 2 s.
+    expected = 20.0 + 2.0 + 30.0 if jobs == 1 else max(20.0, 2.0 + 30.0)
+    assert steps.seconds_left() == pytest.approx(expected)
+    clock.now += 20.0
+    steps.end(first_dqn)  # 30 s in all, as estimated: its own time now
     steps.report(second_q, 1)
     clock.now += 1.0
-    assert steps.seconds_left() == pytest.approx(1.0 + 40.0 if jobs == 1 else 40.0)
+    # The second TabularQ run: one report, so its algorithm's 2 s less its 1 s so far.
+    assert steps.seconds_left() == pytest.approx(1.0 + 30.0 if jobs == 1 else 30.0)
     steps.end(second_q)
     steps.end(second_dqn, finished=False)
     assert steps.seconds_left() == 0.0
-    assert steps.durations == {"tabular_q": [2.0, 1.0], "dqn": [40.0]}  # the failed run not counted
+    assert steps.durations == {"tabular_q": [2.0, 1.0], "dqn": [30.0]}  # the failed run not counted
 
 
 @pytest.mark.parametrize(

@@ -6,10 +6,11 @@ printed once it has finished.
 
 The time left is not the steps left over the steps' recent speed: the algorithms' steps differ in
 cost by 20 times and more (a TabularQ step against a DQN step), and a run goes on after its last
-step (the final evaluation, the pictures). So each run is timed from its first report to its end,
-a run still going is expected to take as long as the ended runs of its algorithm took (or, before
-one has ended, its elapsed time over the fraction of its steps done), and the runs still to come are
-laid out on the parallel workers in their order.
+step (the final evaluation, the pictures). So each run is timed from its first report to its end;
+a run still going has left its steps to go at its own pace since its first report (or, before its
+second report, what the ended runs of its algorithm took, less its time so far); a run still to
+come takes what the ended runs of its algorithm took (or, before one has ended, what the runs
+going are expected to take); and the runs still to come are laid out on the workers in order.
 """
 
 from __future__ import annotations
@@ -63,8 +64,9 @@ class StepProgress:
         self.jobs = max(1, jobs)
         self.clock = clock
         self.started = clock()
-        # When each run first reported, and how long the ended ones took, by algorithm.
+        # When each run first reported and its steps then, and how long the ended ones took.
         self.first_seen: dict[str, float] = {}
+        self.first_steps: dict[str, int] = {}
         self.durations: dict[str, list[float]] = {}
 
     @property
@@ -81,8 +83,10 @@ class StepProgress:
         """
         if run_id in self.ended or run_id not in self.planned:
             return
-        self.first_seen.setdefault(run_id, self.clock())
         self.steps[run_id] = max(self.steps[run_id], min(int(steps), self.planned[run_id]))
+        if run_id not in self.first_seen:
+            self.first_seen[run_id] = self.clock()
+            self.first_steps[run_id] = self.steps[run_id]
 
     def end(self, run_id: str, finished: bool = True) -> None:
         """:param run_id: a run that finished or failed
@@ -103,37 +107,57 @@ class StepProgress:
         """Seconds since the progress began."""
         return self.clock() - self.started
 
-    def _expected_duration(self, algo: str, now: float) -> float | None:
-        """A whole run of ``algo``: the mean of its ended runs, or else the best guess of its runs
-        still going (elapsed over the fraction done), or None before any has reported."""
+    def _own_remaining(self, run_id: str, now: float) -> float | None:
+        """A going run's steps to go at its pace since its first report; None before a second."""
+        done = self.steps[run_id] - self.first_steps[run_id]
+        spent = now - self.first_seen[run_id]
+        if done <= 0 or spent <= 0:
+            return None
+        return (self.planned[run_id] - self.steps[run_id]) * spent / done
+
+    def _ended_mean(self, algo: str) -> float | None:
         ended = self.durations.get(algo)
-        if ended:
-            return sum(ended) / len(ended)
-        guesses = [
-            (now - seen) * self.planned[run_id] / self.steps[run_id]
-            for run_id, seen in self.first_seen.items()
-            if self.algo[run_id] == algo and run_id not in self.ended and self.steps[run_id] > 0
-        ]
+        return sum(ended) / len(ended) if ended else None
+
+    def _remaining(self, run_id: str, now: float) -> float | None:
+        """The time a going run has left, or None without an estimate."""
+        own = self._own_remaining(run_id, now)
+        if own is not None:
+            return own
+        mean = self._ended_mean(self.algo[run_id])
+        return None if mean is None else max(0.0, mean - (now - self.first_seen[run_id]))
+
+    def _whole(self, algo: str, now: float, going: list[str]) -> float | None:
+        """A whole run of ``algo``: the mean of its ended runs, else the longest expected of its
+        going runs, else None."""
+        mean = self._ended_mean(algo)
+        if mean is not None:
+            return mean
+        guesses = []
+        for run_id in going:
+            left = self._own_remaining(run_id, now) if self.algo[run_id] == algo else None
+            if left is not None:
+                guesses.append(now - self.first_seen[run_id] + left)
         return max(guesses) if guesses else None
 
     def seconds_left(self) -> float | None:
-        """The time until the last run ends, or None while some algorithm has no estimate yet."""
+        """The time until the last run ends, or None while some run has no estimate yet."""
         now = self.clock()
         going = [r for r in self.planned if r in self.first_seen and r not in self.ended]
         waiting = [r for r in self.planned if r not in self.first_seen and r not in self.ended]
         workers: list[float] = []
         for run_id in going:
-            duration = self._expected_duration(self.algo[run_id], now)
-            if duration is None:
+            left = self._remaining(run_id, now)
+            if left is None:
                 return None
-            workers.append(max(0.0, duration - (now - self.first_seen[run_id])))
+            workers.append(left)
         workers += [0.0] * max(0, self.jobs - len(workers))
         heapq.heapify(workers)
         for run_id in waiting:
-            duration = self._expected_duration(self.algo[run_id], now)
-            if duration is None:
+            whole = self._whole(self.algo[run_id], now, going)
+            if whole is None:
                 return None
-            heapq.heappush(workers, heapq.heappop(workers) + duration)
+            heapq.heappush(workers, heapq.heappop(workers) + whole)
         return max(workers, default=0.0)
 
     def line(self) -> str:
