@@ -152,6 +152,8 @@ def test_tile_coded_q_lambda_learns_mountain_car_in_seconds(seed):
     assert greedy_return(model, make, episodes=20, seed=500) >= -150
 
 
+# The new value 4e38 is past float32's largest: numpy warns as it casts it, before the rule refuses it.
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
 def test_a_refused_tile_update_leaves_every_tiling_as_it_was():
     # Two tilings: the first one's new value is finite, the second one's overflows float32. The
     # update must be refused before the first tiling is written.
