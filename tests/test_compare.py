@@ -304,7 +304,7 @@ def test_tensorboard_has_the_final_evaluation_at_the_last_step(tiny, results, ru
 
 
 @pytest.mark.parametrize("run", sorted(TB_RUNS))
-def test_tensorboard_shows_tabularqs_table_at_each_evaluation(tiny, run):
+def test_tensorboard_shows_tabularqs_table_at_the_last_evaluation(tiny, run):
     from matplotlib import image
 
     algo, _ = TB_RUNS[run]
@@ -316,7 +316,7 @@ def test_tensorboard_shows_tabularqs_table_at_each_evaluation(tiny, run):
     # CartPole's preset grid is 4-D (its cart dimensions have one bin): the visits over the pole's.
     assert accumulator.Tags()["images"] == ["tabular/visits"]
     events = accumulator.Images("tabular/visits")
-    assert [event.step for event in events] == list(range(EVAL_FREQ, TIMESTEPS[algo] + 1, EVAL_FREQ))
+    assert [event.step for event in events] == [TIMESTEPS[algo]]  # once: the maps cost more than training
     picture = image.imread(io.BytesIO(events[-1].encoded_image_string), format="png")
     assert picture.shape[0] > 200 and picture.shape[1] > 300  # noqa: PT018
     assert len(np.unique(picture.reshape(-1, picture.shape[-1]), axis=0)) > 10  # drawn, not blank

@@ -196,22 +196,20 @@ def test_plain_lines_come_at_most_every_few_seconds(tmp_path):
 # ------------------------------------------------------------------- the pictures' cost
 
 
-def test_the_pictures_are_drawn_at_a_few_evaluations_and_their_time_is_in_the_summary(tmp_path):
+@pytest.mark.parametrize("eval_freq", [TIMESTEPS // 4, 300])  # the budget a multiple of it, or not
+def test_the_pictures_are_drawn_at_the_last_evaluation_and_their_time_is_in_the_summary(tmp_path, eval_freq):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from tabular_sb3.compare.tb_logging import FIGURE_DRAWS
 
-    evaluations = 2 * FIGURE_DRAWS  # twice as many evaluations as drawings
-    options = {"eval_freq": TIMESTEPS // evaluations, "jobs": 1}
-    done = run_compare(config(tmp_path, **options), console=Console(file=io.StringIO()))
+    assert FIGURE_DRAWS == 1
+    done = run_compare(config(tmp_path, eval_freq=eval_freq, jobs=1), console=Console(file=io.StringIO()))
     assert done.exit_code == 0
     (run,) = (path for path in (tmp_path / "tb").iterdir() if path.name.startswith("TabularQ"))
     accumulator = EventAccumulator(str(run), size_guidance={"images": 0})
     accumulator.Reload()
     steps = [event.step for event in accumulator.Images("tabular/visits")]
-    # One at the first evaluation past each fifth of the budget: the last at the last evaluation.
-    every = TIMESTEPS // FIGURE_DRAWS
-    assert steps == list(range(every, TIMESTEPS + 1, every))
+    assert steps == [TIMESTEPS - TIMESTEPS % eval_freq]  # one drawing, at the last evaluation
     summary = (tmp_path / "summary.md").read_text(encoding="utf-8")
     row = next(line for line in summary.splitlines() if line.startswith("| TensorBoard pictures"))
     tabular_cell, dqn_cell = row.split("|")[2:4]

@@ -1,6 +1,6 @@
 """What a compare run writes to TensorBoard besides SB3's and the evaluation callback's scalars.
 
-- TabularQ's table as pictures at a few evaluations (:class:`EvalFigures`): the value map, the greedy
+- TabularQ's table as pictures at the last evaluation (:class:`EvalFigures`): the value map, the greedy
   policy and the visit counts, drawn by :mod:`tabular_sb3.plotting`, under ``tabular/`` in the
   Images tab, at the step of the evaluation's ``eval/`` scalars.
 - The final evaluation (:func:`log_final_evaluation`): ``eval/final_mean_reward`` and
@@ -38,8 +38,9 @@ _NOT_TENSORBOARD = ("stdout", "log", "json", "csv")
 # Smaller than plotting's default figure, at a screen's resolution: TensorBoard shows them small.
 _FIGURE_SIZE = (5.2, 3.9)
 _FIGURE_DPI = 80
-#: The most evaluations whose maps :class:`EvalFigures` draws in a run.
-FIGURE_DRAWS = 5
+#: The most evaluations whose maps :class:`EvalFigures` draws in a run: the last one only, since
+#: three maps cost more than a TabularQ run's training on a loaded machine (22 s against 13 s).
+FIGURE_DRAWS = 1
 Draw = Callable[..., Any]
 
 
@@ -87,7 +88,7 @@ def _has_tensorboard(callback: BaseCallback) -> bool:
 
 
 class EvalFigures(BaseCallback):
-    """Log a TabularQ's maps (:func:`table_maps`) to TensorBoard after some evaluations.
+    """Log a TabularQ's maps (:func:`table_maps`) to TensorBoard after the last evaluation (or a few).
 
     Given as ``PeriodicEvalCallback(callback_after_eval=...)``: it runs inside the evaluation, so
     its drawing never counts as training time (the runner takes it out of the evaluation's time
@@ -96,9 +97,11 @@ class EvalFigures(BaseCallback):
     and changes nothing in the model.
 
     Drawing three maps takes longer than a TabularQ evaluation, so it draws at no more than
-    ``draws`` evaluations, the first one past each equal share of the budget, not at each.
+    ``draws`` evaluations, not at each: the first one past each equal share of the budget, and the
+    last evaluation of the budget in any case (when the budget is not a multiple of the
+    evaluations' period, the last share is never reached).
 
-    :param draws: the most evaluations drawn, >= 1
+    :param draws: the most evaluations drawn, >= 1 (1: the last one only)
     """
 
     def __init__(self, draws: int = FIGURE_DRAWS) -> None:
@@ -116,10 +119,17 @@ class EvalFigures(BaseCallback):
         self.maps = table_maps(self.model)
 
     def _due(self) -> bool:
-        """Whether this evaluation is past the next of ``draws`` equal shares of the budget."""
+        """Whether this evaluation is past the next of ``draws`` equal shares of the budget, or the
+        budget's last (the evaluation callback's next one is due past the budget)."""
+        if self.n_logged >= self.draws:
+            return False
         total = max(1, int(getattr(self.model, "_total_timesteps", 0) or 0))
         share = -(-total * (self.n_logged + 1) // self.draws)  # ceil: the last share is the budget
-        return self.n_logged < self.draws and self.num_timesteps >= share
+        # PeriodicEvalCallback sets its next step before it evaluates (eval_freq is 1 meanwhile).
+        next_due = getattr(self.parent, "_next_due", None)
+        by_steps = getattr(self.parent, "eval_every_episodes", None) is None
+        last = by_steps and isinstance(next_due, int) and next_due > total
+        return self.num_timesteps >= share or last
 
     def _on_step(self) -> bool:
         started = time.perf_counter()
