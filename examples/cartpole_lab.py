@@ -22,7 +22,7 @@ and ``--as-written`` makes it do so.
 
 At the lab's budget this takes minutes: about ten for the lab as intended, whose episodes grow
 to 200 steps, and as long again for the preset given the same number of steps. ``--episodes 10000``
-shows the lab's lesson in a few minutes, and ``--quick`` checks that everything runs in under one::
+shows the lab's lesson in a few minutes, and ``--quick`` checks that everything runs::
 
     python examples/cartpole_lab.py --episodes 10000 --test-every 1000 --out lab_outputs
     python examples/cartpole_lab.py --quick --out lab_outputs
@@ -403,8 +403,8 @@ def save_mode_pictures(intended: Run, written: Run, out: pathlib.Path) -> list[p
     return paths
 
 
-# --quick: a check that everything runs, in well under a minute; options given explicitly win over it.
-QUICK = {"episodes": 2000, "test_every": 500, "test_runs": 20, "eval_episodes": 20}
+# --quick: a check that everything runs (the episodes before epsilon falls are short); explicit options win.
+QUICK = {"episodes": 1000, "test_every": 250, "test_runs": 20, "eval_episodes": 20}
 FULL = {
     "episodes": EPISODES,
     "test_every": TEST_INTERVAL,
@@ -439,7 +439,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="a first look in under a minute: 2000 episodes, a test of 20 runs every 500, a final "
+        help="a check that everything runs: 1000 episodes, a test of 20 runs every 250, a final "
         "evaluation of 20 (options given explicitly win over it)",
     )
     args = parser.parse_args(argv)

@@ -10,8 +10,9 @@ episode is rendered to a GIF, and the package's default MountainCar preset is tr
 The lab asks for better performance measures than an average: the summary gives the success
 rate, the steps taken to solve and the spread (quartiles) of the greedy returns as well.
 
-Run from the repository root (about a minute at the lab's budget of 2000 episodes; ``--quick``
-checks that everything runs in well under one)::
+Run from the repository root (about a minute of CPU time at the lab's budget of 2000 episodes, and
+up to six of wall time on a loaded 2-core machine; ``--quick`` checks that everything runs, in 15 s
+of CPU time)::
 
     python examples/mountain_car_lab.py --out lab_outputs
     python examples/mountain_car_lab.py --quick --out lab_outputs
@@ -248,7 +249,7 @@ def save_pictures(lab: Run, preset: Run, out: pathlib.Path, seed: int) -> list[p
     return paths
 
 
-# --quick: a check that everything runs, in well under a minute; options given explicitly win over it.
+# --quick: a check that everything runs; options given explicitly win over it.
 QUICK = {"episodes": 300, "print_every": 50, "test_every": 50, "test_episodes": 5, "eval_episodes": 20}
 FULL = {
     "episodes": EPISODES,
@@ -263,7 +264,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=(
             "The course lab's MountainCar Q-learning with tabular_sb3, then the package's default "
-            "preset beside it. About a minute at the lab's 2000 episodes; --quick checks that "
+            "preset beside it. About a minute of CPU time at the lab's 2000 episodes; --quick checks that "
             "everything runs."
         )
     )
@@ -283,7 +284,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="a first look in well under a minute: 300 episodes, progress lines and tests of 5 "
+        help="a check that everything runs: 300 episodes, progress lines and tests of 5 "
         "episodes every 50, a final evaluation of 20 (options given explicitly win over it)",
     )
     args = parser.parse_args(argv)

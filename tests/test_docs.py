@@ -33,6 +33,7 @@ PAGES = (
     "guide/tensorboard",
     "guide/labs",
     "guide/compare",
+    "guide/by_hand",
     "guide/performance",
     "guide/zoo",
     "guide/save_format",
@@ -282,8 +283,53 @@ def test_quickstart_runs_as_written(tmp_path, monkeypatch):
     assert namespace["mean_reward"] >= 7.0
     assert namespace["episode_return"] > 0.0  # the greedy episode delivers the passenger
     assert namespace["lake_reward"] == 1.0
+    assert namespace["cartpole"].n_envs == 4
+    assert f"# {namespace['cartpole_reward']:.1f} of 500" in python_blocks("guide/quickstart")[-1]
     assert (tmp_path / "taxi_q.zip").is_file()
     assert namespace["model"].q_table.shape == (500, 6)
+
+
+def test_the_readme_code_runs_as_written_and_its_taxi_figures_hold(tmp_path, monkeypatch):
+    import gymnasium as gym
+
+    from tabular_sb3.common.optimum import value_iteration
+
+    monkeypatch.chdir(tmp_path)
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    namespace: dict = {"__name__": "README"}
+    blocks = _PYTHON_BLOCK.findall(readme)
+    assert len(blocks) == 3  # DQN against TabularQ, the quickstart, CartPole's vector env
+    for number, block in enumerate(blocks, start=1):
+        exec(compile(block, f"README.md (python block {number})", "exec"), namespace)
+    assert f"{namespace['mean_reward']:.2f} +/- {namespace['std_reward']:.2f}" in readme
+    assert namespace["episode_return"] > 0.0  # the loop runs to the end of a delivered episode
+    optimum = value_iteration(gym.make("Taxi-v4"), gamma=1.0)
+    best = float(np.dot(optimum.initial, optimum.v))
+    assert f"averages {best:.2f} over" in " ".join(readme.split())
+    assert best - 0.5 < namespace["mean_reward"] <= best  # "near the optimum"
+    cartpole = namespace["cartpole"]
+    assert cartpole.n_envs == 4
+    assert cartpole.num_timesteps >= 100_000
+
+
+def test_the_episode_by_episode_and_grading_page_runs_as_written(tmp_path, monkeypatch):
+    import gymnasium as gym
+
+    from tabular_sb3.common.optimum import value_iteration
+
+    monkeypatch.chdir(tmp_path)
+    namespace = run_blocks("guide/by_hand")
+    lengths, model = namespace["lengths"], namespace["model"]
+    # One episode a call: every call's steps are one whole episode, at least the shortest path.
+    assert len(lengths) == 200
+    assert sum(lengths) == model.num_timesteps
+    shortest = -value_iteration(gym.make("CliffWalking-v1"), gamma=1.0).v[36]  # from the start
+    assert min(lengths) >= shortest == 13  # the page prints "the optimum is -13"
+    # The graded table is the student's, and the page's claims about it hold.
+    assert np.array_equal(namespace["grader"].q_table, model.q_table)
+    assert namespace["mean_return"] == -shortest
+    assert namespace["value_gap"] == pytest.approx(0.0, abs=1e-9)
+    assert 0.5 < namespace["optimal_share"] <= 1.0
 
 
 def test_discretization_page_runs_as_written(tmp_path, monkeypatch):
