@@ -22,7 +22,7 @@ and ``--as-written`` makes it do so.
 
 At the lab's budget this takes minutes: about ten for the lab as intended, whose episodes grow
 to 200 steps, and as long again for the preset given the same number of steps. ``--episodes 10000``
-shows the lab's lesson in a few minutes, and ``--quick`` checks that everything runs in under one::
+shows the lab's lesson in a few minutes, and ``--quick`` checks that everything runs::
 
     python examples/cartpole_lab.py --episodes 10000 --test-every 1000 --out lab_outputs
     python examples/cartpole_lab.py --quick --out lab_outputs
@@ -44,6 +44,7 @@ from lab_common import (
     TEST_SEED,
     Evaluation,
     StopAfterEpisodes,
+    check_picture_modules,
     describe_solved,
     greedy_evaluation,
     seeded_vec_env,
@@ -52,10 +53,10 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import DiscretizeObservation, EarlyTerminationPenalty, TabularQ
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.wrappers import find_discretizer
 from tabular_sb3.plotting import plot_learning_curve, plot_success_rate, plot_visit_map
-from tabular_sb3.presets import get_preset
-from tabular_sb3.wrappers import find_discretizer
 
 # The lab is written for CartPole-v0, on purpose: Gymnasium's warning that v0 is out of date is noise here.
 warnings.filterwarnings(
@@ -402,8 +403,8 @@ def save_mode_pictures(intended: Run, written: Run, out: pathlib.Path) -> list[p
     return paths
 
 
-# --quick: a check that everything runs, in well under a minute; options given explicitly win over it.
-QUICK = {"episodes": 2000, "test_every": 500, "test_runs": 20, "eval_episodes": 20}
+# --quick: a check that everything runs (the episodes before epsilon falls are short); explicit options win.
+QUICK = {"episodes": 1000, "test_every": 250, "test_runs": 20, "eval_episodes": 20}
 FULL = {
     "episodes": EPISODES,
     "test_every": TEST_INTERVAL,
@@ -438,7 +439,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="a first look in under a minute: 2000 episodes, a test of 20 runs every 500, a final "
+        help="a check that everything runs: 1000 episodes, a test of 20 runs every 250, a final "
         "evaluation of 20 (options given explicitly win over it)",
     )
     args = parser.parse_args(argv)
@@ -458,6 +459,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> dict[str, Run]:
     """Run the lab from the command line's arguments; return the two runs."""
     args = parse_args(argv)
+    check_picture_modules(render=False)  # the PNGs, before minutes of training
     limit = time_limit(args.env)
     print(AS_WRITTEN if args.as_written else INTENDED)
     if args.quick:

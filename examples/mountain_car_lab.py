@@ -10,8 +10,9 @@ episode is rendered to a GIF, and the package's default MountainCar preset is tr
 The lab asks for better performance measures than an average: the summary gives the success
 rate, the steps taken to solve and the spread (quartiles) of the greedy returns as well.
 
-Run from the repository root (about a minute at the lab's budget of 2000 episodes; ``--quick``
-checks that everything runs in well under one)::
+Run from the repository root (about a minute of CPU time at the lab's budget of 2000 episodes, and
+up to six of wall time on a loaded 2-core machine; ``--quick`` checks that everything runs, in 15 s
+of CPU time)::
 
     python examples/mountain_car_lab.py --out lab_outputs
     python examples/mountain_car_lab.py --quick --out lab_outputs
@@ -32,6 +33,7 @@ from lab_common import (
     TEST_SEED,
     Evaluation,
     StopAfterEpisodes,
+    check_picture_modules,
     describe_solved,
     greedy_evaluation,
     greedy_frames,
@@ -42,7 +44,7 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
 from tabular_sb3.plotting import (
     plot_learning_curve,
     plot_policy_map,
@@ -247,7 +249,7 @@ def save_pictures(lab: Run, preset: Run, out: pathlib.Path, seed: int) -> list[p
     return paths
 
 
-# --quick: a check that everything runs, in well under a minute; options given explicitly win over it.
+# --quick: a check that everything runs; options given explicitly win over it.
 QUICK = {"episodes": 300, "print_every": 50, "test_every": 50, "test_episodes": 5, "eval_episodes": 20}
 FULL = {
     "episodes": EPISODES,
@@ -262,12 +264,17 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=(
             "The course lab's MountainCar Q-learning with tabular_sb3, then the package's default "
-            "preset beside it. About a minute at the lab's 2000 episodes; --quick checks that "
+            "preset beside it. About a minute of CPU time at the lab's 2000 episodes; --quick checks that "
             "everything runs."
         )
     )
     parser.add_argument("--episodes", type=int, help="training episodes (default: the lab's 2000)")
-    parser.add_argument("--as-written", action="store_true", help="reproduce the lab's code as printed")
+    parser.add_argument(
+        "--as-written",
+        action="store_true",
+        help="run the printed code as it is; for MountainCar the same run as the default, since "
+        "the printed MountainCar code has none of the CartPole code's bugs (only the labels differ)",
+    )
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("lab_outputs"), help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="seed of the models and the envs")
     parser.add_argument("--print-every", type=int, help="episodes per progress line (default: 100)")
@@ -277,7 +284,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="a first look in well under a minute: 300 episodes, progress lines and tests of 5 "
+        help="a check that everything runs: 300 episodes, progress lines and tests of 5 "
         "episodes every 50, a final evaluation of 20 (options given explicitly win over it)",
     )
     args = parser.parse_args(argv)
@@ -293,6 +300,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> dict[str, Run]:
     """Run the lab from the command line's arguments; return the two runs."""
     args = parse_args(argv)
+    check_picture_modules(render=True)  # the PNGs and the GIF, before a minute of training
     print(AS_WRITTEN if args.as_written else INTENDED)
     if args.quick:
         print(f"\n--quick: {args.episodes} episodes, tests of {args.test_episodes} every {args.test_every}")

@@ -1,6 +1,6 @@
 """What a compare run writes to TensorBoard besides SB3's and the evaluation callback's scalars.
 
-- TabularQ's table as pictures at each evaluation (:class:`EvalFigures`): the value map, the greedy
+- TabularQ's table as pictures at the last evaluation (:class:`EvalFigures`): the value map, the greedy
   policy and the visit counts, drawn by :mod:`tabular_sb3.plotting`, under ``tabular/`` in the
   Images tab, at the step of the evaluation's ``eval/`` scalars.
 - The final evaluation (:func:`log_final_evaluation`): ``eval/final_mean_reward`` and
@@ -23,13 +23,24 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Figure as LoggerFigure
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 
-__all__ = ["FIGURE_TAGS", "EvalFigures", "log_final_evaluation", "remove_earlier_attempts", "table_maps"]
+__all__ = [
+    "FIGURE_DRAWS",
+    "FIGURE_TAGS",
+    "EvalFigures",
+    "log_final_evaluation",
+    "remove_earlier_attempts",
+    "table_maps",
+]
 
 FIGURE_TAGS = ("tabular/value", "tabular/policy", "tabular/visits")
 # Figures go to TensorBoard only, as TabularFigureCallback logs them.
 _NOT_TENSORBOARD = ("stdout", "log", "json", "csv")
-# Smaller than plotting's default figure: one is drawn per map at every evaluation.
+# Smaller than plotting's default figure, at a screen's resolution: TensorBoard shows them small.
 _FIGURE_SIZE = (5.2, 3.9)
+_FIGURE_DPI = 80
+#: The most evaluations whose maps :class:`EvalFigures` draws in a run: the last one only, since
+#: three maps cost more than a TabularQ run's training on a loaded machine (22 s against 13 s).
+FIGURE_DRAWS = 1
 Draw = Callable[..., Any]
 
 
@@ -77,17 +88,27 @@ def _has_tensorboard(callback: BaseCallback) -> bool:
 
 
 class EvalFigures(BaseCallback):
-    """Log a TabularQ's maps (:func:`table_maps`) to TensorBoard after each evaluation.
+    """Log a TabularQ's maps (:func:`table_maps`) to TensorBoard after the last evaluation (or a few).
 
     Given as ``PeriodicEvalCallback(callback_after_eval=...)``: it runs inside the evaluation, so
-    its drawing counts as evaluation time and never as training time. The evaluation has already
-    dumped its scalars; the figures are dumped at the same step, so the Images tab's slider and the
-    ``eval/`` curves share their steps. Drawing reads the table and changes nothing in the model.
+    its drawing never counts as training time (the runner takes it out of the evaluation's time
+    too). The evaluation has already dumped its scalars; the figures are dumped at the same step,
+    so the Images tab's slider and the ``eval/`` curves share their steps. Drawing reads the table
+    and changes nothing in the model.
 
+    Drawing three maps takes longer than a TabularQ evaluation, so it draws at no more than
+    ``draws`` evaluations, not at each: the first one past each equal share of the budget, and the
+    last evaluation of the budget in any case (when the budget is not a multiple of the
+    evaluations' period, the last share is never reached).
+
+    :param draws: the most evaluations drawn, >= 1 (1: the last one only)
     """
 
-    def __init__(self) -> None:
+    def __init__(self, draws: int = FIGURE_DRAWS) -> None:
         super().__init__(verbose=0)
+        if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
+            raise ValueError(f"draws must be a positive int, got {draws!r}")
+        self.draws = draws
         self.maps: list[tuple[str, Draw, dict[str, Any]]] = []
         self.n_logged = 0
         # After each evaluation, the seconds spent drawing so far: the runner takes them out of
@@ -97,9 +118,22 @@ class EvalFigures(BaseCallback):
     def _init_callback(self) -> None:
         self.maps = table_maps(self.model)
 
+    def _due(self) -> bool:
+        """Whether this evaluation is past the next of ``draws`` equal shares of the budget, or the
+        budget's last (the evaluation callback's next one is due past the budget)."""
+        if self.n_logged >= self.draws:
+            return False
+        total = max(1, int(getattr(self.model, "_total_timesteps", 0) or 0))
+        share = -(-total * (self.n_logged + 1) // self.draws)  # ceil: the last share is the budget
+        # PeriodicEvalCallback sets its next step before it evaluates (eval_freq is 1 meanwhile).
+        next_due = getattr(self.parent, "_next_due", None)
+        by_steps = getattr(self.parent, "eval_every_episodes", None) is None
+        last = by_steps and isinstance(next_due, int) and next_due > total
+        return self.num_timesteps >= share or last
+
     def _on_step(self) -> bool:
         started = time.perf_counter()
-        if self.maps and _has_tensorboard(self):
+        if self.maps and _has_tensorboard(self) and self._due():
             self._log_maps()
         spent = time.perf_counter() - started
         self.seconds_after.append((self.seconds_after[-1] if self.seconds_after else 0.0) + spent)
@@ -109,7 +143,7 @@ class EvalFigures(BaseCallback):
         from matplotlib.figure import Figure
 
         for name, draw, kwargs in self.maps:
-            figure = Figure(figsize=_FIGURE_SIZE, layout="constrained")
+            figure = Figure(figsize=_FIGURE_SIZE, dpi=_FIGURE_DPI, layout="constrained")
             draw(self.model, ax=figure.add_subplot(), **kwargs)
             self.logger.record(f"tabular/{name}", LoggerFigure(figure, close=True), exclude=_NOT_TENSORBOARD)
         self.logger.dump(self.num_timesteps)
