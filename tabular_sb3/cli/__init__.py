@@ -16,6 +16,7 @@ from typing import Any
 
 from tabular_sb3.cli.bench import add_bench_parser
 from tabular_sb3.cli.compare import add_compare_parser, compare_config
+from tabular_sb3.cli.grade import add_grade_parser
 from tabular_sb3.cli.tune import add_tune_parser, tune_config
 from tabular_sb3.version import __version__
 
@@ -23,6 +24,7 @@ __all__ = [
     "SUBCOMMANDS",
     "add_bench_parser",
     "add_compare_parser",
+    "add_grade_parser",
     "add_tune_parser",
     "build_parser",
     "compare_config",
@@ -37,6 +39,7 @@ SUBCOMMANDS: list[Callable[[Subparsers], argparse.ArgumentParser]] = [
     add_compare_parser,
     add_bench_parser,
     add_tune_parser,
+    add_grade_parser,
 ]
 """The subcommands' ``add_<name>_parser`` functions, in ``--help``'s order."""
 

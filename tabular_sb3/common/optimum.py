@@ -200,13 +200,7 @@ class Optimum:
         :raises ValueError: for actions of the wrong shape or out of range, or too many states
         """
         t = self.transitions
-        actions = np.asarray(actions)
-        if actions.shape != (t.n_states,) or not np.issubdtype(actions.dtype, np.integer):
-            raise ValueError(
-                f"actions must be {t.n_states} integers, got shape {actions.shape} of {actions.dtype}"
-            )
-        if np.any(actions < 0) or np.any(actions >= t.n_actions):
-            raise ValueError(f"actions must lie in 0..{t.n_actions - 1}")
+        actions = self._checked_actions(actions)
         if t.n_states > MAX_EVALUATED_STATES:
             raise ValueError(
                 f"exact policy evaluation solves a dense system: at most {MAX_EVALUATED_STATES} states"
@@ -222,6 +216,62 @@ class Optimum:
         if self.gamma < 1.0:
             return np.linalg.solve(np.eye(t.n_states) - self.gamma * matrix, reward)
         return _undiscounted_values(matrix, reward, source[~going_on & (prob > 0)], t.n_states)
+
+    def _checked_actions(self, actions: Any) -> np.ndarray:
+        t = self.transitions
+        actions = np.asarray(actions)
+        if actions.shape != (t.n_states,) or not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(
+                f"actions must be {t.n_states} integers, got shape {actions.shape} of {actions.dtype}"
+            )
+        if np.any(actions < 0) or np.any(actions >= t.n_actions):
+            raise ValueError(f"actions must lie in 0..{t.n_actions - 1}")
+        return actions
+
+    def decision_states(self) -> np.ndarray:
+        """A mask of the states where an episode may have to choose an action, under some policy.
+
+        The start states, and every state entered from one of them by a transition that does not
+        end the episode, whatever the actions. A state entered only by an ending transition (a
+        hole, a goal, Taxi's passenger at its destination) is not one, nor one never entered (the
+        cliff). Without a start distribution, every state that is not terminal starts.
+
+        :return: the mask, one entry per state
+
+        >>> import gymnasium as gym
+        >>> int(value_iteration(gym.make("Taxi-v4"), gamma=0.99).decision_states().sum())
+        400
+        """
+        t = self.transitions
+        reached = self.initial > 0 if self.initial is not None else ~self.terminal
+        going_on = ~t.terminated & (t.prob > 0)
+        source, target = t.pair[going_on] // t.n_actions, t.next_state[going_on]
+        while True:
+            grown = reached.copy()
+            grown[target[reached[source]]] = True
+            if np.array_equal(grown, reached):
+                return reached
+            reached = grown
+
+    def suboptimal_states(self, actions: Any) -> np.ndarray:
+        """A mask of the states an episode can reach (:meth:`decision_states`) where ``actions[s]``
+        is not one of the optimal actions.
+
+        :param actions: an action per state
+        :return: the mask, one entry per state
+        """
+        return self.decision_states() & ~self._is_optimal(actions)
+
+    def optimal_action_rate(self, actions: Any) -> float:
+        """The share of the states an episode can reach where ``actions[s]`` is optimal.
+
+        :param actions: an action per state
+        """
+        return float(self._is_optimal(actions)[self.decision_states()].mean())
+
+    def _is_optimal(self, actions: Any) -> np.ndarray:
+        actions = self._checked_actions(actions)
+        return self.optimal[np.arange(actions.size), actions]
 
     def value_gap(self, actions: Any) -> float:
         """V* minus the policy's value, averaged over the start states.

@@ -153,19 +153,20 @@ def _visits(model: Any, grid: Discretizer) -> np.ndarray:
 _UNVISITED = "0.82"
 
 
-def _unvisited(model: Any, grid: Discretizer, mask_unvisited: bool | None) -> np.ndarray | None:
-    """Where the cells were never visited, or None when nothing is to be masked.
-
-    ``None`` masks when the model counts its visits (``model.policy.visits``), as TabularQ does: a
-    never-visited cell still holds its initial value, which says nothing about the task.
-    """
+def _masks_unvisited(model: Any, mask_unvisited: bool | None) -> bool:
+    """Whether to grey out what was never visited: ``None`` does when the model counts its visits
+    (``model.policy.visits``), as TabularQ does, since a never-visited cell still holds its initial
+    value, which says nothing about the task."""
     if mask_unvisited is not None and not isinstance(mask_unvisited, bool):
         raise TypeError(f"mask_unvisited must be True, False or None, got {mask_unvisited!r}")
-    if mask_unvisited is False:
-        return None
-    if mask_unvisited is None and getattr(getattr(model, "policy", None), "visits", None) is None:
-        return None
-    return _visits(model, grid) == 0
+    if mask_unvisited is None:
+        return getattr(getattr(model, "policy", None), "visits", None) is not None
+    return mask_unvisited
+
+
+def _unvisited(model: Any, grid: Discretizer, mask_unvisited: bool | None) -> np.ndarray | None:
+    """Where the cells were never visited, or None when nothing is to be masked."""
+    return _visits(model, grid) == 0 if _masks_unvisited(model, mask_unvisited) else None
 
 
 def _grey_unvisited(ax: Axes, colourbar: Any, unvisited: np.ndarray | None) -> None:

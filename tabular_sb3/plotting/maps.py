@@ -27,6 +27,7 @@ from tabular_sb3.plotting.grid import (
     _visits,
     grid_q_values,
 )
+from tabular_sb3.plotting.toy_text_maps import model_layout, toy_text_map
 
 __all__ = ["plot_policy_map", "plot_value_map", "plot_visit_map"]
 
@@ -60,6 +61,11 @@ def plot_value_map(
     >>> figure.axes[0].get_xlabel(), figure.axes[0].get_ylabel()
     ('position', 'velocity')
     """
+    layout = None if discretizer is not None else model_layout(model)
+    if layout is not None:
+        return toy_text_map(
+            model, layout, "value", ax=ax, mask_unvisited=mask_unvisited, cmap=cmap, title=title
+        )
     grid = _grid_of(model, discretizer)
     _two_dims(grid, "value map")
     unvisited = _unvisited(model, grid, mask_unvisited)
@@ -104,6 +110,9 @@ def plot_policy_map(
     >>> [label.get_text() for label in figure.axes[1].get_yticklabels()]
     ['push left', 'no push', 'push right']
     """
+    layout = None if discretizer is not None else model_layout(model)
+    if layout is not None:
+        return toy_text_map(model, layout, "policy", ax=ax, mask_unvisited=mask_unvisited, title=title)
     grid = _grid_of(model, discretizer)
     _two_dims(grid, "policy map")
     values = grid_q_values(model, grid)
@@ -162,6 +171,9 @@ def plot_visit_map(
     >>> figure.axes[0].get_xlabel(), figure.axes[0].get_ylabel()
     ('pole angle', 'pole angular velocity')
     """
+    layout = None if discretizer is not None else model_layout(model)
+    if layout is not None:
+        return toy_text_map(model, layout, "visits", ax=ax, title=title)
     grid = _grid_of(model, discretizer)
     chosen = (0, 1) if dims is None else tuple(int(d) for d in dims)
     if len(chosen) != 2 or chosen[0] == chosen[1] or not all(0 <= d < grid.n_dims for d in chosen):
