@@ -71,7 +71,8 @@ def exact_scores(target: GradingTarget, table: np.ndarray) -> dict[str, float | 
     - ``optimal_action_rate``: the share of the states an episode can reach where the greedy action
       is one of the optimal ones (:meth:`~tabular_sb3.common.optimum.Optimum.optimal_action_rate`);
     - ``value_gap``: V* minus the greedy policy's exact value, averaged over the start states
-      (``inf`` when, undiscounted, the greedy policy may never end an episode).
+      (``inf`` when, undiscounted, the greedy policy may never end an episode); exactly 0 when
+      the greedy action is optimal in every state an episode can reach.
 
     :param target: the env and preset
     :param table: the table, ``(n_states, n_actions)``
@@ -79,7 +80,8 @@ def exact_scores(target: GradingTarget, table: np.ndarray) -> dict[str, float | 
     if target.optimum is None:
         return {"optimal_action_rate": None, "value_gap": None}
     greedy = greedy_actions(table)
-    return {
-        "optimal_action_rate": target.optimum.optimal_action_rate(greedy),
-        "value_gap": target.optimum.value_gap(greedy),
-    }
+    rate = target.optimum.optimal_action_rate(greedy)
+    # Optimal in every state an episode can reach is an optimal policy: its gap is 0, not the
+    # solver's rounding (-1e-11) that a student would read as better than optimal.
+    gap = 0.0 if rate == 1.0 else target.optimum.value_gap(greedy)
+    return {"optimal_action_rate": rate, "value_gap": gap}

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from tabular_sb3.common.archive import NPY_HEADER_SLACK, InvalidModelFile, read_npy_file
+from tabular_sb3.common.archive import NPY_HEADER_SLACK, read_npy_file
 from tabular_sb3.common.files import open_regular_file
 from tabular_sb3.grade.target import GradingTarget, encoding_of
 
