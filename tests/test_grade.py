@@ -18,7 +18,10 @@ import pytest
 
 from tabular_sb3 import DoubleQ, TabularQ
 from tabular_sb3.cli import main
-from tabular_sb3.grade import GRADE_COLUMNS, grade
+from tabular_sb3.common.optimum import value_iteration
+from tabular_sb3.grade import GRADE_COLUMNS, GradingTarget, grade
+from tabular_sb3.grade.scoring import _stepped_episodes, exact_value_gap
+from tabular_sb3.grade.walker import TransitionWalker
 
 GAMMA = 0.99  # the toy-text presets' discount
 
@@ -217,7 +220,7 @@ def _make(kind: str, folder: pathlib.Path, marker: pathlib.Path) -> pathlib.Path
 HOSTILE = [
     ("object_npy", "object"),
     ("raw_pickle", "neither"),
-    ("sb3_zip", ""),
+    ("sb3_zip", "Stable-Baselines3"),
     ("nan", "NaN or infinite"),
     ("inf", "NaN or infinite"),
     ("wrong_shape", "shape (4, 16)"),
@@ -225,12 +228,12 @@ HOSTILE = [
     ("other_env_table", "shape (64, 4)"),
     ("other_env_model", "CliffWalking-v1"),
     ("empty", "empty"),
-    ("truncated_npy", ""),
-    ("truncated_zip", ""),
-    ("huge_header", ""),
-    ("long_header", ""),
+    ("truncated_npy", "declares shape"),
+    ("truncated_zip", "zip"),
+    ("huge_header", "declares shape"),
+    ("long_header", "larger than the cap"),
     ("fifo", "FIFO"),
-    ("dev_zero", ""),
+    ("dev_zero", "device"),
     ("text", "neither"),
     ("nested_folder", "folder"),
 ]
@@ -364,3 +367,32 @@ def test_a_csv_is_readable_as_numbers(tmp_path, frozen_q_star):
     assert all(np.isfinite(list(numbers.values())))
     header = io.StringIO((tmp_path / "out" / "grades.csv").read_text()).readline()
     assert header.startswith("submission,status,reason,")
+
+
+# ----------------------------------------------------------------------------- fast paths
+@pytest.mark.parametrize("env_id", ["FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1", "Taxi-v4"])
+def test_the_walker_plays_the_same_episodes_as_env_step(env_id):
+    target = GradingTarget.create(env_id)
+    assert target.walker is not None
+    table = np.random.default_rng(4).uniform(-1, 1, target.table_shape)
+    model = target.load_table(table)
+    walked = target.walker.play(target.episode_env(), table.argmax(axis=1), 30, 11, cap=500)
+    stepped = _stepped_episodes(target.make_env(), model, 30, 11, cap=500)
+    for ours, theirs in zip(walked, stepped, strict=True):
+        np.testing.assert_array_equal(ours, theirs)
+    target.close()
+
+
+def test_an_env_whose_steps_are_not_ps_draws_has_no_walker():
+    shaped = gym.wrappers.TransformReward(gym.make("FrozenLake-v1"), lambda reward: 2 * reward)
+    assert TransitionWalker.of(shaped) is None
+    assert TransitionWalker.of(gym.make("Taxi-v4", fickle_passenger=True)) is None
+
+
+@pytest.mark.parametrize("env_id", ["Taxi-v4", "CliffWalking-v1", "FrozenLake-v1"])
+def test_the_path_values_give_the_dense_solves_gap(env_id):
+    optimum = value_iteration(gym.make(env_id), gamma=GAMMA)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        actions = rng.integers(0, optimum.q.shape[1], optimum.q.shape[0])
+        assert exact_value_gap(optimum, actions) == pytest.approx(optimum.value_gap(actions), abs=1e-9)

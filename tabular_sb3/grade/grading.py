@@ -66,15 +66,18 @@ def grade(
     if not isinstance(pictures, bool):
         raise TypeError(f"pictures must be True or False, got {pictures!r}")
     folder = None if out is None else pathlib.Path(out)
-    target = GradingTarget.create(env_id, preset)
     found = expand_submissions(
         [submissions] if isinstance(submissions, (str, pathlib.PurePath)) else submissions
     )
+    target = GradingTarget.create(env_id, preset)
     drawn = folder if pictures and folder is not None and can_draw(target) else None
-    records = [
-        grade_one(submission, target, episodes, seed, picture_folder=drawn, index=index)
-        for index, submission in enumerate(found, start=1)
-    ]
+    try:
+        records = [
+            grade_one(submission, target, episodes, seed, picture_folder=drawn, index=index)
+            for index, submission in enumerate(found, start=1)
+        ]
+    finally:
+        target.close()
     if folder is not None:
         write_grades_csv(folder / "grades.csv", records)
         write_report(folder / "report.md", records, GradingSettings.of(target, episodes, seed))

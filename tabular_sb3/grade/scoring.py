@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from tabular_sb3.common.optimum import Optimum
 from tabular_sb3.grade.target import GradingTarget
 
-__all__ = ["MAX_EPISODE_STEPS", "exact_scores", "greedy_actions", "play_episodes"]
+__all__ = ["MAX_EPISODE_STEPS", "exact_scores", "exact_value_gap", "greedy_actions", "play_episodes"]
 
 #: The most steps of one graded episode, for an env without a time limit of its own.
 MAX_EPISODE_STEPS = 10_000
@@ -29,39 +30,54 @@ def greedy_actions(table: np.ndarray) -> np.ndarray:
 def play_episodes(target: GradingTarget, model: Any, episodes: int, seed: int) -> dict[str, float | None]:
     """The mean and standard deviation of the greedy returns, and the preset's success rate.
 
+    FrozenLake, CliffWalking and Taxi play every episode at once from ``P`` and the env's own
+    draws (:class:`~tabular_sb3.grade.walker.TransitionWalker`); other envs step one by one.
+
     :param target: the env and preset
     :param model: the target's model, holding the table to grade
     :param episodes: the episodes to play
     :param seed: the first reset's seed; episode ``i`` resets with ``seed + i``
     :return: ``mean_return``, ``std_return`` and ``success_rate`` (None without a criterion)
     """
-    env = target.make_env()
-    # With an optimum the observation is the table row: one argmax per state, looked up per step.
-    lookup = None if target.optimum is None else greedy_actions(model.q_table).tolist()
-    returns, successes = [], []
-    try:
-        for episode in range(episodes):
-            observation, _ = env.reset(seed=seed + episode)
-            total, terminated, truncated, steps = 0.0, False, False, 0
-            while not (terminated or truncated) and steps < MAX_EPISODE_STEPS:
-                if lookup is not None:
-                    action: Any = lookup[int(observation)]
-                else:
-                    action = model.predict(observation, deterministic=True)[0]
-                observation, reward, terminated, truncated, _ = env.step(action)
-                total += float(reward)
-                steps += 1
-            truncated = truncated or not terminated
-            returns.append(total)
-            if target.success is not None:
-                successes.append(target.success(total, bool(terminated), bool(truncated)))
-    finally:
-        env.close()
+    env = target.episode_env()
+    if target.walker is not None:
+        actions = greedy_actions(model.q_table)
+        returns, terminated, truncated = target.walker.play(env, actions, episodes, seed, MAX_EPISODE_STEPS)
+    else:
+        returns, terminated, truncated = _stepped_episodes(env, model, episodes, seed)
+    criterion = target.success
+    successes = (
+        None
+        if criterion is None
+        else [
+            criterion(float(g), bool(t), bool(c))
+            for g, t, c in zip(returns, terminated, truncated, strict=True)
+        ]
+    )
     return {
         "mean_return": float(np.mean(returns)),
         "std_return": float(np.std(returns)),
-        "success_rate": float(np.mean(successes)) if successes else None,
+        "success_rate": None if successes is None else float(np.mean(successes)),
     }
+
+
+def _stepped_episodes(
+    env: Any, model: Any, episodes: int, seed: int, cap: int = MAX_EPISODE_STEPS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The greedy episodes through ``env.step``: returns, ended in a terminal state, cut short."""
+    returns, ended, cut = [], [], []
+    for episode in range(episodes):
+        observation, _ = env.reset(seed=seed + episode)
+        total, terminated, truncated, steps = 0.0, False, False, 0
+        while not (terminated or truncated) and steps < cap:
+            action = int(model.predict(observation, deterministic=True)[0])  # P is keyed by int
+            observation, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            steps += 1
+        returns.append(total)
+        ended.append(bool(terminated))
+        cut.append(bool(truncated) or not terminated)
+    return np.array(returns), np.array(ended), np.array(cut)
 
 
 def exact_scores(target: GradingTarget, table: np.ndarray) -> dict[str, float | None]:
@@ -83,5 +99,48 @@ def exact_scores(target: GradingTarget, table: np.ndarray) -> dict[str, float | 
     rate = target.optimum.optimal_action_rate(greedy)
     # Optimal in every state an episode can reach is an optimal policy: its gap is 0, not the
     # solver's rounding (-1e-11) that a student would read as better than optimal.
-    gap = 0.0 if rate == 1.0 else target.optimum.value_gap(greedy)
+    gap = 0.0 if rate == 1.0 else exact_value_gap(target.optimum, greedy)
     return {"optimal_action_rate": rate, "value_gap": gap}
+
+
+def exact_value_gap(optimum: Optimum, actions: np.ndarray) -> float:
+    """:meth:`~tabular_sb3.common.optimum.Optimum.value_gap`, without its dense solve when every
+    step of the policy is certain (Taxi, CliffWalking): there, each state's value follows its path.
+
+    :param optimum: the env's optimum
+    :param actions: the policy's action per state
+    """
+    values = _path_values(optimum, actions)
+    if values is None or optimum.initial is None:
+        return optimum.value_gap(actions)
+    used = optimum.initial > 0
+    return float(np.dot(optimum.initial[used], optimum.v[used] - values[used]))
+
+
+def _path_values(optimum: Optimum, actions: np.ndarray) -> np.ndarray | None:
+    """The values of a policy whose every step has one outcome, or None for any other policy.
+
+    Each state's path is followed by doubling: after ``k`` rounds, ``reward[s]`` holds the
+    discounted return of the path's first ``2**k`` steps, ``discount[s]`` the discount after them
+    and ``ahead[s]`` the state they reach (``n`` once the episode has ended). The dense solve of
+    500 states took 0.2 s under a 2-thread BLAS on a busy machine; this takes 17 vector steps.
+    """
+    t = optimum.transitions
+    n, n_actions = t.n_states, t.n_actions
+    if not optimum.gamma < 1.0 or optimum.epsilon > 0:
+        return None
+    source = t.pair // n_actions
+    taken = (t.prob > 0) & (t.pair % n_actions == np.asarray(actions)[source])
+    if not np.array_equal(np.bincount(source[taken], minlength=n), np.ones(n)) or np.any(
+        t.prob[taken] != 1.0
+    ):
+        return None
+    ahead, reward, discount = np.full(n + 1, n), np.zeros(n + 1), np.zeros(n + 1)
+    ended = t.terminated[taken]
+    ahead[source[taken]] = np.where(ended, n, t.next_state[taken])
+    reward[source[taken]] = t.reward[taken]
+    discount[source[taken]] = np.where(ended, 0.0, optimum.gamma)
+    # What is left after the path's doubled length weighs discount * |V| < 1e-17 |V|: nothing.
+    while discount.max() > 1e-17:
+        reward, discount, ahead = reward + discount * reward[ahead], discount * discount[ahead], ahead[ahead]
+    return reward[:n]

@@ -17,6 +17,7 @@ from tabular_sb3.common.checks import check_str
 from tabular_sb3.common.env_ids import check_env_id
 from tabular_sb3.common.optimum import Optimum, value_iteration
 from tabular_sb3.common.presets import SuccessCriterion, get_preset
+from tabular_sb3.grade.walker import TransitionWalker
 
 __all__ = ["GradingTarget"]
 
@@ -30,12 +31,15 @@ class GradingTarget:
     :param model: a TabularQ of the env and preset, whose table each submission's replaces in turn
     :param optimum: the exact optimum for the model's ``gamma``, or None when the env exposes no
         ``P`` or its table rows are not its states (a discretized or tile-coded env)
+    :param walker: the env's episodes stepped from ``P`` (FrozenLake, CliffWalking, Taxi), or None
     """
 
     env_id: str
     preset: str | None
     model: Any
     optimum: Optimum | None
+    walker: TransitionWalker | None = None
+    _env: Any = dataclasses.field(default=None, repr=False)
 
     @classmethod
     def create(cls, env_id: str, preset: str | None = None) -> GradingTarget:
@@ -56,7 +60,10 @@ class GradingTarget:
             raise ValueError(f"preset: {env_id} has no presets, so {preset!r} cannot apply")
         # The table's initial values never matter: every submission replaces all of them.
         model = TabularQ(env_id, preset=preset, q_init=0.0, seed=0)
-        return cls(env_id, None if found is None else found.name, model, _optimum(model))
+        target = cls(env_id, None if found is None else found.name, model, _optimum(model))
+        if target.optimum is not None:
+            target.walker = TransitionWalker.of(target.episode_env())
+        return target
 
     @property
     def table_shape(self) -> tuple[int, ...]:
@@ -101,6 +108,19 @@ class GradingTarget:
         if spec is None:
             return gym.make(self.env_id)
         return dataclasses.replace(spec, early_termination_penalty=None).make_env()
+
+    def episode_env(self) -> Any:
+        """The env every submission's episodes are played on, made once (each episode resets it
+        with its seed, so sharing it changes no return; making Taxi's ``P`` took 50 ms)."""
+        if self._env is None:
+            self._env = self.make_env()
+        return self._env
+
+    def close(self) -> None:
+        """Close the episodes' env, if it was made."""
+        if self._env is not None:
+            self._env.close()
+            self._env = None
 
     def load_table(self, table: np.ndarray) -> Any:
         """Put a checked table into the model and return the model.
