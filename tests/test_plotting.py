@@ -107,7 +107,7 @@ def test_axis_names_come_from_the_env_of_a_model_built_from_an_env_object():
 
 def test_without_a_grid_the_error_says_what_to_pass():
     with pytest.raises(ValueError, match="pass the grid to draw over as discretizer="):
-        plot_value_map(TabularQ("FrozenLake-v1"))
+        plot_value_map(TabularQ("Blackjack-v1"))  # FrozenLake's is drawn on its map
 
 
 # -------------------------------------------------------------------------------------- the maps

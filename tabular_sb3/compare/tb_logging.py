@@ -49,14 +49,21 @@ def table_maps(model: Any) -> list[tuple[str, Draw, dict[str, Any]]]:
     On a 2-D grid (or tiling), the value, the greedy policy and the visits, as
     :class:`~tabular_sb3.plotting.TabularFigureCallback` chooses them. On a grid of more dimensions,
     the visits over the two dimensions with the most bins (CartPole's preset: the pole's angle and
-    angular velocity; its cart dimensions have one bin). No maps without a grid (a ``Discrete``
-    observation, FrozenLake's).
+    angular velocity; its cart dimensions have one bin). FrozenLake, CliffWalking and Taxi: the
+    three maps on the env's own map. No maps for another table without a grid.
 
     :param model: a TabularQ
     """
     from tabular_sb3.plotting import plot_policy_map, plot_value_map, plot_visit_map
+    from tabular_sb3.plotting.toy_text_maps import model_layout
 
     grid = _grid(model)
+    if grid is None and model_layout(model) is not None:
+        # FrozenLake, CliffWalking, Taxi: drawn on the env's map (Taxi's 20 panels in one axes).
+        counts = getattr(model.policy, "visits", None) is not None
+        return [("value", plot_value_map, {}), ("policy", plot_policy_map, {})] + (
+            [("visits", plot_visit_map, {})] if counts else []
+        )
     if grid is None:
         return []
     bins = [int(n) for n in (grid.bins if hasattr(grid, "bins") else grid.tiles)]

@@ -15,6 +15,7 @@ from tabular_sb3.plotting.grid import (
     _grid_of,
 )
 from tabular_sb3.plotting.maps import plot_policy_map, plot_value_map, plot_visit_map
+from tabular_sb3.plotting.toy_text_maps import model_layout
 
 __all__ = ["TabularFigureCallback"]
 
@@ -33,7 +34,8 @@ class TabularFigureCallback(BaseCallback):
 
     :param every_dumps: log the figures at every ``every_dumps``-th dump of the logger
     :param plots: which maps to log, among ``"value"``, ``"policy"`` and ``"visits"`` (default: all
-        three on a 2-D grid, the visits over the first two dimensions otherwise)
+        three on a 2-D grid and on the map of FrozenLake, CliffWalking or Taxi, the visits over the
+        first two dimensions otherwise)
     :param plot_kwargs: keyword arguments per map, e.g. ``{"visits": {"dims": (2, 3)}}``
     :param discretizer: the grid to draw over (default: the model's)
     :param verbose: verbosity
@@ -70,8 +72,11 @@ class TabularFigureCallback(BaseCallback):
         self._wrapped: Any = None
 
     def _on_training_start(self) -> None:
-        grid = _grid_of(self.model, self.discretizer)  # fail now, not at the first dump
-        self._chosen = self.plots if self.plots is not None else (_PLOTS if grid.n_dims == 2 else ("visits",))
+        # A FrozenLake, CliffWalking or Taxi table is drawn on the env's map, without a grid.
+        on_map = self.discretizer is None and model_layout(self.model) is not None
+        grid = None if on_map else _grid_of(self.model, self.discretizer)  # fail now, not at a dump
+        two_dims = grid is None or grid.n_dims == 2
+        self._chosen = self.plots if self.plots is not None else (_PLOTS if two_dims else ("visits",))
         logger = self.logger
         original = logger.dump
 
@@ -93,7 +98,7 @@ class TabularFigureCallback(BaseCallback):
             del self._wrapped.dump
             self._wrapped = None
 
-    def _record_figures(self, grid: Discretizer) -> None:
+    def _record_figures(self, grid: Discretizer | None) -> None:
         if not any(isinstance(output, TensorBoardOutputFormat) for output in self.logger.output_formats):
             return  # nowhere to show them: do not spend time drawing
         draw: dict[str, Callable[..., Figure]] = {
@@ -103,7 +108,7 @@ class TabularFigureCallback(BaseCallback):
         }
         for name in self._chosen:
             kwargs: dict[str, Any] = {"discretizer": grid, **self.plot_kwargs.get(name, {})}
-            if name == "visits" and grid.n_dims != 2:
+            if name == "visits" and grid is not None and grid.n_dims != 2:
                 kwargs.setdefault("dims", (0, 1))
             figure = draw[name](self.model, **kwargs)
             self.logger.record(
