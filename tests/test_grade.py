@@ -376,8 +376,8 @@ def test_the_walker_plays_the_same_episodes_as_env_step(env_id):
     assert target.walker is not None
     table = np.random.default_rng(4).uniform(-1, 1, target.table_shape)
     model = target.load_table(table)
-    walked = target.walker.play(target.episode_env(), table.argmax(axis=1), 30, 11, cap=500)
-    stepped = _stepped_episodes(target.make_env(), model, 30, 11, cap=500)
+    walked = target.walker.play(target.episode_envs(1)[0], table.argmax(axis=1), 30, 11, cap=500)
+    stepped = _stepped_episodes([target.make_env() for _ in range(30)], model, 11, cap=500)
     for ours, theirs in zip(walked, stepped, strict=True):
         np.testing.assert_array_equal(ours, theirs)
     target.close()

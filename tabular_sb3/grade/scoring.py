@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from tabular_sb3.common.optimum import Optimum
@@ -31,7 +32,8 @@ def play_episodes(target: GradingTarget, model: Any, episodes: int, seed: int) -
     """The mean and standard deviation of the greedy returns, and the preset's success rate.
 
     FrozenLake, CliffWalking and Taxi play every episode at once from ``P`` and the env's own
-    draws (:class:`~tabular_sb3.grade.walker.TransitionWalker`); other envs step one by one.
+    draws (:class:`~tabular_sb3.grade.walker.TransitionWalker`); other envs step side by side,
+    one env per episode.
 
     :param target: the env and preset
     :param model: the target's model, holding the table to grade
@@ -39,12 +41,12 @@ def play_episodes(target: GradingTarget, model: Any, episodes: int, seed: int) -
     :param seed: the first reset's seed; episode ``i`` resets with ``seed + i``
     :return: ``mean_return``, ``std_return`` and ``success_rate`` (None without a criterion)
     """
-    env = target.episode_env()
     if target.walker is not None:
         actions = greedy_actions(model.q_table)
+        env = target.episode_envs(1)[0]
         returns, terminated, truncated = target.walker.play(env, actions, episodes, seed, MAX_EPISODE_STEPS)
     else:
-        returns, terminated, truncated = _stepped_episodes(env, model, episodes, seed)
+        returns, terminated, truncated = _stepped_episodes(target.episode_envs(episodes), model, seed)
     criterion = target.success
     successes = (
         None
@@ -62,22 +64,32 @@ def play_episodes(target: GradingTarget, model: Any, episodes: int, seed: int) -
 
 
 def _stepped_episodes(
-    env: Any, model: Any, episodes: int, seed: int, cap: int = MAX_EPISODE_STEPS
+    envs: list[Any], model: Any, seed: int, cap: int = MAX_EPISODE_STEPS
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The greedy episodes through ``env.step``: returns, ended in a terminal state, cut short."""
-    returns, ended, cut = [], [], []
-    for episode in range(episodes):
-        observation, _ = env.reset(seed=seed + episode)
-        total, terminated, truncated, steps = 0.0, False, False, 0
-        while not (terminated or truncated) and steps < cap:
-            action = int(model.predict(observation, deterministic=True)[0])  # P is keyed by int
-            observation, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            steps += 1
-        returns.append(total)
-        ended.append(bool(terminated))
-        cut.append(bool(truncated) or not terminated)
-    return np.array(returns), np.array(ended), np.array(cut)
+    """The greedy episodes through ``env.step``, one env each, stepped side by side: returns, ended
+    in a terminal state, cut short. One ``predict`` a step for every running episode (a ``Box`` or
+    ``Discrete`` observation): a call per episode and step made a MountainCar class take minutes.
+    """
+    n = len(envs)
+    observations = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
+    batched = isinstance(envs[0].observation_space, (gym.spaces.Box, gym.spaces.Discrete))
+    returns, ended, cut = np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    running, steps = list(range(n)), 0
+    while running and steps < cap:
+        if batched:
+            actions = model.predict(np.stack([observations[i] for i in running]), deterministic=True)[0]
+        else:
+            actions = [model.predict(observations[i], deterministic=True)[0] for i in running]
+        still = []
+        for i, action in zip(running, actions, strict=True):
+            observations[i], reward, terminated, truncated, _ = envs[i].step(int(action))  # P: int keys
+            returns[i] += float(reward)
+            ended[i], cut[i] = bool(terminated), bool(truncated)
+            if not (terminated or truncated):
+                still.append(i)
+        running, steps = still, steps + 1
+    cut[running] = True  # stopped at the cap without ending
+    return returns, ended, cut
 
 
 def exact_scores(target: GradingTarget, table: np.ndarray) -> dict[str, float | None]:

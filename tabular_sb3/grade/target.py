@@ -39,7 +39,7 @@ class GradingTarget:
     model: Any
     optimum: Optimum | None
     walker: TransitionWalker | None = None
-    _env: Any = dataclasses.field(default=None, repr=False)
+    _envs: list[Any] = dataclasses.field(default_factory=list, repr=False)
 
     @classmethod
     def create(cls, env_id: str, preset: str | None = None) -> GradingTarget:
@@ -62,7 +62,7 @@ class GradingTarget:
         model = TabularQ(env_id, preset=preset, q_init=0.0, seed=0)
         target = cls(env_id, None if found is None else found.name, model, _optimum(model))
         if target.optimum is not None:
-            target.walker = TransitionWalker.of(target.episode_env())
+            target.walker = TransitionWalker.of(target.episode_envs(1)[0])
         return target
 
     @property
@@ -109,18 +109,21 @@ class GradingTarget:
             return gym.make(self.env_id)
         return dataclasses.replace(spec, early_termination_penalty=None).make_env()
 
-    def episode_env(self) -> Any:
-        """The env every submission's episodes are played on, made once (each episode resets it
-        with its seed, so sharing it changes no return; making Taxi's ``P`` took 50 ms)."""
-        if self._env is None:
-            self._env = self.make_env()
-        return self._env
+    def episode_envs(self, n: int) -> list[Any]:
+        """``n`` envs to play episodes on, made once for every submission (each episode resets its
+        env with its seed, so sharing them changes no return; making Taxi's ``P`` took 50 ms).
+
+        :param n: how many
+        """
+        while len(self._envs) < n:
+            self._envs.append(self.make_env())
+        return self._envs[:n]
 
     def close(self) -> None:
-        """Close the episodes' env, if it was made."""
-        if self._env is not None:
-            self._env.close()
-            self._env = None
+        """Close the episodes' envs."""
+        for env in self._envs:
+            env.close()
+        self._envs = []
 
     def load_table(self, table: np.ndarray) -> Any:
         """Put a checked table into the model and return the model.
