@@ -32,6 +32,7 @@ PAGES = (
     "guide/vector",
     "guide/tensorboard",
     "guide/labs",
+    "guide/grading",
     "guide/compare",
     "guide/performance",
     "guide/zoo",
@@ -315,6 +316,24 @@ def test_vector_page_runs_as_written(tmp_path, monkeypatch):
 def test_other_pages_code_runs(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     run_blocks(page)
+
+
+def test_grading_page_runs_as_written_and_shows_its_output(tmp_path, monkeypatch, capsys):
+    from tabular_sb3.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    run_blocks("guide/grading")
+    printed = [" ".join(line.split()) for line in capsys.readouterr().out.strip().split("\n")]
+    taxi, csv_file, lab, by_hand = text_blocks("guide/grading")
+    assert " ".join(printed[:5]) == taxi
+    assert " ".join(printed[5:7]) == lab
+    assert printed[7] == by_hand
+    assert " ".join((tmp_path / "grades" / "Taxi-v4" / "grades.csv").read_text().split()) == csv_file
+    commands = re.findall(r"^tabular-sb3 (grade .*)$", (DOCS / "guide" / "grading.md").read_text(), re.M)
+    assert len(commands) == 2
+    for command in commands:
+        assert main(shlex.split(command)) == 0
+    assert (tmp_path / "grades" / "lab" / "report.md").is_file()
 
 
 def test_zoo_page_tunes_as_written(tmp_path, monkeypatch):
