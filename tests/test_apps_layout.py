@@ -1,8 +1,8 @@
 """The applications' layout: modules under 400 lines, functions under 60, and no import circle.
 
-A module inside an application package (``compare``, ``tune``, ``plotting``, ``cli``) imports its
-siblings by their own names, never the package itself: the package's ``__init__`` imports the
-modules, so importing it back from one of them is a circle.
+A module inside an application package (``compare``, ``tune``, ``plotting``, ``cli``, ``grade``)
+imports its siblings by their own names, never the package itself: the package's ``__init__``
+imports the modules, so importing it back from one of them is a circle.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pathlib
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent / "tabular_sb3"
-PACKAGES = ("compare", "tune", "plotting", "cli")
+PACKAGES = ("compare", "tune", "plotting", "cli", "grade")
 FILES = sorted([path for package in PACKAGES for path in (ROOT / package).glob("*.py")] + [ROOT / "zoo.py"])
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 60

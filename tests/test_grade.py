@@ -297,6 +297,7 @@ def test_a_file_name_that_looks_like_a_formula_is_text_in_the_csv(tmp_path, monk
         ({"env_id": "NoSuchEnv-v0"}, ValueError, "NoSuchEnv"),
         ({"submissions": []}, ValueError, "no file"),
         ({"submissions": [3]}, TypeError, "paths"),
+        ({"out": 3}, TypeError, "out must be a folder path"),
     ],
 )
 def test_bad_arguments_raise_and_write_nothing(tmp_path, kwargs, error, match):
@@ -309,6 +310,12 @@ def test_bad_arguments_raise_and_write_nothing(tmp_path, kwargs, error, match):
 
 
 # ----------------------------------------------------------------------------- the command
+def test_an_out_below_a_file_is_refused_before_grading(tmp_path):
+    np.save(tmp_path / "table.npy", np.zeros((16, 4)))
+    with pytest.raises(ValueError, match="is a file, so"):
+        grade([tmp_path / "table.npy"], "FrozenLake-v1", out=tmp_path / "table.npy" / "out")
+
+
 def test_the_command_exits_0_with_refused_rows(tmp_path, capsys, frozen_q_star):
     np.save(tmp_path / "good.npy", frozen_q_star)
     (tmp_path / "bad.npy").write_bytes(b"")

@@ -47,7 +47,8 @@ def grade(
     :param seed: episode ``i`` starts from ``reset(seed=seed + i)``; at least 0
     :param pictures: draw each graded submission's policy (needs matplotlib) when writing
     :return: the records, in the submissions' order
-    :raises ValueError: for a bad argument (named), an unknown env id or preset, or no submission
+    :raises ValueError: for a bad argument (named), an unknown env id or preset, no submission, or
+        an ``out`` below a file
     :raises TypeError: for an argument of the wrong type
 
     >>> import tempfile, pathlib, numpy as np
@@ -58,30 +59,49 @@ def grade(
     >>> records = grade([folder], "CliffWalking-v1", episodes=5)
     >>> [(record.status, record.reason[:7]) for record in records]
     [('refused', 'neither'), ('graded', '')]
-    >>> records[1].value_gap > 0
-    True
+    >>> round(records[1].value_gap, 2)  # "up" everywhere: the ties of a table of zeros
+    87.75
     """
     episodes = check_positive_int("episodes", episodes)
     seed = check_int("seed", seed, low=0)
     if not isinstance(pictures, bool):
         raise TypeError(f"pictures must be True or False, got {pictures!r}")
-    folder = None if out is None else pathlib.Path(out)
+    folder = _output_folder(out)
     found = expand_submissions(
         [submissions] if isinstance(submissions, (str, pathlib.PurePath)) else submissions
     )
     target = GradingTarget.create(env_id, preset)
     drawn = folder if pictures and folder is not None and can_draw(target) else None
+    records = _grade_all(found, target, episodes, seed, drawn)
+    if folder is not None:
+        write_grades_csv(folder / "grades.csv", records)
+        write_report(folder / "report.md", records, GradingSettings.of(target, episodes, seed))
+    return records
+
+
+def _grade_all(
+    found: list[Submission], target: GradingTarget, episodes: int, seed: int, drawn: pathlib.Path | None
+) -> list[GradeRecord]:
     try:
-        records = [
+        return [
             grade_one(submission, target, episodes, seed, picture_folder=drawn, index=index)
             for index, submission in enumerate(found, start=1)
         ]
     finally:
         target.close()
-    if folder is not None:
-        write_grades_csv(folder / "grades.csv", records)
-        write_report(folder / "report.md", records, GradingSettings.of(target, episodes, seed))
-    return records
+
+
+def _output_folder(out: str | pathlib.Path | None) -> pathlib.Path | None:
+    """``out`` as a folder to write in, refused before anything is graded if it cannot be one."""
+    if out is None:
+        return None
+    if not isinstance(out, (str, pathlib.PurePath)) or not str(out):
+        raise TypeError(f"out must be a folder path (str or os.PathLike), got {out!r}")
+    folder = pathlib.Path(out)
+    blocking = next((p for p in (folder, *folder.parents) if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise ValueError(f"out: {blocking} is a file, so {folder} cannot be a folder")
+    return folder
 
 
 def grade_one(

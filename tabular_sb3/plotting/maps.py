@@ -61,8 +61,7 @@ def plot_value_map(
     >>> figure.axes[0].get_xlabel(), figure.axes[0].get_ylabel()
     ('position', 'velocity')
     """
-    layout = None if discretizer is not None else model_layout(model)
-    if layout is not None:
+    if discretizer is None and (layout := model_layout(model)) is not None:
         return toy_text_map(
             model, layout, "value", ax=ax, mask_unvisited=mask_unvisited, cmap=cmap, title=title
         )
@@ -110,8 +109,7 @@ def plot_policy_map(
     >>> [label.get_text() for label in figure.axes[1].get_yticklabels()]
     ['push left', 'no push', 'push right']
     """
-    layout = None if discretizer is not None else model_layout(model)
-    if layout is not None:
+    if discretizer is None and (layout := model_layout(model)) is not None:
         return toy_text_map(model, layout, "policy", ax=ax, mask_unvisited=mask_unvisited, title=title)
     grid = _grid_of(model, discretizer)
     _two_dims(grid, "policy map")
@@ -171,8 +169,7 @@ def plot_visit_map(
     >>> figure.axes[0].get_xlabel(), figure.axes[0].get_ylabel()
     ('pole angle', 'pole angular velocity')
     """
-    layout = None if discretizer is not None else model_layout(model)
-    if layout is not None:
+    if discretizer is None and (layout := model_layout(model)) is not None:
         return toy_text_map(model, layout, "visits", ax=ax, title=title)
     grid = _grid_of(model, discretizer)
     chosen = (0, 1) if dims is None else tuple(int(d) for d in dims)
@@ -198,6 +195,5 @@ def plot_visit_map(
     colourbar = figure.colorbar(mesh, ax=ax, label="visits (log scale)" if log_scale else "visits")
     _grey_unvisited(ax, colourbar, counts == 0)
     _label_axes(ax, _dimension_names(model, grid, dim_names), (chosen[0], chosen[1]))
-    if title:
-        ax.set_title(title)
+    ax.set_title(title or "")
     return figure

@@ -236,15 +236,8 @@ def draw_toy_text(
     canvas.letters(ax)
     if numbers:
         for s in np.nonzero(canvas.used & ~canvas.blocked & ~hidden)[0]:
-            ax.text(
-                canvas.x[s],
-                canvas.y[s] + 0.3,
-                f"{values[s]:.2g}",
-                ha="center",
-                va="center",
-                fontsize=6,
-                zorder=3,
-            ).set_in_layout(False)
+            text = ax.text(canvas.x[s], canvas.y[s] + 0.3, f"{values[s]:.2g}", ha="center", va="center")
+            text.set(fontsize=6, zorder=3, in_layout=False)
     if arrows is not None:
         canvas.arrows(ax, np.asarray(arrows, dtype=bool) & ~hidden[:, None])
     if highlight is not None:
