@@ -60,10 +60,13 @@ def table_maps(model: Any) -> list[tuple[str, Draw, dict[str, Any]]]:
     grid = _grid(model)
     if grid is None and model_layout(model) is not None:
         # FrozenLake, CliffWalking, Taxi: drawn on the env's map (Taxi's 20 panels in one axes).
-        counts = getattr(model.policy, "visits", None) is not None
-        return [("value", plot_value_map, {}), ("policy", plot_policy_map, {})] + (
-            [("visits", plot_visit_map, {})] if counts else []
-        )
+        maps: list[tuple[str, Draw, dict[str, Any]]] = [
+            ("value", plot_value_map, {}),
+            ("policy", plot_policy_map, {}),
+        ]
+        if getattr(model.policy, "visits", None) is not None:
+            maps.append(("visits", plot_visit_map, {}))
+        return maps
     if grid is None:
         return []
     bins = [int(n) for n in (grid.bins if hasattr(grid, "bins") else grid.tiles)]

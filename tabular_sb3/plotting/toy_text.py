@@ -231,7 +231,9 @@ def draw_toy_text(
         low, high = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
         norm = Normalize(low, high if high > low else low + 1.0)
     colour_map = colormaps[cmap]
-    ax.imshow(canvas.image(colour_map(norm(values)), hidden), interpolation="nearest", zorder=1)
+    # As bytes: a float RGBA image is normalized and resampled in floats, a third of a Taxi picture.
+    rgba = np.round(canvas.image(colour_map(norm(values)), hidden) * 255).astype(np.uint8)
+    ax.imshow(rgba, interpolation="nearest", zorder=1)
     canvas.frame(ax)
     canvas.letters(ax)
     if numbers:
