@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from tabular_sb3.common.checks import check_int, check_positive_int
-from tabular_sb3.grade.pictures import can_draw, picture_name, write_picture
+from tabular_sb3.grade.pictures import Painter, can_draw, picture_name
 from tabular_sb3.grade.records import GradeRecord, write_grades_csv
 from tabular_sb3.grade.report import GradingSettings, write_report
 from tabular_sb3.grade.scoring import exact_scores, play_episodes
@@ -82,9 +82,10 @@ def grade(
 def _grade_all(
     found: list[Submission], target: GradingTarget, episodes: int, seed: int, drawn: pathlib.Path | None
 ) -> list[GradeRecord]:
+    painter = None if drawn is None else Painter(target)
     try:
         return [
-            grade_one(submission, target, episodes, seed, picture_folder=drawn, index=index)
+            grade_one(submission, target, episodes, seed, picture_folder=drawn, index=index, painter=painter)
             for index, submission in enumerate(found, start=1)
         ]
     finally:
@@ -112,6 +113,7 @@ def grade_one(
     *,
     picture_folder: pathlib.Path | None = None,
     index: int = 1,
+    painter: Painter | None = None,
 ) -> GradeRecord:
     """Grade one submission (its picture in ``picture_folder/pictures/`` when given).
 
@@ -121,6 +123,7 @@ def grade_one(
     :param seed: the first episode's seed
     :param picture_folder: the output folder, to draw the picture in (None: no picture)
     :param index: the submission's position, which names its picture
+    :param painter: the target's painter, shared by a class (default: a new one)
     """
     try:
         table, source = read_submission(submission, target)
@@ -132,6 +135,6 @@ def grade_one(
         setattr(record, key, value)
     if picture_folder is not None:
         name = f"pictures/{picture_name(index, submission.name)}"
-        write_picture(target, picture_folder / name, submission.path.name)
+        (painter or Painter(target)).write(picture_folder / name, submission.path.name)
         record.picture = name
     return record

@@ -180,13 +180,9 @@ class _Canvas:
 
     def outline(self, ax: Axes, states: np.ndarray) -> None:
         """A blue square around each of ``states``."""
-        squares = [
-            [
-                (self.x[s] - dx, self.y[s] - dy)
-                for dx, dy in ((0.46, 0.46), (-0.46, 0.46), (-0.46, -0.46), (0.46, -0.46), (0.46, 0.46))
-            ]
-            for s in states
-        ]
+        corners = 0.46 * np.array([(-1, -1), (1, -1), (1, 1), (-1, 1), (-1, -1)], dtype=np.float64)
+        centres = np.stack([self.x[states], self.y[states]], axis=-1).astype(np.float64)
+        squares = list(centres[:, None, :] + corners[None])
         ax.add_collection(
             LineCollection(squares, colors=_OUTLINE, linewidths=1.6 if self.small else 2.2, zorder=6)
         )

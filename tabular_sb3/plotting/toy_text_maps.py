@@ -20,7 +20,14 @@ from tabular_sb3.common.toy_text import ToyTextLayout, toy_text_layout
 from tabular_sb3.plotting.grid import _axes, _masks_unvisited
 from tabular_sb3.plotting.toy_text import VALUE_CMAP, draw_toy_text, is_small, toy_text_axes
 
-__all__ = ["greedy_mask", "model_layout", "plot_policy_comparison", "toy_text_map"]
+__all__ = [
+    "draw_greedy_side",
+    "draw_optimal_side",
+    "greedy_mask",
+    "model_layout",
+    "plot_policy_comparison",
+    "toy_text_map",
+]
 
 
 def model_layout(model: Any) -> ToyTextLayout | None:
@@ -92,20 +99,43 @@ def plot_policy_comparison(
     if optimum.q.shape[0] != layout.n_states:
         raise ValueError(f"the optimum has {optimum.q.shape[0]} states and the env {layout.n_states}")
     q_values = np.asarray(model.q_values(np.arange(layout.n_states)), dtype=np.float64)
-    differs = optimum.suboptimal_states(q_values.argmax(axis=1))
     figure, ((left, left_bar), (right, right_bar)) = toy_text_axes(layout, 2, scale, suptitle=bool(title))
-    arrows = greedy_mask(q_values)
-    values = q_values.max(axis=1)
-    draw_toy_text(
-        left, layout, values, arrows=arrows, highlight=differs, colour_label="max_a Q(s, a)", cax=left_bar
-    )
-    count = int(differs.sum())
-    left.set_title(f"Greedy policy: {count} state{'s' * (count != 1)} not optimal (outlined)", fontsize=10)
-    draw_toy_text(right, layout, optimum.v, arrows=optimum.optimal, colour_label="V*(s)", cax=right_bar)
-    right.set_title("Optimal actions", fontsize=10)
+    draw_greedy_side(left, left_bar, layout, q_values, optimum)
+    draw_optimal_side(right, right_bar, layout, optimum)
     if title:
         figure.suptitle(title, y=1.0 - 0.08 / figure.get_figheight(), va="top")
     return figure
+
+
+def draw_greedy_side(
+    ax: Axes, cax: Axes, layout: ToyTextLayout, q_values: np.ndarray, optimum: Optimum
+) -> None:
+    """The left of :func:`plot_policy_comparison`: greedy arrows over ``max_a Q``, the states where
+    the greedy action is not optimal outlined.
+
+    :param ax: the map's axes
+    :param cax: its colour bar's axes
+    :param layout: the env's layout
+    :param q_values: the table, one row per state
+    :param optimum: the env's optimum
+    """
+    differs = optimum.suboptimal_states(q_values.argmax(axis=1))
+    values, arrows = q_values.max(axis=1), greedy_mask(q_values)
+    draw_toy_text(ax, layout, values, arrows=arrows, highlight=differs, colour_label="max_a Q(s, a)", cax=cax)
+    count = int(differs.sum())
+    ax.set_title(f"Greedy policy: {count} state{'s' * (count != 1)} not optimal (outlined)", fontsize=10)
+
+
+def draw_optimal_side(ax: Axes, cax: Axes, layout: ToyTextLayout, optimum: Optimum) -> None:
+    """The right of :func:`plot_policy_comparison`: every optimal action over V*.
+
+    :param ax: the map's axes
+    :param cax: its colour bar's axes
+    :param layout: the env's layout
+    :param optimum: the env's optimum
+    """
+    draw_toy_text(ax, layout, optimum.v, arrows=optimum.optimal, colour_label="V*(s)", cax=cax)
+    ax.set_title("Optimal actions", fontsize=10)
 
 
 def visit_norm(counts: np.ndarray) -> LogNorm:
