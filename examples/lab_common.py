@@ -50,9 +50,8 @@ class StopAfterEpisodes(BaseCallback):
     """Stop training once ``episodes`` training episodes have been learned, as the lab's loop does.
 
     The lab counts episodes, SB3 counts env steps, so ``learn`` gets a step budget no run can reach
-    and this callback ends it. It stops at the first step *after* the last episode: TabularQ calls
-    the callbacks before it learns a step, so stopping at the last episode's final step (as SB3's
-    ``StopTrainingOnMaxEpisodes`` does) would leave that step unlearned.
+    and this callback ends it at the last episode's final step, as SB3's ``StopTrainingOnMaxEpisodes``
+    does; TabularQ still learns that step before ``learn`` returns.
 
     :param episodes: the number of training episodes
     """
@@ -65,10 +64,8 @@ class StopAfterEpisodes(BaseCallback):
         self.finished = 0
 
     def _on_step(self) -> bool:
-        if self.finished >= self.episodes:
-            return False
         self.finished += int(np.sum(self.locals["dones"]))
-        return True
+        return self.finished < self.episodes
 
 
 @dataclasses.dataclass

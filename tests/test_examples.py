@@ -407,7 +407,7 @@ def test_stop_after_episodes_learns_every_step_of_the_last_episode(lab_common):
     lengths = [info["l"] for info in model.ep_info_buffer]
     assert len(lengths) == 7 == model._episode_num
     assert model._n_updates == sum(lengths) == int(model.policy.visits.sum())
-    assert model.num_timesteps == sum(lengths) + 1  # the step that stopped it is not learned
+    assert model.num_timesteps == sum(lengths)  # it stopped at the last episode's final step, learned
 
 
 # ------------------------------------------------------------------------------ the notebook
