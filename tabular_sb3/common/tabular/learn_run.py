@@ -76,6 +76,8 @@ class LearnRun:
         self.in_rollout = False
         #: Whether a callback asked to stop (the step it saw is still learned).
         self.stopped = False
+        # An exception out of a callback, raised again once its step is learned: as a stop.
+        self._raised: BaseException | None = None
         self._progress = model._current_progress_remaining
 
     def going(self) -> bool:
@@ -97,8 +99,11 @@ class LearnRun:
         model = self.model
         model.num_timesteps += n_steps
         model._last_obs = new_obs
-        if self._call_back is not None and not self._call_back(actions, new_obs, rewards, dones, infos):
-            self.stopped = True
+        if self._call_back is not None:
+            try:
+                self.stopped = not self._call_back(actions, new_obs, rewards, dones, infos)
+            except BaseException as error:  # Ctrl-C included: the step is learned first, as a stop
+                self.stopped, self._raised = True, error
         self._progress = model._current_progress_remaining = 1.0 - model.num_timesteps / self.total_timesteps
         if self._constant_lr is not None:
             return self._constant_lr
@@ -113,8 +118,14 @@ class LearnRun:
         """
         model = self.model
         model.exploration_rate = model.exploration_schedule(self._progress)
-        if not n_done:
-            return
+        if n_done:
+            self._episodes_ended(n_done, dump_per_episode)
+        if self._raised is not None:
+            raised, self._raised = self._raised, None
+            raise raised
+
+    def _episodes_ended(self, n_done: int, dump_per_episode: bool) -> None:
+        model = self.model
         if dump_per_episode:
             for _ in range(n_done):
                 model._episode_num += 1
