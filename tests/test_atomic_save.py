@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import os
+import pathlib
+import re
+import subprocess
+import sys
 import zipfile
 from collections.abc import Callable
 from typing import Any
@@ -12,6 +16,7 @@ import pytest
 from conftest import frozen_lake
 
 from tabular_sb3 import TabularPolicy, TabularQ
+from tabular_sb3.common.files import _HOST
 
 
 class Halfway(Exception):
@@ -85,3 +90,40 @@ def test_a_saved_file_gets_the_usual_permissions(umask, tmp_path):
     finally:
         os.umask(previous)
     assert (tmp_path / "model.zip").stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+@pytest.mark.parametrize("length", [200, 240, 251])
+def test_a_model_saves_under_any_legal_file_name(length, tmp_path):
+    # The temporary name adds about 30 bytes to the target's: cut, it still fits 255 bytes.
+    target = tmp_path / ("m" * (length - len(".zip")) + ".zip")
+    TabularQ(frozen_lake(), seed=0).save(target)
+    assert sorted(path.name for path in tmp_path.iterdir()) == [target.name]
+    np.testing.assert_array_equal(TabularQ.load(target).q_table, TabularQ(frozen_lake(), seed=0).q_table)
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="stale temporaries are kept on Windows")
+def test_a_long_names_temporaries_keep_the_writers_token_and_are_cleaned_up(tmp_path, monkeypatch):
+    # Two long names that start alike: a killed writer's temporary of one is removed by the next
+    # save of that one only.
+    first, second = (tmp_path / ("m" * 236 + suffix) for suffix in (".zip", "x.zip"))
+    seen = []
+    original = os.replace
+
+    def spy(source: Any, target: Any) -> None:
+        seen.append(pathlib.Path(source).name)
+        original(source, target)
+
+    monkeypatch.setattr(os, "replace", spy)
+    TabularQ(frozen_lake()).save(first)
+    monkeypatch.undo()
+    (name,) = seen
+    assert len(name.encode()) <= 255
+    assert re.fullmatch(rf"\.m+~[0-9a-f]{{8}}\.{os.getpid()}\.{_HOST}[0-9a-f]{{8}}\.tmp", name), name
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / name.replace(f".{os.getpid()}.", f".{dead.pid}.")
+    stale.write_bytes(b"partial")
+    TabularQ(frozen_lake()).save(second)
+    assert stale.exists()  # another target's
+    TabularQ(frozen_lake()).save(first)
+    assert sorted(path.name for path in tmp_path.iterdir()) == sorted([first.name, second.name])

@@ -1,0 +1,162 @@
+"""Nothing the package writes goes through a planted link (issue 38, item 2).
+
+A cloned repository may ship links where the package writes: ``runs/compare/ENV_ID/results.csv ->
+~/.bashrc``, or ``runs/compare/ENV_ID -> ~``. The atomic writer replaces a link at a file's place
+(the link's target is left as it was); a file that is appended to, and any folder below the output
+folder, is refused if it is a link, naming it. Each test plants links that point outside
+``tmp_path / "repo"`` and checks that their targets are untouched.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import pathlib
+import sys
+
+import pytest
+
+from tabular_sb3.common.files import open_for_writing, real_folder, write_atomically
+
+pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="symbolic links need privileges on Windows")
+
+SECRET = b"the user's own file\n"
+
+
+@pytest.fixture
+def outside(tmp_path: pathlib.Path) -> pathlib.Path:
+    """A folder outside the output folder, with a file the links point to."""
+    folder = tmp_path / "outside"
+    folder.mkdir()
+    (folder / "precious").write_bytes(SECRET)
+    return folder
+
+
+def untouched(outside: pathlib.Path) -> bool:
+    """Whether the outside folder holds exactly what the fixture put there."""
+    return [path.name for path in outside.iterdir()] == ["precious"] and (
+        outside / "precious"
+    ).read_bytes() == SECRET
+
+
+# ------------------------------------------------------------------------------ the writers
+@pytest.mark.parametrize("target", ["file", "folder", "missing"])
+def test_the_atomic_writer_replaces_a_link_and_leaves_its_target(target, tmp_path, outside):
+    pointed = {"file": outside / "precious", "folder": outside, "missing": outside / "nothing"}[target]
+    link = tmp_path / "results.csv"
+    link.symlink_to(pointed)
+    write_atomically(link, lambda file: file.write(b"new"))
+    assert not link.is_symlink()
+    assert link.read_bytes() == b"new"
+    assert untouched(outside)
+
+
+def test_a_file_opened_for_writing_replaces_a_link_and_leaves_its_target(tmp_path, outside):
+    link = tmp_path / "run.log"
+    link.symlink_to(outside / "precious")
+    with open_for_writing(link) as file:
+        file.write(b"log")
+    assert not link.is_symlink()
+    assert link.read_bytes() == b"log"
+    assert untouched(outside)
+
+
+def test_a_file_opened_for_writing_truncates_a_regular_file(tmp_path):
+    path = tmp_path / "run.log"
+    path.write_bytes(b"an earlier attempt's log")
+    with open_for_writing(path) as file:
+        file.write(b"new")
+    assert path.read_bytes() == b"new"
+
+
+def test_a_file_opened_for_appending_keeps_its_content(tmp_path):
+    path = tmp_path / "journal.log"
+    path.write_bytes(b"one\n")
+    with open_for_writing(path, append=True) as file:
+        file.write(b"two\n")
+    assert path.read_bytes() == b"one\ntwo\n"
+
+
+def _fifo(path: pathlib.Path, outside: pathlib.Path) -> None:
+    os.mkfifo(path)
+
+
+APPEND_REFUSED = {
+    "a link to a file": (lambda path, outside: path.symlink_to(outside / "precious"), "symbolic link"),
+    "a link to nothing": (lambda path, outside: path.symlink_to(outside / "new"), "symbolic link"),
+    "a FIFO": (_fifo, "FIFO"),
+    "a link to /dev/null": (lambda path, outside: path.symlink_to("/dev/null"), "symbolic link"),
+}
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="POSIX only")
+@pytest.mark.parametrize("kind", list(APPEND_REFUSED))
+def test_a_file_opened_for_appending_refuses_a_link_or_a_special_file_naming_it(kind, tmp_path, outside):
+    plant, message = APPEND_REFUSED[kind]
+    path = tmp_path / "journal.log"
+    plant(path, outside)
+    with pytest.raises(ValueError, match=message) as info:
+        open_for_writing(path, append=True)  # a FIFO would block here
+    assert str(path) in str(info.value)
+    assert untouched(outside)
+
+
+def test_a_file_opened_for_writing_refuses_a_folder_naming_it(tmp_path):
+    (tmp_path / "run.log").mkdir()
+    with pytest.raises(IsADirectoryError, match=r"run\.log"):
+        open_for_writing(tmp_path / "run.log")
+
+
+# ------------------------------------------------------------------------------ the folders
+def test_real_folder_creates_the_missing_folders(tmp_path):
+    folder = real_folder(tmp_path / "out" / "runs" / "a", root=tmp_path / "out")
+    assert folder.is_dir()
+
+
+@pytest.mark.parametrize("linked", ["out", "out/runs", "out/runs/a"])
+def test_real_folder_refuses_a_linked_folder_below_the_root_naming_it(linked, tmp_path, outside):
+    tmp_path.joinpath(linked).parent.mkdir(parents=True, exist_ok=True)
+    tmp_path.joinpath(linked).symlink_to(outside, target_is_directory=True)
+    with pytest.raises(ValueError, match="is a symbolic link") as info:
+        real_folder(tmp_path / "out" / "runs" / "a", root=tmp_path / "out")
+    assert str(tmp_path / linked) in str(info.value)
+    assert str(outside) in str(info.value)  # where it points
+    assert untouched(outside)
+
+
+def test_real_folder_refuses_a_file_in_the_way(tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "runs").write_text("a file")
+    with pytest.raises(ValueError, match=r"runs is a file, not a folder"):
+        real_folder(tmp_path / "out" / "runs" / "a", root=tmp_path / "out")
+
+
+def test_the_folders_above_an_absolute_root_may_be_links(tmp_path, outside):
+    # The user chose the path: /tmp may be a link (macOS), or a home folder on another disk.
+    (tmp_path / "home").symlink_to(outside, target_is_directory=True)
+    folder = real_folder(tmp_path / "home" / "out" / "runs", root=tmp_path / "home" / "out")
+    assert folder.is_dir()
+    assert (outside / "out" / "runs").is_dir()
+
+
+def test_every_folder_of_a_relative_root_must_be_real(tmp_path, outside, monkeypatch):
+    # runs/compare/ENV_ID, relative to a cloned repository: its folders are the repository's.
+    monkeypatch.chdir(tmp_path)
+    pathlib.Path("runs").symlink_to(outside, target_is_directory=True)
+    with pytest.raises(ValueError, match=r"runs is a symbolic link"):
+        real_folder(pathlib.Path("runs", "compare", "Taxi-v4"))
+    assert untouched(outside)
+
+
+def test_real_folder_can_check_without_creating(tmp_path):
+    assert real_folder(tmp_path / "out" / "runs", root=tmp_path / "out", create=False) == (
+        tmp_path / "out" / "runs"
+    )
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_atomic_writer_names_a_folder_in_the_way(tmp_path):
+    (tmp_path / "results.csv").mkdir()
+    with pytest.raises(IsADirectoryError) as info:
+        write_atomically(tmp_path / "results.csv", lambda file: file.write(b"x"))
+    assert info.value.errno == errno.EISDIR
