@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 from typing import Any
 
 import pytest
 
+from tabular_sb3.common.optimality import OPTIMALITY_KEYS
 from tabular_sb3.compare.config import CompareConfig
+from tabular_sb3.compare.results import MAX_RESULT_BYTES
 from tabular_sb3.compare.runner import RESULT_FORMAT, read_result, write_result
 from tabular_sb3.compare.validate import result_problem
 
@@ -55,8 +58,22 @@ def damaged(path: tuple[Any, ...], value: Any) -> dict[str, Any]:
     return result
 
 
-def test_a_sound_result_has_no_problem():
-    assert result_problem(sound(), KEY, RESULT_FORMAT) is None
+def without(path: tuple[Any, ...]) -> dict[str, Any]:
+    result = damaged(path, None)
+    target = result
+    for step in path[:-1]:
+        target = target[step]
+    del target[path[-1]]
+    return result
+
+
+# The figures of a run on an env with P; inf and NaN are figures too (a greedy policy that loops).
+OPTIMAL = {key: 0.5 for key in OPTIMALITY_KEYS}
+
+
+@pytest.mark.parametrize("optimality", [None, OPTIMAL, {**OPTIMAL, "eval/value_gap": float("inf")}])
+def test_a_sound_result_has_no_problem(optimality):
+    assert result_problem({**sound(), "optimality": optimality}, KEY, RESULT_FORMAT) is None
 
 
 @pytest.mark.parametrize(
@@ -78,10 +95,17 @@ def test_a_sound_result_has_no_problem():
         (damaged(("worker",), []), "worker is []"),
         (damaged(("worker", "load_average"), "high"), "worker load_average is 'high'"),
         (damaged(("effective_hyperparameters",), None), "effective_hyperparameters is not an object"),
+        (damaged(("tensorboard",), [1]), "tensorboard is [1], not a list of paths"),
+        (damaged(("optimality",), "near"), "optimality is 'near', not an object or null"),
+        (damaged(("optimality",), [1, 2]), "optimality is [1, 2], not an object or null"),
+        (damaged(("optimality",), {"eval/q_error_max": 0.5}), "optimality eval/q_error_mean is None"),
+        (damaged(("optimality",), {**OPTIMAL, "eval/value_gap": "0"}), "optimality eval/value_gap is '0'"),
+        (damaged(("optimality",), {**OPTIMAL, "eval/value_gap": True}), "optimality eval/value_gap is True"),
+        (without(("final", "success_rate")), "final success_rate is missing"),
     ],
 )
 def test_each_kind_of_damage_is_named(result, message):
-    assert message in result_problem(result, KEY, RESULT_FORMAT)
+    assert message in str(result_problem(result, KEY, RESULT_FORMAT))
 
 
 @pytest.mark.parametrize(
@@ -101,7 +125,7 @@ def test_read_result_says_why_a_file_cannot_be_used(tmp_path, content, message):
         (spec.run_dir / "result.json").write_bytes(content)
     result, problem = read_result(spec)
     assert result is None
-    assert problem is None if message is None else message in problem
+    assert problem is None if message is None else message in str(problem)
 
 
 def test_read_result_returns_a_sound_result(tmp_path):
@@ -111,3 +135,57 @@ def test_read_result_returns_a_sound_result(tmp_path):
     stored = {**sound(), "key": spec.key}
     write_result(spec.run_dir, stored)
     assert read_result(spec) == (stored, None)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="FIFOs and /dev/zero are POSIX")
+@pytest.mark.parametrize(
+    ("plant", "message"),
+    [
+        (lambda path: os.mkfifo(path), "is a FIFO (named pipe), not a regular file"),
+        (lambda path: path.symlink_to("/dev/zero"), "(a link to /dev/zero) is a character device"),
+        (lambda path: path.mkdir(), "is a folder, not a file"),
+        (lambda path: path.write_bytes(b" " * (MAX_RESULT_BYTES + 1)), "holds more than 16,777,216 bytes"),
+    ],
+    ids=["fifo", "dev-zero", "folder", "too-large"],
+)
+def test_read_result_never_blocks_nor_reads_unbounded(tmp_path, plant, message):
+    config = CompareConfig.create("CartPole-v1", algos=("tabular_q",), seeds=1, out=tmp_path, jobs=1)
+    (spec,) = config.run_specs()
+    spec.run_dir.mkdir(parents=True)
+    plant(spec.run_dir / "result.json")
+    result, problem = read_result(spec)
+    assert result is None
+    assert str(problem).startswith("it cannot be read")
+    assert message in str(problem)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="FIFOs and /dev/zero are POSIX")
+@pytest.mark.parametrize(
+    ("plant", "code"),
+    [
+        (lambda path: os.mkfifo(path), 0),
+        (lambda path: path.symlink_to("/dev/zero"), 0),
+        (lambda path: path.mkdir(), 1),  # the run cannot store its result: reported, not run
+    ],
+    ids=["fifo", "dev-zero", "folder"],
+)
+def test_compare_finishes_with_its_report_when_a_result_cannot_be_read(tmp_path, plant, code, capsys):
+    from tabular_sb3.cli import main
+
+    args = ["--algos", "tabular_q", "--seeds", "1", "--timesteps", "200", "--eval-freq", "100"]
+    args += ["--n-eval-episodes", "2", "--final-eval-episodes", "2", "--jobs", "1", "--out", str(tmp_path)]
+    config = CompareConfig.create(
+        "FrozenLake-v1", algos=("tabular_q",), seeds=1, timesteps={"*": 200}, eval_freq=100,
+        n_eval_episodes=2, final_eval_episodes=2, out=tmp_path, jobs=1,
+    )  # fmt: skip
+    (spec,) = config.run_specs()
+    spec.run_dir.mkdir(parents=True)
+    plant(spec.run_dir / "result.json")
+    assert main(["compare", "FrozenLake-v1", *args]) == code
+    err = capsys.readouterr().err
+    assert f"{spec.run_id}: its result.json is damaged (it cannot be read" in err
+    assert (tmp_path / "summary.md").is_file()
+    if code == 0:
+        assert read_result(spec)[0] is not None  # run again, and stored in the link's place
+    else:
+        assert "result.json is a folder: remove it" in err

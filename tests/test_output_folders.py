@@ -9,13 +9,17 @@ folder, is refused if it is a link, naming it. Each test plants links that point
 
 from __future__ import annotations
 
+import csv
 import errno
 import os
 import pathlib
 import sys
 
+import numpy as np
 import pytest
 
+from tabular_sb3 import TabularQ
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
 from tabular_sb3.common.files import open_for_writing, real_folder, write_atomically
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="symbolic links need privileges on Windows")
@@ -160,3 +164,93 @@ def test_the_atomic_writer_names_a_folder_in_the_way(tmp_path):
     with pytest.raises(IsADirectoryError) as info:
         write_atomically(tmp_path / "results.csv", lambda file: file.write(b"x"))
     assert info.value.errno == errno.EISDIR
+
+
+# ---------------------------------------------------------------------------- the callbacks
+def test_the_evaluation_callback_replaces_links_at_its_files(tmp_path, outside):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for name in ("evaluations.csv", "evaluations.npz"):
+        (logs / name).symlink_to(outside / "precious")
+    evaluation = PeriodicEvalCallback(
+        "FrozenLake-v1", eval_freq=100, n_eval_episodes=2, log_path=str(logs), verbose=0
+    )
+    TabularQ("FrozenLake-v1", seed=0).learn(300, callback=evaluation)
+    assert untouched(outside)
+    assert not any(path.is_symlink() for path in logs.iterdir())
+    with open(logs / "evaluations.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert [int(row["timestep"]) for row in rows] == [100, 200, 300]
+    with np.load(logs / "evaluations.npz") as stored:
+        assert stored["timesteps"].tolist() == [100, 200, 300]
+        assert stored["results"].shape == (3, 2)
+
+
+# ------------------------------------------------------------------------------------ compare
+# One tiny run: FrozenLake has P, so its result also holds the optimality figures.
+COMPARE_ARGS = ["--algos", "tabular_q", "--seeds", "1", "--timesteps", "200", "--eval-freq", "100"]
+COMPARE_ARGS += ["--n-eval-episodes", "2", "--final-eval-episodes", "2", "--jobs", "1"]
+
+
+def compare_specs(out: pathlib.Path) -> list:
+    from tabular_sb3.compare.config import CompareConfig
+
+    config = CompareConfig.create(
+        "FrozenLake-v1",
+        algos=("tabular_q",),
+        seeds=1,
+        timesteps={"*": 200},
+        eval_freq=100,
+        n_eval_episodes=2,
+        final_eval_episodes=2,
+        out=out,
+        jobs=1,
+    )
+    return config.run_specs()
+
+
+def run_compare_cli(out: pathlib.Path) -> int:
+    from tabular_sb3.cli import main
+
+    return main(["compare", "FrozenLake-v1", *COMPARE_ARGS, "--out", str(out)])
+
+
+def test_compare_replaces_links_at_every_file_it_writes(tmp_path, outside):
+    out = tmp_path / "repo" / "runs" / "compare" / "FrozenLake-v1"
+    (spec,) = compare_specs(out)
+    spec.run_dir.mkdir(parents=True)
+    names = ["results.csv", "summary.json", "summary.md"]
+    names += ["learning_curve_timesteps.png", "learning_curve_wall_clock.png"]
+    planted = [out / name for name in names]
+    planted += [spec.run_dir / name for name in ("run.log", "evaluations.csv", "evaluations.npz")]
+    planted += [spec.run_dir / "traceback.txt"]
+    for path in planted:
+        path.symlink_to(outside / "precious")
+    assert run_compare_cli(out) == 0
+    assert untouched(outside)
+    assert [path for path in planted[:-1] if path.is_symlink() or not path.is_file()] == []
+    assert not os.path.lexists(planted[-1])  # a finished run has no traceback
+
+
+@pytest.mark.parametrize("linked", ["runs", "tb", "run_dir", "tensorboard_dir"])
+def test_compare_refuses_linked_folders_before_any_run(linked, tmp_path, outside, capsys):
+    out = tmp_path / "repo" / "runs" / "compare" / "FrozenLake-v1"
+    (spec,) = compare_specs(out)
+    folder = {"runs": out / "runs", "tb": out / "tb"}.get(linked) or getattr(spec, linked)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    folder.symlink_to(outside, target_is_directory=True)
+    assert run_compare_cli(out) == 2
+    err = capsys.readouterr().err
+    assert f"{folder} is a symbolic link (to {outside})" in err
+    assert untouched(outside)
+    assert not (out / "summary.md").exists()  # refused before any work
+
+
+def test_compare_refuses_a_linked_output_folder_of_a_cloned_repository(tmp_path, outside, monkeypatch):
+    # The default --out, runs/compare/ENV_ID, lies in the working folder: a clone may ship it as a link.
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").symlink_to(outside, target_is_directory=True)
+    from tabular_sb3.cli import main
+
+    assert main(["compare", "FrozenLake-v1", *COMPARE_ARGS]) == 2
+    assert untouched(outside)

@@ -7,8 +7,10 @@ evaluation protocol.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
+import pathlib
 import time
 from collections.abc import Callable
 from typing import Any
@@ -22,6 +24,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
 from tabular_sb3.common.checks import check_positive_int
+from tabular_sb3.common.files import write_atomically
 from tabular_sb3.common.presets import SuccessCriterion, get_preset
 from tabular_sb3.common.tile_coding import TileCoding
 from tabular_sb3.common.wrappers import DiscretizeObservation
@@ -184,17 +187,27 @@ class PeriodicEvalCallback(EvalCallback):
         self._episodes = []
         cadence = self.eval_freq
         self.eval_freq = 1  # EvalCallback evaluates when n_calls % eval_freq == 0: make it due now
+        # EvalCallback saves evaluations.npz with np.savez(self.log_path, ...), which follows a link
+        # there: it saves into a buffer instead, written atomically (a link is replaced).
+        npz_path, buffer = self.log_path, io.BytesIO()
+        if npz_path is not None:
+            self.log_path = buffer  # type: ignore[assignment]
         started = time.perf_counter()
         try:
             continue_training = super()._on_step()
         finally:
             self.eval_freq = cadence
+            self.log_path = npz_path
         finished = time.perf_counter()
         self._eval_seconds += finished - started
         record = self._record(episode, finished)
         self.history.append(record)
+        if npz_path is not None:
+            write_atomically(pathlib.Path(f"{npz_path}.npz"), lambda file: file.write(buffer.getvalue()))
         if self.csv_path is not None:
-            self._append_csv(record)
+            self._write_csv()
+        # Writing the files is the evaluation's cost, not the next evaluation's training time.
+        self._eval_seconds += time.perf_counter() - finished
         solved = self.reward_threshold is not None and record["mean_reward"] >= self.reward_threshold
         if solved and self.solved_at is None:
             self.solved_at = record
@@ -290,14 +303,14 @@ class PeriodicEvalCallback(EvalCallback):
             "successes": [bool(s) for s in successes],
         }
 
-    def _append_csv(self, record: EvaluationRecord) -> None:
-        path = str(self.csv_path)
-        new_file = not os.path.exists(path) or len(self.history) == 1
-        with open(path, "w" if new_file else "a", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=RECORD_SCALARS, extrasaction="ignore")
-            if new_file:
-                writer.writeheader()
-            writer.writerow(record)
+    def _write_csv(self) -> None:
+        """Write ``evaluations.csv`` again, with every record of ``history``: atomically, so that a
+        link there is replaced rather than written through, and a reader never sees half a row."""
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=RECORD_SCALARS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(self.history)
+        write_atomically(pathlib.Path(str(self.csv_path)), lambda file: file.write(text.getvalue().encode()))
 
 
 def _check_arguments(

@@ -3,7 +3,8 @@
 - :func:`path_or_file` accepts what Stable-Baselines3's ``save``/``load`` accept (a str, an
   ``os.PathLike`` or a binary file object) and refuses the rest with a ``TypeError``.
 - :func:`open_regular_file` opens a path for reading only if it is a regular file (after following
-  symlinks): a FIFO would block, and a device such as ``/dev/zero`` never ends.
+  symlinks): a FIFO would block, and a device such as ``/dev/zero`` never ends;
+  :func:`read_regular_file` reads one whole, up to a bound.
 - :func:`write_atomically` writes beside the target and renames over it, so a link at the target's
   place is replaced, never followed. The temporary file's name holds the writer's PID and a hash of
   its host name (``.NAME.PID.HOSTRANDOM.tmp``, with a long NAME cut and hashed to fit 255 bytes),
@@ -43,6 +44,7 @@ __all__ = [
     "open_for_writing",
     "open_regular_file",
     "path_or_file",
+    "read_regular_file",
     "real_folder",
     "remove_stale_temporaries",
     "write_atomically",
@@ -137,6 +139,20 @@ def open_regular_file(path: pathlib.Path) -> BinaryIO:
     except BaseException:
         os.close(descriptor)
         raise
+
+
+def read_regular_file(path: pathlib.Path, limit: int) -> bytes:
+    """The content of a regular file (:func:`open_regular_file`), if it holds at most ``limit`` bytes.
+
+    :param path: the path
+    :param limit: the most bytes read; a larger file is refused
+    :raises ValueError: for a special file, or one larger than ``limit``, naming the path
+    """
+    with open_regular_file(path) as file:
+        content = file.read(limit + 1)
+    if len(content) > limit:
+        raise ValueError(f"{path} holds more than {limit:,} bytes: refused before reading it all")
+    return content
 
 
 # ------------------------------------------------------------------------------ writing

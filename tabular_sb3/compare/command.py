@@ -11,13 +11,15 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+from tabular_sb3.common.files import real_folder
 from tabular_sb3.compare.config import CompareConfig, RunSpec
+from tabular_sb3.compare.execute import run_folders
 from tabular_sb3.compare.extras import check_extra
 from tabular_sb3.compare.report import results_table, write_report
 from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, read_result, write_result
 from tabular_sb3.compare.settings import algorithm_label
 
-__all__ = ["CompareRun", "StepProgress", "run_compare"]
+__all__ = ["CompareRun", "StepProgress", "check_folders", "run_compare"]
 
 
 @dataclasses.dataclass
@@ -48,8 +50,8 @@ class CompareRun:
 def _describe(outcome: RunOutcome) -> str:
     name = f"{algorithm_label(outcome.spec.algo)} seed {outcome.spec.seed}"
     if outcome.status != "finished" or outcome.result is None:
-        where = escape(str(outcome.traceback_path))
-        return f"[red]failed[/] {name}: {escape(str(outcome.error))} (traceback: {where})"
+        where = "" if outcome.traceback_path is None else f" (traceback: {escape(outcome.traceback_path)})"
+        return f"[red]failed[/] {name}: {escape(str(outcome.error))}{where}"
     result = outcome.result
     return (
         f"[green]done[/] {name}: final return {result['final']['mean_reward']:.1f}, "
@@ -121,13 +123,27 @@ def _execute(backend: Backend, specs: Sequence[RunSpec], console: Console) -> li
         def on_outcome(outcome: RunOutcome) -> None:
             # A backend whose workers could not write locally returns the result: store it here.
             if outcome.result is not None and load_result(outcome.spec) is None:
-                outcome.spec.run_dir.mkdir(parents=True, exist_ok=True)
-                write_result(outcome.spec.run_dir, outcome.result)
+                write_result(run_folders(outcome.spec), outcome.result)
             progress.console.print(_describe(outcome), soft_wrap=True)
             steps.end(outcome.spec.run_id)
             show()
 
         return backend.run(specs, on_outcome, on_progress)
+
+
+def check_folders(config: CompareConfig, specs: Sequence[RunSpec]) -> None:
+    """Refuse, before any work, an output folder holding links where the runs would write (links
+    shipped in a cloned repository under ``runs/compare/ENV_ID``, say): they could send the files
+    anywhere. Nothing is created here.
+
+    :param config: the comparison
+    :param specs: its runs
+    :raises ValueError: naming the first folder that is a link, or a file
+    """
+    real_folder(config.out, create=False)
+    for spec in specs:
+        for folder in (spec.run_dir, spec.tensorboard_dir):
+            real_folder(folder, config.out, create=False)
 
 
 def run_compare(config: CompareConfig, command: str = "", console: Console | None = None) -> CompareRun:
@@ -137,12 +153,14 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
     :param command: the command line, recorded in the summary
     :param console: where to print (default: stderr)
     :return: what was done; ``exit_code`` says whether some runs failed
+    :raises ValueError: for a link in the output folder (:func:`check_folders`), before any run
     """
     check_extra()
     # Built first, so that a backend's missing extra stops the command before any training.
     backend = BACKENDS[config.backend](config)
     console = console or Console(stderr=True)
     specs = config.run_specs()
+    check_folders(config, specs)
     stored = {spec.run_id: read_result(spec) for spec in specs}
     for run_id, (_, problem) in stored.items():
         if problem is not None:

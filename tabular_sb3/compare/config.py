@@ -16,7 +16,15 @@ import os
 import pathlib
 from typing import Any
 
-from tabular_sb3.compare.options import check_env_id, check_out, default_out, parse_algos, parse_timesteps
+from tabular_sb3.compare.options import (
+    MAX_SEEDS,
+    check_actions,
+    check_env_id,
+    check_out,
+    default_out,
+    parse_algos,
+    parse_timesteps,
+)
 from tabular_sb3.compare.settings import (
     ALGORITHMS,
     DEFAULT_TIMESTEPS,
@@ -281,6 +289,7 @@ class CompareConfig:
             **{name: base[name] if value is None else value for name, value in given.items()},
         )
         config.check()
+        check_actions(env_id, config.algos)
         return config
 
     def check(self) -> None:
@@ -295,6 +304,8 @@ class CompareConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
+        if self.seeds > MAX_SEEDS:
+            raise ValueError(f"--seeds must be at most {MAX_SEEDS:,}, got {self.seeds:,}")
         if self.address is not None and self.backend != "ray":
             raise ValueError(f"--address names a Ray cluster: it needs --backend ray, not {self.backend}")
         for algo, budget in self.timesteps.items():

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import enum
+import io
 import os
 import pathlib
 import time
@@ -23,14 +24,30 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.algorithms import get_algorithm
 from tabular_sb3.common.callbacks import RECORD_SCALARS, PeriodicEvalCallback
+from tabular_sb3.common.files import open_for_writing, real_folder, write_atomically
 from tabular_sb3.common.schedules import schedule_from_json, schedule_to_json
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
 from tabular_sb3.compare.optimality import final_figures
-from tabular_sb3.compare.results import LOG_FILE, RESULT_FORMAT, TRACEBACK_FILE, RunOutcome, write_result
+from tabular_sb3.compare.results import (
+    LOG_FILE,
+    RESULT_FILE,
+    RESULT_FORMAT,
+    TRACEBACK_FILE,
+    RunOutcome,
+    write_result,
+)
 from tabular_sb3.compare.settings import is_tabular
 from tabular_sb3.compare.tb_logging import EvalFigures, log_final_evaluation, remove_earlier_attempts
 
-__all__ = ["PROGRESS_REPORTS", "OnSteps", "build_model", "execute_run", "failure_outcome", "write_failure"]
+__all__ = [
+    "PROGRESS_REPORTS",
+    "OnSteps",
+    "build_model",
+    "execute_run",
+    "failure_outcome",
+    "run_folders",
+    "write_failure",
+]
 
 # What the result records of each model, after construction: the values it really trained with.
 _TABULAR = "tabular"  # every registry algorithm records TabularQ's hyperparameters
@@ -277,9 +294,8 @@ def write_failure(spec: RunSpec, text: str) -> str:
     :param text: the traceback
     :return: the file's path
     """
-    spec.run_dir.mkdir(parents=True, exist_ok=True)
-    path = spec.run_dir / TRACEBACK_FILE
-    path.write_text(text, encoding="utf-8")
+    path = run_folders(spec) / TRACEBACK_FILE
+    write_atomically(path, lambda file: file.write(text.encode("utf-8")))
     return str(path)
 
 
@@ -289,9 +305,15 @@ def failure_outcome(spec: RunSpec, error: BaseException, text: str | None = None
     :param spec: the run
     :param error: what it raised, or what its backend raised for it (a worker that died)
     :param text: the traceback to write (default: ``error``'s)
-    :return: the outcome, ``"failed"``
+    :return: the outcome, ``"failed"`` (with no traceback path where the folder cannot take it: a
+        link planted in its place, a full disk)
     """
-    path = write_failure(spec, "".join(traceback.format_exception(error)) if text is None else text)
+    try:
+        path: str | None = write_failure(
+            spec, "".join(traceback.format_exception(error)) if text is None else text
+        )
+    except (OSError, ValueError):
+        path = None
     return RunOutcome(spec, "failed", error=f"{type(error).__name__}: {error}", traceback_path=path)
 
 
@@ -306,16 +328,34 @@ def execute_run(spec: RunSpec, progress: OnSteps | None = None) -> RunOutcome:
         during training and once at its end (for a progress display; it changes nothing in the run)
     :return: its outcome
     """
-    spec.run_dir.mkdir(parents=True, exist_ok=True)
-    (spec.run_dir / TRACEBACK_FILE).unlink(missing_ok=True)
     try:
+        run_dir = run_folders(spec)
+    except (OSError, ValueError) as error:  # a planted link: nothing is written there, nor a traceback
+        return RunOutcome(spec, "failed", error=f"{type(error).__name__}: {error}")
+    (run_dir / TRACEBACK_FILE).unlink(missing_ok=True)
+    try:
+        if (run_dir / RESULT_FILE).is_dir() and not (run_dir / RESULT_FILE).is_symlink():
+            # Found before training, rather than when the result cannot be stored after it.
+            raise IsADirectoryError(f"{run_dir / RESULT_FILE} is a folder: remove it to store the result")
         with (
-            open(spec.run_dir / LOG_FILE, "w", encoding="utf-8") as log,
+            io.TextIOWrapper(open_for_writing(run_dir / LOG_FILE), encoding="utf-8") as log,
             contextlib.redirect_stdout(log),
             contextlib.redirect_stderr(log),
         ):
             result = _train_and_evaluate(spec, progress)
-        write_result(spec.run_dir, result)
+        write_result(run_dir, result)
     except Exception as error:
         return failure_outcome(spec, error)
     return RunOutcome(spec, "finished", result=result)
+
+
+def run_folders(spec: RunSpec) -> pathlib.Path:
+    """Make the run's folder and the TensorBoard folder, refusing any on their way that is a link.
+
+    :param spec: the run
+    :return: its folder
+    :raises ValueError: naming a folder that is a symbolic link (planted in a cloned repository, say)
+    """
+    root = pathlib.Path(spec.out)
+    real_folder(spec.tensorboard_root, root)
+    return real_folder(spec.run_dir, root)

@@ -8,12 +8,15 @@ matplotlib backend is left alone.
 
 from __future__ import annotations
 
+import functools
+import io
 import pathlib
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
+from tabular_sb3.common.files import write_atomically
 from tabular_sb3.compare.extras import require
 from tabular_sb3.compare.stats import CI, MIN_CI_SEEDS, RANGE, band
 
@@ -114,6 +117,10 @@ def learning_curve_figure(
     return figure
 
 
+def _write_bytes(file: BinaryIO, content: bytes) -> None:
+    file.write(content)
+
+
 def plot_learning_curves(
     histories: Mapping[str, Sequence[Sequence[dict[str, Any]]]],
     out: pathlib.Path,
@@ -134,6 +141,9 @@ def plot_learning_curves(
     for filename, field, _ in X_AXES:
         figure = learning_curve_figure(histories, field, title, threshold, quick)
         path = out / filename
-        figure.savefig(path)
+        # savefig(path) would write through a link planted there: the atomic writer replaces it.
+        image = io.BytesIO()
+        figure.savefig(image, format="png")
+        write_atomically(path, functools.partial(_write_bytes, content=image.getvalue()))
         written.append(path)
     return written

@@ -13,12 +13,16 @@ and a report cannot tell the backends apart.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 import shutil
 import socket
 import tempfile
+from typing import BinaryIO
 
+from tabular_sb3.common.files import real_folder, write_atomically
 from tabular_sb3.compare.config import RunSpec, package_versions
+from tabular_sb3.compare.execute import run_folders
 from tabular_sb3.compare.runner import (
     RESULT_FILE,
     TRACEBACK_FILE,
@@ -83,6 +87,10 @@ def execute_in_scratch(spec: RunSpec, progress: OnSteps | None = None) -> tuple[
     return outcome, files
 
 
+def _write_bytes(file: BinaryIO, content: bytes) -> None:
+    file.write(content)
+
+
 def store_gathered(spec: RunSpec, outcome: RunOutcome, files: Files) -> RunOutcome:
     """Write a run's gathered files into ``spec.out``, then its result, as a local run leaves them.
 
@@ -90,10 +98,13 @@ def store_gathered(spec: RunSpec, outcome: RunOutcome, files: Files) -> RunOutco
     :param outcome: the outcome :func:`execute_in_scratch` returned
     :param files: the files it returned
     :return: the outcome, with its result and traceback paths in ``spec.out``
-    :raises ValueError: if a file would land outside the run's two folders
+    :raises ValueError: if a file would land outside the run's two folders, or a folder on its way
+        is a link
     """
     root = pathlib.Path(spec.out)
     # As execute_run does: this attempt's logs and traceback replace an earlier attempt's.
+    if spec.tensorboard_dir.is_symlink():  # planted: removed, never followed
+        spec.tensorboard_dir.unlink()
     shutil.rmtree(spec.tensorboard_dir, ignore_errors=True)
     (spec.run_dir / TRACEBACK_FILE).unlink(missing_ok=True)
     for name, data in files.items():
@@ -102,9 +113,9 @@ def store_gathered(spec: RunSpec, outcome: RunOutcome, files: Files) -> RunOutco
         inside = any(path.is_relative_to(folder) for folder in (spec.run_dir, spec.tensorboard_dir))
         if relative.is_absolute() or ".." in relative.parts or not inside:
             raise ValueError(f"a gathered file of {spec.run_id} lies outside its folders: {name}")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
-    spec.run_dir.mkdir(parents=True, exist_ok=True)
+        real_folder(path.parent, root)
+        write_atomically(path, functools.partial(_write_bytes, content=data))
+    run_folders(spec)
     result = None if outcome.result is None else relocate_result(outcome.result, spec)
     if result is not None:
         # Last, and atomically: a stored result means that the run's files are all in place.

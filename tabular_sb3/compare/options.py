@@ -13,7 +13,18 @@ import gymnasium as gym
 
 from tabular_sb3.compare.settings import known_algorithms
 
-__all__ = ["check_env_id", "check_out", "default_out", "parse_algos", "parse_timesteps"]
+__all__ = [
+    "MAX_SEEDS",
+    "check_actions",
+    "check_env_id",
+    "check_out",
+    "default_out",
+    "parse_algos",
+    "parse_timesteps",
+]
+
+MAX_SEEDS = 1_000
+"""The most seeds of one comparison: far more than a report needs, few enough to plan at once."""
 
 
 def parse_algos(text: str) -> tuple[str, ...]:
@@ -84,6 +95,25 @@ def check_env_id(env_id: str) -> None:
         gym.spec(name)
     except (gym.error.Error, ImportError) as error:
         raise ValueError(f"ENV_ID {env_id!r}: {error}") from None
+
+
+def check_actions(env_id: str, algos: tuple[str, ...]) -> None:
+    """Refuse an env whose actions no algorithm of compare can take (the tabular ones and DQN all
+    need a ``Discrete`` action space), before any run starts, rather than fail every run.
+
+    :param env_id: the ``ENV_ID`` argument, known to Gymnasium (:func:`check_env_id`)
+    :param algos: the ``--algos``
+    :raises ValueError: naming ``--algos`` and the env's action space
+    """
+    env = gym.make(env_id)
+    try:
+        space = env.action_space
+    finally:
+        env.close()
+    if not isinstance(space, gym.spaces.Discrete):
+        raise ValueError(
+            f"--algos {','.join(algos)}: each needs a Discrete action space, and {env_id} has {space}"
+        )
 
 
 def check_out(out: str | os.PathLike[str]) -> pathlib.Path:

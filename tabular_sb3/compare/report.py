@@ -9,13 +9,14 @@ public names stay importable here.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import pathlib
 from collections.abc import Sequence
 from typing import Any
 
 from tabular_sb3.common.callbacks import RECORD_SCALARS
-from tabular_sb3.common.files import write_atomically
+from tabular_sb3.common.files import real_folder, write_atomically
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.figures import plot_learning_curves
 from tabular_sb3.compare.markdown import per_seed_table, render_markdown, results_table
@@ -59,15 +60,15 @@ def write_results_csv(path: pathlib.Path, specs: Sequence[RunSpec], results: Res
     :param results: the finished runs' results, by run id
     :return: the number of rows
     """
-    count = 0
-    with open(path, "w", newline="", encoding="utf-8") as file:
-        writer = csv.DictWriter(file, fieldnames=CSV_FIELDS, extrasaction="ignore")
-        writer.writeheader()
-        for spec in specs:
-            result = results.get(spec.run_id)
-            for record in result["history"] if result else ():
-                writer.writerow({"algo": spec.algo, "seed": spec.seed, **record})
-                count += 1
+    count, text = 0, io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=CSV_FIELDS, extrasaction="ignore")
+    writer.writeheader()
+    for spec in specs:
+        result = results.get(spec.run_id)
+        for record in result["history"] if result else ():
+            writer.writerow({"algo": spec.algo, "seed": spec.seed, **record})
+            count += 1
+    _write_text(path, text.getvalue())
     return count
 
 
@@ -92,8 +93,7 @@ def write_report(
 
     :return: the summary (as in ``summary.json``, with ``inf`` not yet turned into null)
     """
-    out = config.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = real_folder(config.out)
     summary = build_summary(config, specs, results, failures, command)
     write_results_csv(out / "results.csv", specs, results)
     _write_text(out / "summary.json", json.dumps(finite(summary), indent=2, allow_nan=False) + "\n")

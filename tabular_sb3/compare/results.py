@@ -7,12 +7,13 @@ import json
 import pathlib
 from typing import Any
 
-from tabular_sb3.common.files import write_atomically
+from tabular_sb3.common.files import read_regular_file, write_atomically
 from tabular_sb3.compare.config import RunSpec
 from tabular_sb3.compare.validate import result_problem
 
 __all__ = [
     "LOG_FILE",
+    "MAX_RESULT_BYTES",
     "RESULT_FILE",
     "RESULT_FORMAT",
     "TRACEBACK_FILE",
@@ -27,6 +28,8 @@ RESULT_FILE = "result.json"
 TRACEBACK_FILE = "traceback.txt"
 LOG_FILE = "run.log"
 RESULT_FORMAT = 1
+# A result holds a few hundred evaluations at most: a file larger than this is not one.
+MAX_RESULT_BYTES = 16 * 2**20
 
 
 @dataclasses.dataclass
@@ -82,14 +85,15 @@ def read_result(spec: RunSpec) -> tuple[dict[str, Any] | None, str | None]:
 
     :param spec: the run
     :return: ``(result, None)``; ``(None, None)`` when the run has stored none; ``(None, reason)``
-        when its ``result.json`` is damaged (:func:`~tabular_sb3.compare.validate.result_problem`)
+        when its ``result.json`` is damaged (:func:`~tabular_sb3.compare.validate.result_problem`),
+        or is no regular file of a sensible size (a FIFO, a device, a folder): never read unbounded
     """
     path = spec.run_dir / RESULT_FILE
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_regular_file(path, MAX_RESULT_BYTES).decode("utf-8")
     except FileNotFoundError:
         return None, None
-    except (OSError, UnicodeDecodeError) as error:
+    except (OSError, ValueError) as error:  # ValueError: a special file, too large, not UTF-8
         return None, f"it cannot be read: {error}"
     try:
         result = json.loads(text)

@@ -141,5 +141,9 @@ def remove_earlier_attempts(root: pathlib.Path, name: str) -> None:
     """
     pattern = re.compile(rf"{re.escape(name)}_[0-9]+")
     for path in root.glob(f"{glob.escape(name)}_*"):
-        if path.is_dir() and pattern.fullmatch(path.name):
+        if not pattern.fullmatch(path.name):
+            continue
+        if path.is_symlink():  # a planted link: removed, never followed (rmtree would refuse it)
+            path.unlink()
+        elif path.is_dir():
             shutil.rmtree(path, ignore_errors=True)

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from tabular_sb3.common.callbacks import RECORD_SCALARS
+from tabular_sb3.common.optimality import OPTIMALITY_KEYS
 
 __all__ = ["result_problem"]
 
@@ -65,7 +66,9 @@ def _evaluation_problem(result: Mapping) -> str | None:
     for name in _FINAL:
         if not _is_number(final.get(name)):
             return f"final {name} is {final.get(name)!r}, not a finite number"
-    if final.get("success_rate") is not None and not _is_number(final["success_rate"]):
+    if "success_rate" not in final:
+        return "final success_rate is missing (null where the env has no success criterion)"
+    if final["success_rate"] is not None and not _is_number(final["success_rate"]):
         return f"final success_rate is {final['success_rate']!r}, not a number or null"
     return None
 
@@ -80,9 +83,24 @@ def _field_problem(result: Mapping) -> str | None:
     for name, kind in (("started", str), ("finished", str), ("worker", Mapping), ("tensorboard", list)):
         if not isinstance(result.get(name), kind):
             return f"{name} is {result.get(name)!r}"
+    if not all(isinstance(path, str) for path in result["tensorboard"]):
+        return f"tensorboard is {result['tensorboard']!r}, not a list of paths"
     if not isinstance(result.get("effective_hyperparameters"), Mapping):
         return "effective_hyperparameters is not an object"
     load = result["worker"].get("load_average")
     if load is not None and not _is_number(load):
         return f"worker load_average is {load!r}"
+    return _optimality_problem(result.get("optimality"))
+
+
+def _optimality_problem(figures: Any) -> str | None:
+    """Null (no table, or no ``P``), or each figure a number: ``inf`` and NaN are figures too."""
+    if figures is None:
+        return None
+    if not isinstance(figures, Mapping):
+        return f"optimality is {figures!r}, not an object or null"
+    for key in OPTIMALITY_KEYS:
+        value = figures.get(key)
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            return f"optimality {key} is {value!r}, not a number"
     return None
