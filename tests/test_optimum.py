@@ -8,6 +8,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import KVWriter, Logger
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
@@ -144,11 +146,61 @@ def with_table(change: Any) -> TinyMDP:
         (with_table(lambda p: p[0].update({1: [(0.7, 2, 0.0, True)]})), ValueError, "sum to 0.7"),
         (with_table(lambda p: p[0].update({1: [(1.0, 2, np.nan, True)]})), ValueError, "finite"),
         (with_table(lambda p: p[0].update({1: [(1.0, 2)]})), ValueError, "not a .prob, next_state"),
+        # float(10**400) overflows: refused as a reward, not raised as an OverflowError.
+        (
+            with_table(lambda p: p[0].update({1: [(1.0, 2, 10**400, True)]})),
+            ValueError,
+            r"P\[0\]\[1\] has a reward <an int of about 401 digits> that is not a finite",
+        ),
+        (
+            with_table(lambda p: p[0].update({1: [(10**400, 2, 0.0, True)]})),
+            ValueError,
+            "probability <an int of about 401 digits> outside",
+        ),
+        # bool("no") is True: a terminated flag that is not a bool is refused, not read as true.
+        (
+            with_table(lambda p: p[0].update({1: [(1.0, 2, 1.0, "no")]})),
+            TypeError,
+            "terminated='no' .str., not a bool",
+        ),
+        (
+            with_table(lambda p: p[0].update({1: [(1.0, 2, 1.0, 2)]})),
+            TypeError,
+            "terminated=2 .int., not a bool",
+        ),
+        (with_table(lambda p: p[0].update({1: [(1.0, 2, 1.0, None)]})), TypeError, "terminated=None"),
     ],
 )
 def test_value_iteration_refuses_bad_envs(env: gym.Env, error: type, match: str) -> None:
     with pytest.raises(error, match=match):
         value_iteration(env, gamma=0.9)
+
+
+def test_flags_of_zero_and_one_are_read_as_terminated() -> None:
+    as_ints = with_table(lambda p: [outcomes.__setitem__(i, (*o[:3], int(o[3])))
+                                    for row in p.values() for outcomes in row.values()
+                                    for i, o in enumerate(outcomes)])  # fmt: skip
+    assert np.array_equal(value_iteration(as_ints, gamma=0.9).q, value_iteration(TinyMDP(), gamma=0.9).q)
+
+
+@pytest.mark.parametrize(
+    "distribution",
+    [
+        [np.nan, 0.0, 0.0, 0.0],
+        [np.nan, np.nan, np.nan, np.nan],
+        [np.inf, 0.0, 0.0, 0.0],
+        [10**400, 0, 0, 0],
+        ["a", "b", "c", "d"],
+    ],
+    ids=["one-nan", "all-nan", "inf", "huge-int", "strings"],
+)
+def test_a_start_distribution_that_is_not_probabilities_is_refused(distribution: list) -> None:
+    env = TinyMDP()
+    env.initial_state_distrib = distribution  # type: ignore[assignment]
+    with pytest.raises(ValueError, match="initial_state_distrib must be"):
+        initial_state_distribution(env)
+    with pytest.raises(ValueError, match="initial_state_distrib must be"):
+        value_iteration(env, gamma=0.9)  # rather than a value gap of 0.0 later
 
 
 @pytest.mark.parametrize(
@@ -271,17 +323,46 @@ def test_greedy_action_is_optimal_on_slippery_frozen_lake(name: str) -> None:
         assert np.all(q_star[np.arange(16), greedy][visited] >= q_star.max(axis=1)[visited] - 1e-6)
 
 
+class Records(KVWriter):
+    """A logger output that keeps what each dump wrote, and at which step."""
+
+    def __init__(self) -> None:
+        self.dumps: list[tuple[int, dict[str, Any]]] = []
+
+    def write(self, key_values: dict[str, Any], key_excluded: dict[str, Any], step: int = 0) -> None:
+        self.dumps.append((step, dict(key_values)))
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_callback_dumps_each_evaluation_at_its_step(n_envs: int) -> None:
+    records = Records()
+    model = TabularQ(make_vec_env("FrozenLake-v1", n_envs=n_envs, seed=1), gamma=0.95, seed=1)
+    model.set_logger(Logger(folder=None, output_formats=[records]))
+    callback = OptimalityCallback(eval_freq=500)
+    model.learn(3_000, callback=callback, log_interval=None)
+    assert len(callback.history) == 6 // n_envs
+    # As EvalCallback: each evaluation appears at its own step, the last one included.
+    dumped = [
+        (step, {key: values[key] for key in OPTIMALITY_KEYS})
+        for step, values in records.dumps
+        if OPTIMALITY_KEYS[0] in values
+    ]
+    assert dumped == callback.history
+    assert all(values["time/total_timesteps"] == step for step, values in records.dumps)
+
+
 def test_callback_logs_the_figures_in_learn(tmp_path: Any) -> None:
     env = gym.make("FrozenLake-v1")
     callback = OptimalityCallback(eval_freq=1_000)
     model = TabularQ(env, gamma=0.95, seed=1).learn(3_000, callback=callback, log_interval=None)
     assert [step for step, _ in callback.history] == [1_000, 2_000, 3_000]
-    # The last evaluation ran at the last step (before its update, as SB3's callbacks do) and
-    # was not dumped since: the logger still holds it.
-    logged = model.logger.name_to_value
-    assert {key: logged[key] for key in OPTIMALITY_KEYS} == callback.history[-1][1]
-    # Now evaluate the final table and recompute the figures from it and an independent Q*.
+    # Evaluate the final table (recorded, not dumped: the logger holds it), and recompute the
+    # figures from it and an independent Q*.
     figures = callback.evaluate()
+    logged = model.logger.name_to_value
     assert {key: logged[key] for key in OPTIMALITY_KEYS} == figures
     q_star = reference_q_star(env, 0.95, 2_000)
     visits = model.policy.visits
@@ -323,3 +404,8 @@ def test_callback_refuses_a_table_of_another_shape_and_bad_arguments() -> None:
         OptimalityCallback(env=3)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="needs the callback set up"):
         OptimalityCallback().evaluate()
+    for verbose in ("x", 1.5, None):
+        with pytest.raises(TypeError, match="verbose must be an int"):
+            OptimalityCallback(verbose=verbose)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="verbose must be >= 0"):
+        OptimalityCallback(verbose=-1)

@@ -362,6 +362,7 @@ def test_pyproject_declares_the_extras_and_ships_the_yml():
     assert tune_extra is not None
     assert '"rl_zoo3' in zoo_extra.group(1)
     assert '"seaborn' in zoo_extra.group(1)  # rl-zoo3's plots import it
+    assert '"requests' in zoo_extra.group(1)  # rl-zoo3's enjoy imports it (load_from_hub), undeclared
     assert '"optuna' in tune_extra.group(1)
     assert '"hyperparams/*.yml"' in text
     readme = (ROOT / "README.md").read_text()

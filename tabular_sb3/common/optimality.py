@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from tabular_sb3.common.checks import check_positive_int, check_range
+from tabular_sb3.common.checks import check_int, check_positive_int, check_range
 from tabular_sb3.common.optimum import Optimum, value_iteration
 
 __all__ = ["OPTIMALITY_KEYS", "OptimalityCallback", "optimality_figures"]
@@ -72,17 +72,17 @@ def _visits(model: Any) -> Any:
 class OptimalityCallback(BaseCallback):
     """Log how far the table is from Q*, every ``eval_freq`` calls, as SB3's ``EvalCallback``.
 
-    It records :data:`OPTIMALITY_KEYS` with ``self.logger.record`` (so they reach TensorBoard and
-    ``model.logger.name_to_value``) and keeps the last figures in ``last_figures`` and all of them
-    in ``history``. Q* is computed once, at the start of training, by value iteration on the env's
-    ``P`` for the model's gamma.
+    It records :data:`OPTIMALITY_KEYS` with ``self.logger.record`` and dumps them at once, at the
+    evaluation's step, as ``EvalCallback`` does (so each reaches TensorBoard at its step), and
+    keeps the last figures in ``last_figures`` and all of them in ``history``. Q* is computed
+    once, at the start of training, by value iteration on the env's ``P`` for the model's gamma.
 
     :param eval_freq: evaluate every this many calls (env steps, or steps of all envs together
         with a vectorized env, as ``EvalCallback``)
     :param env: the env whose ``P`` to use: a Gymnasium env or a registered id (default: the
         model's training env, else the env id of its preset)
     :param gamma: the discount of Q* (default: the model's ``gamma``)
-    :param verbose: 1 prints the figures at each evaluation
+    :param verbose: 1 prints the figures at each evaluation (an int, >= 0)
 
     >>> from tabular_sb3 import TabularQ
     >>> callback = OptimalityCallback(eval_freq=1_000)
@@ -98,7 +98,7 @@ class OptimalityCallback(BaseCallback):
         gamma: float | None = None,
         verbose: int = 0,
     ) -> None:
-        super().__init__(verbose=verbose)
+        super().__init__(verbose=check_int("verbose", verbose, low=0))
         self.eval_freq = check_positive_int("eval_freq", eval_freq)
         if env is not None and not isinstance(env, (str, gym.Env)):
             raise TypeError(f"env must be a Gymnasium env, an env id or None, got {type(env).__name__}")
@@ -140,10 +140,14 @@ class OptimalityCallback(BaseCallback):
     def _on_step(self) -> bool:
         if self.n_calls % self.eval_freq == 0:
             self.evaluate()
+            # As EvalCallback: dumped now, so that each evaluation shows at its own step (the last
+            # one too) rather than with the next rollout's figures, or never.
+            self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+            self.logger.dump(self.num_timesteps)
         return True
 
     def evaluate(self) -> dict[str, float]:
-        """Compute and record the figures now.
+        """Compute and record the figures now (recorded, not dumped: the next dump writes them).
 
         :return: the figures by key
         """

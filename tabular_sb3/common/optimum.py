@@ -17,13 +17,14 @@ This module depends on numpy, Gymnasium's spaces and the standard library only.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-from tabular_sb3.common.checks import check_int, check_range, is_real
+from tabular_sb3.common.checks import check_int, check_range, is_int, is_real, shown
 
 __all__ = ["MAX_EVALUATED_STATES", "Optimum", "Transitions", "initial_state_distribution", "value_iteration"]
 
@@ -126,16 +127,32 @@ def _read_outcomes(s: int, a: int, outcomes: Any, n_states: int, pair: int) -> l
         if not isinstance(outcome, (list, tuple)) or len(outcome) != 4:
             raise ValueError(f"{where} holds {outcome!r}, not a (prob, next_state, reward, terminated)")
         prob, next_state, reward, terminated = outcome
-        if not (is_real(prob) and 0.0 <= float(prob) <= 1.0):
-            raise ValueError(f"{where} has a probability {prob!r} outside [0, 1]")
+        if not 0.0 <= _as_float(prob) <= 1.0:
+            raise ValueError(f"{where} has a probability {shown(prob)} outside [0, 1]")
         check_int(f"the next state in {where}", next_state, low=0, high=n_states - 1)
-        if not (is_real(reward) and np.isfinite(float(reward))):
-            raise ValueError(f"{where} has a reward {reward!r} that is not a finite number")
+        if not math.isfinite(_as_float(reward)):
+            raise ValueError(f"{where} has a reward {shown(reward)} that is not a finite number")
+        # bool("no") is True: only a flag or 0/1 says whether the transition ends the episode.
+        if not (isinstance(terminated, (bool, np.bool_)) or (is_int(terminated) and terminated in (0, 1))):
+            raise TypeError(
+                f"{where} has terminated={shown(terminated)} ({type(terminated).__name__}), not a bool"
+            )
         rows.append((pair, float(prob), int(next_state), float(reward), bool(terminated)))
     total = sum(row[1] for row in rows)
     if abs(total - 1.0) > 1e-9:
         raise ValueError(f"the probabilities of {where} sum to {total}, not 1")
     return rows
+
+
+def _as_float(value: Any) -> float:
+    """``value`` as a float; NaN for anything else, and for an int too large for a float (a
+    reward of ``10**400``), so that the caller's range check refuses it with a ValueError."""
+    if not is_real(value):
+        return math.nan
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
 
 
 def initial_state_distribution(env: Any) -> np.ndarray | None:
@@ -151,9 +168,14 @@ def initial_state_distribution(env: Any) -> np.ndarray | None:
     found = getattr(base, "initial_state_distrib", None)
     if found is None:
         return None
-    distribution = np.asarray(found, dtype=np.float64)
+    try:
+        distribution = np.asarray(found, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"initial_state_distrib must be probabilities, got {shown(found)}") from None
     n_states = _discrete_size("observation_space", env.observation_space)
-    if distribution.shape != (n_states,) or np.any(distribution < 0) or abs(distribution.sum() - 1) > 1e-9:
+    # NaN compares false to everything: checked first, or it would pass as a distribution.
+    valid = distribution.shape == (n_states,) and bool(np.all(np.isfinite(distribution)))
+    if not valid or np.any(distribution < 0) or abs(distribution.sum() - 1) > 1e-9:
         raise ValueError(
             f"initial_state_distrib must be {n_states} non-negative probabilities summing to 1, "
             f"got shape {distribution.shape} summing to {distribution.sum()}"
