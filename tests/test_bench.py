@@ -11,6 +11,7 @@ from tabular_sb3 import TabularQ, kernels
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.bench import (
     ALGORITHM_ENVS,
+    BENCH_ENVS,
     algorithm_names,
     algorithm_rows,
     bench_env,
@@ -70,6 +71,7 @@ def test_bench_command_prints_tables_and_writes_json(tmp_path, capsys):
     printed = capsys.readouterr().out
     report = json.loads(path.read_text())
     assert report["envs"][0]["env_id"] == "Taxi-v4"
+    assert report["vector"] == []  # only what was asked: the vector path covers no Taxi
     assert {"date", "machine", "versions"} <= set(report)
     assert "| Taxi-v4 |" in printed
     assert printed.startswith(format_report(report).splitlines()[0].split(",")[0])
@@ -204,3 +206,61 @@ def test_run_bench_gives_each_env_one_tabular_q_row_beside_its_family(tmp_path):
     rows = [(row["env_id"], row["algorithm"]) for row in report["envs"]]
     assert rows == [(env_id, name) for env_id in ALGORITHM_ENVS for name in ("tabular_q", "double_q")]
     assert "| Taxi-v4 | double_q |" in format_report(report)
+
+
+# --------------------------------------------------- refused before any work (issue 38, item 8)
+@pytest.fixture
+def no_run(monkeypatch):
+    """run_bench replaced by a recorder: the command's checks, not the figures."""
+    from tabular_sb3 import bench
+
+    calls = []
+
+    def record(envs, **kwargs):
+        calls.append((envs, kwargs))
+        return {"envs": [], "vector": []}
+
+    monkeypatch.setattr(bench, "run_bench", record)
+    monkeypatch.setattr(bench, "format_report", lambda report: "")
+    return calls
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["--steps", "1" + "0" * 400],
+            "--steps must be a positive int of at most 1,000,000,000, got a number",
+        ),
+        (
+            ["--steps", "1000000001"],
+            "--steps must be a positive int of at most 1,000,000,000, got 1000000001",
+        ),
+        (["--repeats", "1001"], "--repeats must be a positive int of at most 1,000"),
+        (["--json", "{tmp}"], "--json '{tmp}' is a folder: give a file path"),
+        (["--json", "{tmp}/no/such/bench.json"], "its folder {tmp}/no/such does not exist"),
+    ],
+)
+def test_bench_refuses_before_any_work(args, message, tmp_path, no_run, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["bench", *(arg.format(tmp=tmp_path) for arg in args)])
+    assert exit_info.value.code == 2
+    assert message.format(tmp=tmp_path) in capsys.readouterr().err
+    assert no_run == []
+
+
+@pytest.mark.parametrize(
+    ("envs", "vector"),
+    [
+        ("Taxi-v4", ()),
+        ("CartPole-v1", ("CartPole-v1",)),
+        ("Taxi-v4,MountainCar-v0:grid", ("MountainCar-v0",)),
+        (None, ("CartPole-v1", "MountainCar-v0")),  # the default: every row, both vector envs
+    ],
+)
+def test_bench_runs_only_the_envs_asked_for_also_on_the_vector_path(envs, vector, tmp_path, no_run):
+    args = ["--json", str(tmp_path / "bench.json")] + ([] if envs is None else ["--envs", envs])
+    assert main(["bench", *args]) == 0
+    ((rows, kwargs),) = no_run
+    assert rows == (tuple(envs.split(",")) if envs else BENCH_ENVS)
+    assert kwargs["vector_envs"] == vector

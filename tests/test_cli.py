@@ -82,6 +82,28 @@ def test_bad_arguments_are_argparse_errors_naming_the_argument(args, message, ca
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        # A trillion seeds would be planned one by one before the first run: the command hung.
+        (["CartPole-v1", "--seeds", "1000000000000"], "--seeds must be at most 1,000, got 1,000,000,000,000"),
+        (["CartPole-v1", "--seeds", "1001"], "--seeds must be at most 1,000"),
+        # Every run would start, then fail: no algorithm of compare takes Box actions.
+        (
+            ["Pendulum-v1", "--algos", "tabular_q"],
+            "--algos tabular_q: each needs a Discrete action space, and Pendulum-v1 has Box",
+        ),
+        (["Pendulum-v1"], "each needs a Discrete action space, and Pendulum-v1 has Box"),
+    ],
+)
+def test_compare_refuses_before_any_run(args, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["compare", *args, "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
 def test_an_unknown_env_id_is_refused_before_any_run(capsys, tmp_path):
     with pytest.raises(SystemExit):
         cli.main(["compare", "NoSuchEnv-v0", "--out", str(tmp_path)])

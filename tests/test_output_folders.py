@@ -254,3 +254,61 @@ def test_compare_refuses_a_linked_output_folder_of_a_cloned_repository(tmp_path,
 
     assert main(["compare", "FrozenLake-v1", *COMPARE_ARGS]) == 2
     assert untouched(outside)
+
+
+# --------------------------------------------------------------------------------------- tune
+TUNE_ARGS = ["--n-trials", "1", "-n", "200", "--eval-freq", "100", "--n-eval-episodes", "2", "--seed", "0"]
+
+
+def run_tune_cli(*args: str) -> int:
+    from tabular_sb3.cli import main
+
+    return main(["tune", "FrozenLake-v1", *TUNE_ARGS, *args])
+
+
+def test_tune_refuses_a_linked_journal_and_replaces_a_linked_report(tmp_path, outside, capsys):
+    out = tmp_path / "repo" / "runs" / "tune" / "FrozenLake-v1"
+    out.mkdir(parents=True)
+    journal = out / "journal.log"
+    journal.symlink_to(outside / "precious")
+    # Optuna appends to its journal: a link there would be written through, so it is refused.
+    assert run_tune_cli("--out", str(out)) == 2
+    assert (
+        f"--storage journal '{journal}' is a symbolic link (to {outside / 'precious'})"
+        in capsys.readouterr().err
+    )
+    assert untouched(outside)
+    journal.unlink()
+    report = out / "tabular_q-FrozenLake-v1.best.json"
+    report.symlink_to(outside / "precious")
+    assert run_tune_cli("--out", str(out)) == 0
+    assert untouched(outside)
+    assert not report.is_symlink()
+    assert report.read_text().startswith("{")
+
+
+def test_tune_refuses_a_linked_output_folder_of_a_cloned_repository(tmp_path, outside, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").symlink_to(outside, target_is_directory=True)
+    assert run_tune_cli() == 2
+    assert f"runs is a symbolic link (to {outside})" in capsys.readouterr().err
+    assert untouched(outside)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="FIFOs are POSIX")
+def test_tune_refuses_a_fifo_journal_rather_than_hang(tmp_path, capsys):
+    os.mkfifo(tmp_path / "journal.log")
+    assert run_tune_cli("--out", str(tmp_path)) == 2
+    assert "is a FIFO, a device or a socket, not a regular file" in capsys.readouterr().err
+
+
+# -------------------------------------------------------------------------------------- bench
+def test_bench_replaces_a_link_at_its_json(tmp_path, outside):
+    from tabular_sb3.bench import run_bench
+
+    link = tmp_path / "bench.json"
+    link.symlink_to(outside / "precious")
+    run_bench(("Taxi-v4",), steps=300, repeats=1, json_path=str(link), vector_envs=())
+    assert untouched(outside)
+    assert not link.is_symlink()
+    assert link.read_text().startswith("{")

@@ -326,7 +326,7 @@ def test_the_default_storage_is_a_journal_file_under_runs_tune(tmp_path, monkeyp
     assert default.eval_freq == tune.DEFAULT_TIMESTEPS // 10
     assert default.best_path == pathlib.Path("runs/tune/CartPole-v1/tabular_q-CartPole-v1.best.json")
     assert isinstance(tune.make_storage(default.storage), optuna().storages.JournalStorage)
-    assert tune.make_storage("sqlite:///x.db") == "sqlite:///x.db"  # an RDB URL goes to Optuna as it is
+    assert isinstance(tune.make_storage("sqlite:///x.db"), optuna().storages.RDBStorage)
 
 
 def test_reports_never_show_a_storage_password():
@@ -377,3 +377,75 @@ def test_tune_help_names_rl_zoos_flags_and_the_aliases(capsys):
     for flags in ("--n-trials N, --trials N", "-n N, --n-timesteps N, --timesteps N"):
         assert flags in text
     assert "--n-startup-trials N, --startup-trials N" in text
+
+
+# ------------------------------------------------------- refused before any trial (issue 38, item 8)
+@pytest.mark.parametrize(
+    ("storage", "message"),
+    [
+        (
+            "nosuchdialect://host/db",
+            "--storage 'nosuchdialect://host/db' cannot be opened: NoSuchModuleError",
+        ),
+        ("sqlite:////no/such/folder/x.db", "--storage 'sqlite:////no/such/folder/x.db' cannot be opened"),
+        ("://", "--storage '://' cannot be opened"),
+        ("postgresql://me:secret@127.0.0.1:1/db", "--storage 'postgresql://me:***@127.0.0.1:1/db' cannot"),
+    ],
+)
+def test_a_bad_storage_url_is_one_line_and_exit_2_before_any_trial(storage, message, tmp_path, capsys):
+    assert tune_cli("--storage", storage, "--out", str(tmp_path)) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err
+    assert "secret" not in err
+    assert not list(tmp_path.iterdir())  # no trial, no report
+
+
+@pytest.mark.parametrize("below", [False, True])
+def test_an_out_that_is_a_file_is_refused_before_any_trial(below, tmp_path, capsys):
+    file = tmp_path / "a-file"
+    file.write_text("not a folder")
+    out = file / "below" if below else file
+    with pytest.raises(SystemExit) as exit_info:
+        tune_cli("--out", str(out))
+    assert exit_info.value.code == 2
+    where = f"lies below {file}, which is a file" if below else "is a file"
+    assert f"--out {str(out)!r} {where}: give a folder" in capsys.readouterr().err
+    assert file.read_text() == "not a folder"
+
+
+# ------------------------------------------------------------ rl-zoo3's spelling (issue 40, item 9)
+def test_env_is_rl_zoos_spelling_of_the_positional():
+    parse = cli.build_parser().parse_args
+    assert cli.tune_config(parse(["tune", "--env", ENV_ID])).env_id == ENV_ID
+    assert cli.tune_config(parse(["tune", ENV_ID, "--env", ENV_ID])).env_id == ENV_ID
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "give the env: tune ENV_ID, or tune --env ENV_ID"),
+        ([ENV_ID, "--env", "Taxi-v4"], f"ENV_ID '{ENV_ID}' and --env 'Taxi-v4' name two envs"),
+        ([ENV_ID, "--n-jobs", "0"], "--n-jobs must be >= 1"),
+    ],
+)
+def test_env_and_n_jobs_are_checked(args, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["tune", *args])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_eval_episodes_and_n_jobs_are_rl_zoos_flags():
+    assert tune_args("--eval-episodes", "4").n_eval_episodes == 4
+    assert tune_args("--n-eval-episodes", "4").n_eval_episodes == 4
+    assert tune_args().n_jobs == 1
+    assert tune_args("--n-jobs", "2").n_jobs == 2
+
+
+def test_n_jobs_runs_trials_in_threads_of_one_worker(tmp_path):
+    args = ["--n-trials", "2", "--n-jobs", "2", "--out", str(tmp_path)]
+    assert cli.main(["tune", "--env", ENV_ID, *TINY, *args]) == 0
+    study = optuna().load_study(study_name=f"tabular_q-{ENV_ID}", storage=journal(tmp_path / "journal.log"))
+    check_study(study, 2)
+    assert len({trial.user_attrs["worker"] for trial in study.trials}) == 1  # one process

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import datetime
+import functools
 import json
 import multiprocessing
 import os
+import pathlib
 import platform
 import resource
 import statistics
-from typing import Any
+from typing import Any, BinaryIO
 
 import gymnasium as gym
 import stable_baselines3 as sb3
@@ -24,6 +26,7 @@ from tabular_sb3.bench.timing import (
     interleaved_seconds,
 )
 from tabular_sb3.bench.vector import VECTOR_BENCH_ENVS, bench_vector
+from tabular_sb3.common.files import write_atomically
 from tabular_sb3.tabular_q.tabular_q import TabularQ
 from tabular_sb3.version import __version__
 
@@ -138,6 +141,10 @@ def _split_breakdown(parts: dict[str, float]) -> dict[str, dict[str, float]]:
     return {"breakdown_us": parts, "breakdown_whole_us": measured}
 
 
+def _write_bytes(file: BinaryIO, content: bytes) -> None:
+    file.write(content)
+
+
 def run_bench(
     envs: tuple[str, ...] = BENCH_ENVS,
     steps: int = 50_000,
@@ -192,6 +199,7 @@ def run_bench(
         "vector": vector_results,
     }
     if json_path is not None:
-        with open(json_path, "w") as file:
-            json.dump(report, file, indent=2)
+        # Atomically: a link planted at the path is replaced, not written through.
+        text = json.dumps(report, indent=2).encode()
+        write_atomically(pathlib.Path(json_path), functools.partial(_write_bytes, content=text))
     return report

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import pathlib
 from typing import Any
 
 Subparsers = Any  # argparse's _SubParsersAction, which it does not export
@@ -10,26 +11,52 @@ Subparsers = Any  # argparse's _SubParsersAction, which it does not export
 __all__ = ["add_bench_parser"]
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from tabular_sb3.bench import algorithm_names, bench_preset, format_report, run_bench
+#: The most ``--steps`` and ``--repeats``: far above any useful bench, and a bound a worker can reach
+#: (``10**400`` steps would run until killed, and the worker process would outlive the command).
+MAX_STEPS = 10**9
+MAX_REPEATS = 1_000
 
-    for name in ("steps", "repeats"):
-        if getattr(args, name) < 1:
-            args.parser.error(f"--{name} must be a positive int, got {getattr(args, name)}")
+
+def _check_arguments(args: argparse.Namespace) -> tuple[str, ...]:
+    """Refuse bad arguments before any work (exit 2); return the registered algorithms asked for."""
+    from tabular_sb3.bench import algorithm_names, bench_preset
+
+    parser: argparse.ArgumentParser = args.parser
+    for name, most in (("steps", MAX_STEPS), ("repeats", MAX_REPEATS)):
+        value = getattr(args, name)
+        if not 1 <= value <= most:
+            shown = f"{value}" if len(str(value)) < 30 else f"a number of {len(str(value))} digits"
+            parser.error(f"--{name} must be a positive int of at most {most:,}, got {shown}")
     for name in args.envs.split(","):
         try:
             bench_preset(name)
         except ValueError as error:
-            args.parser.error(f"--envs: {error}")
+            parser.error(f"--envs: {error}")
+    path = pathlib.Path(args.json)
+    # Found now, not after the whole run, when the figures would be lost.
+    if path.is_dir() and not path.is_symlink():
+        parser.error(f"--json {args.json!r} is a folder: give a file path")
+    if not path.resolve().parent.is_dir():
+        parser.error(f"--json {args.json!r}: its folder {path.parent} does not exist")
     try:
-        algorithms = algorithm_names(args.algos)
+        return algorithm_names(args.algos)
     except ValueError as error:
-        args.parser.error(f"--algos: {error}")
+        parser.error(f"--algos: {error}")
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from tabular_sb3.bench import VECTOR_BENCH_ENVS, format_report, run_bench
+
+    algorithms = _check_arguments(args)
+    envs = tuple(args.envs.split(","))
+    asked = {name.partition(":")[0] for name in envs}
     report = run_bench(
-        tuple(args.envs.split(",")),
+        envs,
         steps=args.steps,
         repeats=args.repeats,
         json_path=args.json,
+        # Only what was asked: the vector path benches the asked envs it covers.
+        vector_envs=tuple(env_id for env_id in VECTOR_BENCH_ENVS if env_id in asked),
         algorithms=algorithms,
     )
     print(format_report(report))
@@ -59,7 +86,8 @@ def add_bench_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--envs",
         default=",".join(BENCH_ENVS),
-        help="comma-separated ENV_ID or ENV_ID:PRESET names (default: %(default)s)",
+        help="comma-separated ENV_ID or ENV_ID:PRESET names (default: %(default)s); the vector path "
+        "benches those of them it covers (CartPole-v1, MountainCar-v0)",
     )
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per run (default 50000)")
     parser.add_argument(

@@ -22,9 +22,10 @@ def tune_config(args: argparse.Namespace) -> Any:
     from tabular_sb3.compare.config import check_env_id
     from tabular_sb3.tune import TuneConfig
 
-    check_env_id(args.env_id)
+    env_id = _env_id(args)
+    check_env_id(env_id)
     return TuneConfig.create(
-        args.env_id,
+        env_id,
         trials=args.trials,
         storage=args.storage,
         study_name=args.study_name,
@@ -37,7 +38,18 @@ def tune_config(args: argparse.Namespace) -> Any:
         pruner=args.pruner,
         startup_trials=args.startup_trials,
         algo=args.algo,
+        n_jobs=args.n_jobs,
     )
+
+
+def _env_id(args: argparse.Namespace) -> str:
+    """``ENV_ID``, given as the positional or as rl-zoo3's ``--env`` (once, or twice alike)."""
+    given = {name for name in (args.env_id, args.env) if name is not None}
+    if not given:
+        raise ValueError("give the env: tune ENV_ID, or tune --env ENV_ID as in rl-zoo3")
+    if len(given) > 1:
+        raise ValueError(f"ENV_ID {args.env_id!r} and --env {args.env!r} name two envs: give one")
+    return given.pop()
 
 
 def _tune(args: argparse.Namespace) -> int:
@@ -97,13 +109,17 @@ def add_tune_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
             "Add --n-trials Optuna trials to a study of --algo (TabularQ by default) on ENV_ID: each trains "
             "one model, "
             "reports the mean greedy return of every evaluation to the pruner, and scores the last one. The "
-            "flags are rl-zoo's (--n-trials, --n-startup-trials, -n/--n-timesteps). The search "
+            "flags are rl-zoo3's (--env, --n-trials, --n-startup-trials, -n/--n-timesteps, "
+            "--eval-episodes, --n-jobs). The search "
             "covers the grid or tile coding of Box observations, the learning rate, gamma, lambda and the "
             "epsilon schedule. Workers started at once, here or on other machines, share the study in "
             "--storage. The best trial is printed and written as JSON to OUT/STUDY_NAME.best.json."
         ),
     )
-    parser.add_argument("env_id", metavar="ENV_ID", help="a Gymnasium env id, e.g. MountainCar-v0")
+    parser.add_argument(
+        "env_id", metavar="ENV_ID", nargs="?", default=None, help="a Gymnasium env id, e.g. MountainCar-v0"
+    )
+    parser.add_argument("--env", default=None, help="ENV_ID as rl-zoo3 spells it (give one of the two)")
     parser.add_argument(
         "--algo",
         default="tabular_q",
@@ -152,7 +168,20 @@ def _add_trial_arguments(parser: argparse.ArgumentParser) -> None:
         help="evaluate every N steps (default: a tenth of --n-timesteps)",
     )
     parser.add_argument(
-        "--n-eval-episodes", type=int, default=10, help="greedy episodes per evaluation (default 10)"
+        "--n-eval-episodes",
+        "--eval-episodes",
+        dest="n_eval_episodes",
+        metavar="N",
+        type=int,
+        default=10,
+        help="greedy episodes per evaluation (default 10; --eval-episodes is rl-zoo3's name)",
+    )
+    parser.add_argument(
+        "--n-jobs",
+        type=int,
+        default=1,
+        help="trials run at once in this worker, in threads, as rl-zoo3's --n-jobs (default 1); "
+        "for speed, start more workers on the same --storage",
     )
 
 

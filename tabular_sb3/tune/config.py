@@ -55,6 +55,9 @@ class TuneConfig:
         start using the study's results
     :param algo: the registry name of the algorithm searched
         (:data:`~tabular_sb3.algorithms.TABULAR_ALGORITHMS`; default ``"tabular_q"``)
+    :param n_jobs: trials run at once in this worker, in threads, as rl-zoo3's ``--n-jobs``
+        (``optuna``'s ``study.optimize(n_jobs=...)``; default 1). Trials in threads share the
+        interpreter: for speed, start more workers on the same ``storage`` instead
     """
 
     env_id: str
@@ -70,6 +73,7 @@ class TuneConfig:
     pruner: str
     startup_trials: int
     algo: str = DEFAULT_ALGO
+    n_jobs: int = 1
 
     @classmethod
     def create(
@@ -87,6 +91,7 @@ class TuneConfig:
         pruner: str = "median",
         startup_trials: int = DEFAULT_STARTUP_TRIALS,
         algo: str = DEFAULT_ALGO,
+        n_jobs: int = 1,
     ) -> TuneConfig:
         """Check the options and fill in the defaults.
 
@@ -103,12 +108,14 @@ class TuneConfig:
         :param pruner: see the class
         :param startup_trials: see the class
         :param algo: see the class
+        :param n_jobs: see the class
         :raises ValueError: naming the option at fault
         """
-        _check_counts(trials, timesteps, n_eval_episodes, startup_trials)
+        _check_counts(trials, timesteps, n_eval_episodes, startup_trials, n_jobs)
         eval_freq = _eval_freq(eval_freq, timesteps)
         _check_choices(seed, sampler, pruner, algo)
-        folder = pathlib.Path(out) if out is not None else pathlib.Path("runs", "tune", env_id)
+        # A file given as --out is refused now, not when the report is written after every trial.
+        folder = _check_out(pathlib.Path(out) if out is not None else pathlib.Path("runs", "tune", env_id))
         name = study_name if study_name is not None else f"{algo}-{env_id}"
         for option, text in (("--study-name", name), ("--storage", storage)):
             if text is not None and not text.strip():
@@ -127,6 +134,7 @@ class TuneConfig:
             pruner=pruner,
             startup_trials=startup_trials,
             algo=algo,
+            n_jobs=int(n_jobs),
         )
 
     @property
@@ -145,6 +153,17 @@ class TuneConfig:
         }
 
 
+def _check_out(folder: pathlib.Path) -> pathlib.Path:
+    """``--out`` as a path, refused if it, or a folder on its way, is a file."""
+    for path in (folder, *folder.parents):
+        if path.exists():
+            if not path.is_dir():
+                where = "is a file" if path == folder else f"lies below {path}, which is a file"
+                raise ValueError(f"--out {str(folder)!r} {where}: give a folder")
+            break
+    return folder
+
+
 def _check_int(name: str, value: Any, low: int) -> None:
     try:
         check_int(name, value, low)
@@ -153,8 +172,11 @@ def _check_int(name: str, value: Any, low: int) -> None:
         raise ValueError(str(error)) from None
 
 
-def _check_counts(trials: Any, timesteps: Any, n_eval_episodes: Any, startup_trials: Any) -> None:
+def _check_counts(
+    trials: Any, timesteps: Any, n_eval_episodes: Any, startup_trials: Any, n_jobs: Any
+) -> None:
     for name, value, low in (
+        ("--n-jobs", n_jobs, 1),
         ("--n-trials", trials, 1),
         ("--n-timesteps", timesteps, 1),
         ("--n-eval-episodes", n_eval_episodes, 1),

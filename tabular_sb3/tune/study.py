@@ -4,36 +4,80 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import functools
 import json
 import math
 import os
 import pathlib
+import stat
 import urllib.parse
-import uuid
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from tabular_sb3.algorithms import get_algorithm
+from tabular_sb3.common.files import real_folder, write_atomically
 from tabular_sb3.tune.config import DEFAULT_ALGO, REPORT_FORMAT, TuneConfig, optuna_module
 from tabular_sb3.tune.objective import objective
 from tabular_sb3.tune.space import SearchSpace
 
-__all__ = ["TuneResult", "best_trial_report", "make_storage", "open_study", "redact_storage", "run_tune"]
+__all__ = [
+    "TuneResult",
+    "best_trial_report",
+    "check_journal",
+    "make_storage",
+    "open_study",
+    "redact_storage",
+    "run_tune",
+]
 
 
-def make_storage(storage: str) -> Any:
-    """The Optuna storage of ``--storage``: an RDB URL as it is, else a journal file at that path.
+def make_storage(storage: str, out: pathlib.Path | None = None) -> Any:
+    """The Optuna storage of ``--storage``: an RDB database at a URL, else a journal file at that path.
 
     :param storage: ``sqlite:///...``, ``postgresql://...`` (anything with ``://``), or a file path
+    :param out: the output folder; a journal inside it has no linked folder on its way
+        (:func:`~tabular_sb3.common.files.real_folder`)
     :return: what ``optuna.create_study(storage=...)`` takes
+    :raises ValueError: naming ``--storage``, for a URL whose database cannot be opened, or a
+        journal path that is a link, a FIFO, a device or a folder
     """
-    if "://" in storage:
-        return storage
     optuna = optuna_module()
+    if "://" in storage:
+        try:
+            return optuna.storages.RDBStorage(storage)
+        except Exception as error:
+            raise ValueError(
+                f"--storage {redact_storage(storage)!r} cannot be opened: {type(error).__name__}: "
+                f"{str(error).splitlines()[0] if str(error) else ''}"
+            ) from None
     path = pathlib.Path(storage)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if out is not None and path.parent.is_relative_to(out):
+        real_folder(path.parent, out)
+    else:  # a folder the user named: theirs to link
+        path.parent.mkdir(parents=True, exist_ok=True)
+    check_journal(path)
     return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
+
+
+def check_journal(path: pathlib.Path) -> None:
+    """Refuse a journal path that is no regular file: Optuna appends to it, so it would write
+    through a link (planted in a cloned repository, say), and block on a FIFO forever.
+
+    :param path: the journal file, which may not exist yet
+    :raises ValueError: naming ``--storage`` and what is at the path
+    """
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    if stat.S_ISREG(mode):
+        return
+    if stat.S_ISLNK(mode):
+        kind = f"a symbolic link (to {os.readlink(path)}): give the file it points to"
+    else:
+        kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO, a device or a socket"
+    raise ValueError(f"--storage journal {str(path)!r} is {kind}, not a regular file: refused")
 
 
 def _sampler(config: TuneConfig) -> Any:
@@ -65,7 +109,7 @@ def open_study(config: TuneConfig, sampler: Any = None, pruner: Any = None) -> A
     optuna = optuna_module()
     study = optuna.create_study(
         study_name=config.study_name,
-        storage=make_storage(config.storage),
+        storage=make_storage(config.storage, config.out),
         sampler=sampler if sampler is not None else _sampler(config),
         pruner=pruner if pruner is not None else _pruner(config),
         direction="maximize",
@@ -113,14 +157,19 @@ def run_tune(config: TuneConfig, sampler: Any = None, pruner: Any = None) -> Tun
     :param pruner: an Optuna pruner instead of ``config.pruner``'s
     :return: the study and its best trial
     :raises MissingExtraError: without Optuna (the ``tune`` extra)
-    :raises ValueError: for an env the search space cannot cover, or a study run with other settings
+    :raises ValueError: for an env the search space cannot cover, a study run with other settings,
+        a bad ``--storage``, or a link in the output folder
     """
     optuna_module()
     space = SearchSpace.for_env(config.env_id, config.algo)
+    real_folder(config.out)  # no link on the way to the report (and the default journal)
     study = open_study(config, sampler=sampler, pruner=pruner)
     try:
         study.optimize(
-            lambda trial: objective(trial, config, space), n_trials=config.trials, gc_after_trial=True
+            lambda trial: objective(trial, config, space),
+            n_trials=config.trials,
+            n_jobs=config.n_jobs,
+            gc_after_trial=True,
         )
     finally:
         # Also when interrupted: the finished trials are in the storage, and the best so far is written.
@@ -194,18 +243,15 @@ def redact_storage(storage: str) -> str:
 
 
 def _write_json(path: pathlib.Path, data: dict[str, Any]) -> pathlib.Path:
-    """Write atomically: several workers may finish at once, and a reader never sees half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_plain(data), indent=2, allow_nan=False) + "\n"
-    # Unique per writer, also across machines sharing the folder; opened normally, so the umask applies.
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        temporary.write_text(text, encoding="utf-8")
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    """Write atomically: several workers may finish at once, a reader never sees half a file, and a
+    link planted at the path is replaced rather than written through."""
+    text = (json.dumps(_plain(data), indent=2, allow_nan=False) + "\n").encode("utf-8")
+    write_atomically(path, functools.partial(_write_bytes, content=text))
     return path
+
+
+def _write_bytes(file: BinaryIO, content: bytes) -> None:
+    file.write(content)
 
 
 def _plain(value: Any) -> Any:
