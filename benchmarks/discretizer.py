@@ -1,7 +1,7 @@
 """Per-observation cost of discretizing a single observation, all measured in one run.
 
 Compares the course lab's inline rounding, Gymnasium's ``DiscretizeObservation.observation`` and
-``tabular_sb3.wrappers.DiscretizeObservation.observation`` on MountainCar (2 dims) and CartPole
+``tabular_sb3.common.wrappers.DiscretizeObservation.observation`` on MountainCar (2 dims) and CartPole
 (4 dims), over observations from random rollouts. Each figure is the best of several repeats, in
 nanoseconds per observation, including the cost of a Python loop and call (printed as "loop").
 
@@ -21,7 +21,7 @@ from gymnasium.wrappers import DiscretizeObservation as GymDiscretizeObservation
 from gymnasium.wrappers import TransformObservation
 
 from tabular_sb3.bench import rollout_observations
-from tabular_sb3.wrappers import DiscretizeObservation
+from tabular_sb3.common.wrappers import DiscretizeObservation
 
 CARTPOLE_LOW = [-4.8, -4.0, -0.418, -4.0]
 CARTPOLE_HIGH = [4.8, 4.0, 0.418, 4.0]

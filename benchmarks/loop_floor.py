@@ -34,7 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.bench import make_bench_env
-from tabular_sb3.presets import get_preset
+from tabular_sb3.common.presets import get_preset
 from tabular_sb3.tabular_q.exploration import EpsilonGreedy
 from tabular_sb3.tabular_q.q_lambda import make_rule
 from tabular_sb3.tabular_q.updates import TDStats

@@ -22,8 +22,8 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from tabular_sb3 import TabularQ
+from tabular_sb3.common.schedules import schedule_from_json
 from tabular_sb3.compare.config import SOLVED_THRESHOLDS
-from tabular_sb3.schedules import schedule_from_json
 
 
 class TargetTracker(BaseCallback):

@@ -52,10 +52,11 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import DiscretizeObservation, EarlyTerminationPenalty, TabularQ
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.wrappers import find_discretizer
 from tabular_sb3.plotting import plot_learning_curve, plot_success_rate, plot_visit_map
-from tabular_sb3.presets import get_preset
-from tabular_sb3.wrappers import find_discretizer
 
 # The lab is written for CartPole-v0, on purpose: Gymnasium's warning that v0 is out of date is noise here.
 warnings.filterwarnings(

@@ -42,7 +42,8 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
 from tabular_sb3.plotting import (
     plot_learning_curve,
     plot_policy_map,

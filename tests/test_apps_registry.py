@@ -21,8 +21,9 @@ from tabular_sb3 import TabularQ, cli, tune, zoo
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.compare import CompareConfig, parse_algos, parse_timesteps
 from tabular_sb3.compare.execute import build_model, execute_run
-from tabular_sb3.compare.report import build_summary, render_markdown
+from tabular_sb3.compare.markdown import render_markdown
 from tabular_sb3.compare.settings import algorithm_label, is_tabular, tabular_q_settings
+from tabular_sb3.compare.summary import build_summary
 
 REGISTERED = sorted(TABULAR_ALGORITHMS)
 ENV_ID = "FrozenLake-v1"

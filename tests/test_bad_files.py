@@ -15,7 +15,6 @@ import json
 import os
 import pickle
 import struct
-import time
 import tracemalloc
 import warnings
 import zipfile
@@ -30,7 +29,7 @@ from conftest import frozen_lake
 from stable_baselines3 import DQN
 
 from tabular_sb3 import TabularPolicy, TabularQ
-from tabular_sb3.serialization import FORMAT_VERSION, InvalidModelFile
+from tabular_sb3.common.archive import FORMAT_VERSION, InvalidModelFile
 
 # A float32 table with its own size limit, so the nested policy_kwargs fields get checked too.
 POLICY_KWARGS = {"dtype": "float32", "max_table_bytes": 2**20}
@@ -671,17 +670,39 @@ def patch_central_directory(path: Any, member: str, offset: int, value: int, fmt
     path.write_bytes(bytes(raw))
 
 
-def refused_quickly_and_lightly(load: Callable[[Any], Any], path: Any, message: str) -> None:
+class CountingFile(io.BytesIO):
+    """A file in memory that counts the bytes read from it."""
+
+    bytes_read = 0
+
+    def read(self, size: int | None = -1) -> bytes:
+        data = super().read(size)
+        self.bytes_read += len(data)
+        return data
+
+    def read1(self, size: int | None = -1) -> bytes:
+        data = super().read1(size)
+        self.bytes_read += len(data)
+        return data
+
+    def readinto(self, buffer: Any) -> int:
+        count = super().readinto(buffer)
+        self.bytes_read += count
+        return count
+
+
+def refused_without_decompressing(path: Any, member: str, message: str) -> None:
+    """The load fails having read under a tenth of the bomb's compressed bytes, within 16 MiB."""
+    compressed = zipfile.ZipFile(path).getinfo(member).compress_size
+    file = CountingFile(path.read_bytes())
     tracemalloc.start()
-    start = time.perf_counter()
     try:
         with pytest.raises(InvalidModelFile, match=message):
-            load(path)
-        elapsed = time.perf_counter() - start
+            TabularQ.load(file)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert elapsed < 5.0
+    assert file.bytes_read < compressed / 10, f"read {file.bytes_read} of {compressed} compressed bytes"
     assert peak < 16 * MIB, f"peak memory {peak / MIB:.0f} MiB"
 
 
@@ -689,13 +710,13 @@ def refused_quickly_and_lightly(load: Callable[[Any], Any], path: Any, message: 
 def test_a_zip_bomb_is_refused_from_its_declared_size(member, tmp_path):
     path = write_bomb(tmp_path / "bomb.zip", "model", member, 300 * MIB)
     assert path.stat().st_size < 5 * MIB
-    refused_quickly_and_lightly(TabularQ.load, path, f"the member '{member}' declares 314572800 bytes, over")
+    refused_without_decompressing(path, member, f"the member '{member}' declares 314572800 bytes, over")
 
 
 def test_a_member_longer_than_it_declares_is_refused_while_reading(tmp_path):
     path = write_bomb(tmp_path / "bomb.zip", "model", "q_table.npy", 100 * MIB)
     patch_central_directory(path, "q_table.npy", offset=24, value=1000)  # the uncompressed size
-    refused_quickly_and_lightly(TabularQ.load, path, "the member 'q_table.npy' cannot be read")
+    refused_without_decompressing(path, "q_table.npy", "the member 'q_table.npy' cannot be read")
 
 
 @pytest.mark.parametrize(

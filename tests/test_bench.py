@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import statistics
 
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
-from tabular_sb3 import TabularQ, kernels
+from tabular_sb3 import TabularQ
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.bench import (
     ALGORITHM_ENVS,
@@ -25,6 +26,7 @@ from tabular_sb3.bench import (
 )
 from tabular_sb3.bench.breakdown import ENV_EXTRA, WHOLE
 from tabular_sb3.cli import main
+from tabular_sb3.common import kernels
 
 
 @pytest.mark.parametrize("env_id", ["MountainCar-v0", "Taxi-v4"])
@@ -34,7 +36,9 @@ def test_bench_env_reports_consistent_figures(env_id):
     assert len(result["ratios"]) == 2
     assert result["bare_steps_per_second"] > 0
     assert result["learn_steps_per_second"] > 0
-    assert min(result["ratios"]) <= result["ratio"] <= max(result["ratios"])
+    # The row's ratio is the median of its rounds (two rounds: their mean, not either one).
+    assert result["ratio"] == statistics.median(result["ratios"])
+    assert all(ratio > 0 for ratio in result["ratios"])
     assert result["peak_rss_bytes"] > 10 * 2**20
     assert {"action selection", "TD update", "callbacks", "info handling"} <= set(result["breakdown_us"])
     assert all(value > 0 for value in result["breakdown_us"].values())
@@ -96,7 +100,7 @@ def test_the_vector_bench_interleaves_its_sides_in_chunks():
     assert result["chunk_vector_steps"] == 300
     assert len(result["ratios"]) == len(result["ratios_callbacks"]) == len(result["ratios_infos"]) == 2
     for clock in (result, result["cpu"]):
-        assert min(clock["ratios"]) <= clock["ratio"] <= max(clock["ratios"])
+        assert clock["ratio"] == statistics.median(clock["ratios"])
         assert clock["learn_steps_per_second"] > 0
         assert clock["bare_steps_per_second"] > 0
     assert result["kernels"] is kernels.AVAILABLE
@@ -143,7 +147,7 @@ def test_bench_rows_interleave_a_family_on_one_env():
     assert [row["algorithm"] for row in rows] == ["tabular_q", "double_q"]
     for row in rows:
         assert len(row["ratios"]) == 2
-        assert min(row["ratios"]) <= row["ratio"] <= max(row["ratios"])
+        assert row["ratio"] == statistics.median(row["ratios"])
         assert row["learn_steps_per_second"] > 0
     # Double Q's two tables cost memory: tables A and B beside the acting table and the counts
     assert rows[1]["table_bytes"] - rows[0]["table_bytes"] == 2 * TabularQ("CliffWalking-v1").q_table.nbytes

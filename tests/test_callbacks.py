@@ -18,7 +18,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import ConstantSchedule
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
 
 ALGOS = ["tabular_q", "dqn"]
 

@@ -15,15 +15,10 @@ import pytest
 
 from tabular_sb3 import cli
 from tabular_sb3.compare import extras, stats
-from tabular_sb3.compare.config import (
-    QUICK,
-    SOLVED_THRESHOLDS,
-    CompareConfig,
-    default_out,
-    dqn_settings,
-    parse_timesteps,
-    zoo_entry,
-)
+from tabular_sb3.compare.config import QUICK, SOLVED_THRESHOLDS, CompareConfig
+from tabular_sb3.compare.options import default_out, parse_timesteps
+from tabular_sb3.compare.settings import dqn_settings, zoo_entry
+from tabular_sb3.extras import MissingExtraError
 
 
 def config_of(*args: str) -> CompareConfig:
@@ -289,12 +284,12 @@ def test_the_core_package_imports_neither_scipy_nor_matplotlib_nor_ray():
         "import sys\n"
         # Any import of them fails.
         "sys.modules['scipy'] = None; sys.modules['matplotlib'] = None; sys.modules['ray'] = None\n"
-        "import tabular_sb3, tabular_sb3.cli, tabular_sb3.callbacks, tabular_sb3.compare\n"
-        "from tabular_sb3.compare import BACKENDS, extras\n"
+        "import tabular_sb3, tabular_sb3.cli, tabular_sb3.common.callbacks, tabular_sb3.compare\n"
+        "from tabular_sb3.compare import BACKENDS, MissingExtraError, extras\n"
         "assert sorted(BACKENDS) == ['local', 'ray']\n"
         "try:\n"
         "    extras.check_extra()\n"
-        "except extras.MissingExtraError as error:\n"
+        "except MissingExtraError as error:\n"
         "    print(error)\n"
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False)
@@ -304,7 +299,7 @@ def test_the_core_package_imports_neither_scipy_nor_matplotlib_nor_ray():
 
 def test_a_missing_extra_stops_the_command_before_training(monkeypatch, tmp_path, capsys):
     def missing(name, extra="compare"):
-        raise extras.MissingExtraError(f"tabular-sb3 compare needs {name}: {extras.INSTALL_HINT}")
+        raise MissingExtraError(f"tabular-sb3 compare needs {name}: {extras.INSTALL_HINT}")
 
     monkeypatch.setattr(extras, "require", missing)
     code = cli.main(["compare", "CartPole-v1", "--out", str(tmp_path / "out")])

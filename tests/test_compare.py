@@ -18,10 +18,11 @@ import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from tabular_sb3.cli import main
-from tabular_sb3.compare.config import QUICK, dqn_settings, tabular_q_settings
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.schedules import schedule_to_json
+from tabular_sb3.compare.config import QUICK
 from tabular_sb3.compare.report import CSV_FIELDS
-from tabular_sb3.presets import get_preset
-from tabular_sb3.schedules import schedule_to_json
+from tabular_sb3.compare.settings import dqn_settings, tabular_q_settings
 
 ALGOS = ("tabular_q", "dqn")
 TIMESTEPS = {"tabular_q": 3_000, "dqn": 2_000}

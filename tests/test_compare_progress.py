@@ -14,7 +14,7 @@ from rich.console import Console
 
 from tabular_sb3.compare import CompareConfig, LocalBackend, execute_run, run_compare
 from tabular_sb3.compare.command import StepProgress
-from tabular_sb3.compare.runner import PROGRESS_REPORTS
+from tabular_sb3.compare.execute import PROGRESS_REPORTS
 
 TIMESTEPS = 1_000
 TIMING = {"train_time", "wall_time"}

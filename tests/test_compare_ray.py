@@ -29,7 +29,7 @@ from test_compare import ALGOS, DQN_KEYS, EVAL_FREQ, TIMESTEPS, TINY, compare, r
 import tabular_sb3
 from tabular_sb3.compare import CompareConfig, RayBackend
 from tabular_sb3.compare.ray_backend import LOCAL_OBJECT_STORE_BYTES
-from tabular_sb3.compare.runner import load_result
+from tabular_sb3.compare.results import load_result
 
 RAY = ["--backend", "ray"]
 # What may differ between two runs of one configuration: times, the machine's load, the command.

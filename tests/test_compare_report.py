@@ -13,7 +13,8 @@ import pytest
 from tabular_sb3.compare import stats
 from tabular_sb3.compare.config import CompareConfig
 from tabular_sb3.compare.figures import QUICK_MARK, learning_curve_figure
-from tabular_sb3.compare.report import build_summary, render_markdown, results_table
+from tabular_sb3.compare.markdown import render_markdown, results_table
+from tabular_sb3.compare.summary import build_summary
 
 THRESHOLD = 100.0
 EVAL_STEPS = (1_000, 2_000, 3_000)

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from tabular_sb3.compare.config import CompareConfig
-from tabular_sb3.compare.runner import RESULT_FORMAT, read_result, write_result
+from tabular_sb3.compare.results import RESULT_FORMAT, read_result, write_result
 from tabular_sb3.compare.validate import result_problem
 
 KEY = "0123456789ab"

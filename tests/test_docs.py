@@ -113,8 +113,8 @@ def test_api_page_documents_the_modules(html):
     for name in (
         "tabular_sb3.__version__",
         "tabular_sb3.common.schedules.ExponentialSchedule",
-        "tabular_sb3.serialization.InvalidModelFile",
-        "tabular_sb3.serialization.read_archive",
+        "tabular_sb3.common.archive.InvalidModelFile",
+        "tabular_sb3.common.archive.read_archive",
         "tabular_sb3.common.wrappers.DiscretizeObservation",
         "tabular_sb3.common.discretizer.Discretizer",
         "tabular_sb3.common.wrappers.EarlyTerminationPenalty",
@@ -135,7 +135,7 @@ def test_api_page_documents_the_modules(html):
         "tabular_sb3.tune.run_tune",
     ):
         assert f'id="{name}"' in page, name
-    assert 'id="tabular_sb3.serialization._read_member"' not in page  # private names stay out
+    assert 'id="tabular_sb3.common.archive._read_member"' not in page  # private names stay out
     assert 'id="tabular_sb3.bench.step_breakdown"' not in page  # not in the module's __all__
 
 

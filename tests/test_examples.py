@@ -20,7 +20,7 @@ from PIL import Image
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import EarlyTerminationPenalty, TabularQ
-from tabular_sb3.presets import get_preset
+from tabular_sb3.common.presets import get_preset
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"

@@ -12,7 +12,7 @@ from fixtures.make_fixtures import continued, sha1
 from fixtures.make_fixtures_2 import EXCLUDED
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.presets import get_preset
+from tabular_sb3.common.presets import get_preset
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures" / "format_2"
 EXPECTED = json.loads((FIXTURES / "expected.json").read_text())

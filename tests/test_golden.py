@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 from stable_baselines3.common.env_util import make_vec_env
 
-from tabular_sb3 import TabularQ, kernels
-from tabular_sb3.presets import get_preset
+from tabular_sb3 import TabularQ
+from tabular_sb3.common import kernels
+from tabular_sb3.common.presets import get_preset
 from tabular_sb3.vector import make_vector_env
 
 

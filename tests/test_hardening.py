@@ -37,16 +37,17 @@ from test_resume import DECAYING, StopOrRaise, assert_same_state, current_obs, m
 
 from tabular_sb3 import TabularPolicy, TabularQ
 from tabular_sb3.common import checks
+from tabular_sb3.common.archive import InvalidModelFile
+from tabular_sb3.common.env_ids import check_env_id
 from tabular_sb3.common.files import _HOST, remove_stale_temporaries
-from tabular_sb3.schedules import (
+from tabular_sb3.common.schedules import (
     CountdownSchedule,
     ExponentialSchedule,
     PerVisitStepSize,
     check_step_size,
     schedule_bounds,
 )
-from tabular_sb3.serialization import InvalidModelFile, check_env_id
-from tabular_sb3.tile_coding import TileCoder, TileCoding
+from tabular_sb3.common.tile_coding import TileCoder, TileCoding
 
 REPOSITORY = pathlib.Path(__file__).parent.parent
 HUGE = 10**400  # fits JSON and Python, not a float

@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from tabular_sb3 import TabularQ, kernels
+from tabular_sb3 import TabularQ
 from tabular_sb3.bench import VECTOR_HYPERPARAMETERS
+from tabular_sb3.common import kernels
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.tabular_q.batched_rule import BatchedEpsilonGreedy, BatchedQLearning
 from tabular_sb3.tabular_q.updates import TDStats
-from tabular_sb3.vector import VectorEnvAdapter, make_vector_env
-from tabular_sb3.vector.learn import BatchedEpsilonGreedy, BatchedQLearning
-from tabular_sb3.wrappers import Discretizer
+from tabular_sb3.tabular_q.vector_adapter import VectorEnvAdapter
+from tabular_sb3.vector import make_vector_env
 
 pytest.importorskip("numba")
 

@@ -1,5 +1,5 @@
-"""The package's layout: building blocks in common/ import only common/, old import paths still work,
-and the package's env ids are registered in one place."""
+"""The package's layout: building blocks in common/ import only common/, each name has one import
+path, and the package's env ids are registered in one place."""
 
 from __future__ import annotations
 
@@ -15,21 +15,30 @@ from tabular_sb3.envs import registration
 
 PACKAGE = pathlib.Path(tabular_sb3.__file__).parent
 COMMON_MODULES = sorted(path.stem for path in (PACKAGE / "common").glob("*.py"))
-# kernels.py is moving into common/ in its own change; until then the grid imports it from the top.
-NOT_YET_IN_COMMON: set[str] = set()
 # Leaves of the package that import nothing of it: the version string.
 LEAVES = {"tabular_sb3.version"}
-
-# Old import path -> the module that holds the code now.
-MOVED = {
-    "tabular_sb3.wrappers": ("tabular_sb3.common.wrappers", "tabular_sb3.common.discretizer"),
-    "tabular_sb3.schedules": ("tabular_sb3.common.schedules",),
-    "tabular_sb3.tile_coding": ("tabular_sb3.common.tile_coding",),
-    "tabular_sb3.presets": ("tabular_sb3.common.presets",),
-    "tabular_sb3.callbacks": ("tabular_sb3.common.callbacks", "tabular_sb3.common.eval_callback"),
-    "tabular_sb3.vector.discretize": ("tabular_sb3.common.vector_wrappers",),
-    "tabular_sb3.vector.mountain_car": ("tabular_sb3.envs.mountain_car",),
+# Modules of tabular_q/ that still list imported names in __all__: its redesign (issue 34) removes
+# them; not strict, so the guard holds for every other module meanwhile.
+KNOWN_RE_EXPORTS = {
+    "tabular_sb3.tabular_q.batched": "BatchedEpsilonGreedy, BatchedQLearning are batched_rule's",
+    "tabular_sb3.tabular_q.policies": "the table checks are table_spaces'",
+    "tabular_sb3.tabular_q.updates": "TDStats and the update helpers live in their own modules",
+    "tabular_sb3.tabular_q.vector_adapter": "VectorStep is vector_step's",
 }
+# The compatibility modules removed in 0.2.0 (CHANGELOG.md's Breaking changes gives each new path).
+REMOVED_MODULES = [
+    "tabular_sb3.callbacks",
+    "tabular_sb3.kernels",
+    "tabular_sb3.presets",
+    "tabular_sb3.schedules",
+    "tabular_sb3.serialization",
+    "tabular_sb3.tile_coding",
+    "tabular_sb3.vector.adapter",
+    "tabular_sb3.vector.discretize",
+    "tabular_sb3.vector.learn",
+    "tabular_sb3.vector.mountain_car",
+    "tabular_sb3.wrappers",
+]
 
 
 def _imported_modules(path: pathlib.Path, root: pathlib.Path = PACKAGE.parent) -> set[str]:
@@ -49,7 +58,7 @@ def _imported_modules(path: pathlib.Path, root: pathlib.Path = PACKAGE.parent) -
                 parent = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
                 base = f"{parent}.{base}" if base else parent
             found.add(base)
-            # ``from tabular_sb3 import kernels`` imports the module tabular_sb3.kernels.
+            # ``from tabular_sb3 import envs`` imports the module tabular_sb3.envs.
             found.update(f"{base}.{alias.name}" for alias in node.names if base == "tabular_sb3")
     return found
 
@@ -60,7 +69,7 @@ def test_common_imports_only_common(name):
     ours = {module for module in imported if module.split(".")[0] == "tabular_sb3"}
     outside = {
         module
-        for module in ours - NOT_YET_IN_COMMON - LEAVES
+        for module in ours - LEAVES
         if module != "tabular_sb3" and not module.startswith("tabular_sb3.common")
     }
     assert not outside, f"common/{name}.py imports {sorted(outside)}"
@@ -73,7 +82,7 @@ def test_the_import_scan_sees_nested_and_relative_imports(tmp_path):
         "from typing import TYPE_CHECKING\n"
         "if TYPE_CHECKING:\n    from tabular_sb3.tabular_q import TabularQ\n"
         "def f():\n    from ..compare import runner\n    import tabular_sb3.cli\n"
-        "from tabular_sb3 import kernels\n",
+        "from tabular_sb3 import envs\n",
         encoding="utf-8",
     )
     imported = _imported_modules(source, root=tmp_path)
@@ -81,7 +90,7 @@ def test_the_import_scan_sees_nested_and_relative_imports(tmp_path):
         "tabular_sb3.tabular_q",
         "tabular_sb3.compare",
         "tabular_sb3.cli",
-        "tabular_sb3.kernels",
+        "tabular_sb3.envs",
     } <= imported
 
 
@@ -96,47 +105,93 @@ def test_common_modules_stay_small(name):
             assert length <= 60, f"{name}.{node.name} has {length} lines"
 
 
-@pytest.mark.parametrize("old", sorted(MOVED))
-def test_old_import_paths_give_the_same_objects(old):
-    module = importlib.import_module(old)
-    homes = [importlib.import_module(new) for new in MOVED[old]]
-    assert module.__all__
-    for name in module.__all__:
-        value = getattr(module, name)
-        assert any(getattr(home, name, None) is value for home in homes), f"{old}.{name}"
+def _module_name(path: pathlib.Path) -> str:
+    return ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts)
 
 
-@pytest.mark.parametrize(
-    ("old", "new", "name"),
-    [
-        ("tabular_sb3.wrappers", "tabular_sb3.common.wrappers", "DiscretizeObservation"),
-        ("tabular_sb3.wrappers", "tabular_sb3.common.discretizer", "Discretizer"),
-        ("tabular_sb3.wrappers", "tabular_sb3.common.wrappers", "find_discretizer"),
-        ("tabular_sb3", "tabular_sb3.common.wrappers", "EarlyTerminationPenalty"),
-        ("tabular_sb3.schedules", "tabular_sb3.common.schedules", "step_size_parts"),
-        ("tabular_sb3.tile_coding", "tabular_sb3.common.tile_coding", "find_tile_coder"),
-        ("tabular_sb3.presets", "tabular_sb3.common.presets", "PRESETS"),
-        ("tabular_sb3.callbacks", "tabular_sb3.common.eval_callback", "PeriodicEvalCallback"),
-        ("tabular_sb3.callbacks", "tabular_sb3.common.callbacks", "EpsilonScheduleCallback"),
-        ("tabular_sb3.vector", "tabular_sb3.common.vector_wrappers", "DiscretizeVectorObservation"),
-        ("tabular_sb3.vector", "tabular_sb3.envs", "MountainCarVectorEnv"),
-        ("tabular_sb3.vector.make", "tabular_sb3.envs", "MOUNTAIN_CAR_ID"),
-        ("tabular_sb3.vector.make", "tabular_sb3.envs", "VECTOR_IDS"),
-    ],
-)
-def test_a_name_users_import_is_the_moved_object(old, new, name):
-    assert getattr(importlib.import_module(old), name) is getattr(importlib.import_module(new), name)
-
-
-@pytest.mark.parametrize("old", sorted(MOVED))
-def test_old_paths_are_short_re_exports(old):
-    path = PACKAGE.parent.joinpath(*old.split(".")).with_suffix(".py")
+def _re_exported(path: pathlib.Path) -> list[str]:
+    """The names a module imports and hands on: listed in its ``__all__``, or imported as
+    ``from module import name as name`` (the explicit re-export idiom), at the top or under an ``if``.
+    """
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    own = [node for node in tree.body if isinstance(node, (ast.FunctionDef, ast.ClassDef))]
-    assert not own, f"{old} defines {[node.name for node in own]}"
-    assert "tabular_sb3.common" in (ast.get_docstring(tree) or "") or "tabular_sb3.envs" in (
-        ast.get_docstring(tree) or ""
+    statements = [
+        *tree.body,
+        *(inner for node in tree.body if isinstance(node, ast.If) for inner in node.body),
+    ]
+    imports = [
+        alias for node in statements if isinstance(node, (ast.Import, ast.ImportFrom)) for alias in node.names
+    ]
+    imported = {alias.asname or alias.name.split(".")[0] for alias in imports}
+    aliased = [alias.name for alias in imports if alias.asname == alias.name]
+    listed: list[str] = []
+    for node in statements:
+        targets = node.targets if isinstance(node, ast.Assign) else [getattr(node, "target", None)]
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and any(
+            getattr(target, "id", None) == "__all__" for target in targets
+        ):
+            listed = [element.value for element in node.value.elts]  # type: ignore[union-attr]
+    return sorted({name for name in listed if name in imported} | set(aliased))
+
+
+NON_INIT_MODULES = sorted(path for path in PACKAGE.rglob("*.py") if path.name != "__init__.py")
+
+
+@pytest.mark.parametrize("path", NON_INIT_MODULES, ids=_module_name)
+def test_only_a_package_re_exports_names(path, request):
+    """A name has one import path: its module, or a package's ``__init__`` (as in SB3)."""
+    name = _module_name(path)
+    if name in KNOWN_RE_EXPORTS:
+        request.applymarker(pytest.mark.xfail(reason=KNOWN_RE_EXPORTS[name], strict=False))
+    assert not _re_exported(path), f"{name} re-exports {_re_exported(path)}"
+
+
+def test_the_re_export_scan_sees_imported_names_in_all(tmp_path):
+    source = tmp_path / "probe.py"
+    source.write_text(
+        "from typing import TYPE_CHECKING\nimport numpy as np\n"
+        "from tabular_sb3.common.files import write_atomically\n"
+        "from tabular_sb3.common.checks import check_positive_int as check_positive_int\n"
+        "if TYPE_CHECKING:\n    from tabular_sb3 import TabularQ\n"
+        "def own():\n    pass\n"
+        "__all__: list[str] = ['TabularQ', 'np', 'own', 'write_atomically']\n",
+        encoding="utf-8",
     )
+    assert _re_exported(source) == ["TabularQ", "check_positive_int", "np", "write_atomically"]
+
+
+def test_the_re_export_scan_passes_a_module_of_its_own_names(tmp_path):
+    source = tmp_path / "probe.py"
+    source.write_text(
+        "import numpy as np\nfrom tabular_sb3.common.files import write_atomically as write\n"
+        "LIMIT = 3\ndef own():\n    return np, write\n__all__ = ['LIMIT', 'own']\n",
+        encoding="utf-8",
+    )
+    assert _re_exported(source) == []
+
+
+@pytest.mark.parametrize("old", REMOVED_MODULES)
+def test_a_removed_module_cannot_be_imported(old):
+    with pytest.raises(ModuleNotFoundError, match=old.replace(".", r"\.")):
+        importlib.import_module(old)
+
+
+@pytest.mark.parametrize("name", ["wrappers", "presets", "schedules", "callbacks", "kernels", "tile_coding"])
+def test_a_removed_module_is_no_attribute_of_the_package(name):
+    with pytest.raises(ImportError, match=f"cannot import name '{name}'"):
+        exec(f"from tabular_sb3 import {name}", {})
+
+
+def test_the_vector_package_exports_its_four_names():
+    vector = importlib.import_module("tabular_sb3.vector")
+    assert sorted(vector.__all__) == [
+        "DiscretizeVectorObservation",
+        "MOUNTAIN_CAR_ID",
+        "MountainCarVectorEnv",
+        "make_vector_env",
+    ]
+    for old in ("VectorEnvAdapter", "VectorStep", "learn_vector", "LOG_EVERY_VECTOR_STEPS"):
+        with pytest.raises(ImportError, match=f"cannot import name '{old}'"):
+            exec(f"from tabular_sb3.vector import {old}", {})
 
 
 def _register_calls(path: pathlib.Path) -> int:

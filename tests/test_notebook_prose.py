@@ -2,7 +2,7 @@
 
 A cell names a preset as ``TabularQ("ENV")`` (the default preset) or ``TabularQ("ENV", preset="NAME")``.
 Every claim the cell makes in the forms below (a grid's size, tile coding, Q(lambda), gamma, the step
-size, epsilon, the initial table, the fall penalty) is checked against ``tabular_sb3.presets``. A cell
+size, epsilon, the initial table, the fall penalty) is checked against ``tabular_sb3.common.presets``. A cell
 that names several presets is checked paragraph by paragraph, each against the presets it names.
 """
 
@@ -17,7 +17,7 @@ from typing import Any
 import nbformat
 import pytest
 
-from tabular_sb3.presets import Preset, get_preset
+from tabular_sb3.common.presets import Preset, get_preset
 
 NOTEBOOK = pathlib.Path(__file__).resolve().parent.parent / "examples" / "labs.ipynb"
 PRESET_NAME = re.compile(r'TabularQ\(\s*"(?P<env>[\w-]+)"\s*(?:,\s*preset="(?P<name>\w+)")?')

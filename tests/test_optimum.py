@@ -13,7 +13,7 @@ from tabular_sb3 import TabularQ
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.common.optimality import OPTIMALITY_KEYS, OptimalityCallback, optimality_figures
 from tabular_sb3.common.optimum import Transitions, initial_state_distribution, value_iteration
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.schedules import PerVisitStepSize
 
 
 class TinyMDP(gym.Env):

@@ -11,6 +11,7 @@ import pytest
 from gymnasium import spaces
 
 from tabular_sb3 import DiscretizeObservation, TabularQ
+from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.plotting import (
     TabularFigureCallback,
     grid_q_values,
@@ -20,7 +21,6 @@ from tabular_sb3.plotting import (
     plot_value_map,
     plot_visit_map,
 )
-from tabular_sb3.wrappers import Discretizer
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.presets import get_preset
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.schedules import PerVisitStepSize
 
 
 def reference_q_learning(env_id: str, preset: str, steps: int, seed: int, **hyperparameters) -> np.ndarray:

@@ -18,7 +18,7 @@ import pytest
 from conftest import frozen_lake
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.serialization import InvalidModelFile
+from tabular_sb3.common.archive import InvalidModelFile
 
 
 class TwoTables(TabularQ):

@@ -19,9 +19,9 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.schedules import schedule_to_json
-from tabular_sb3.serialization import EXCLUDABLE, InvalidModelFile
-from tabular_sb3.tabular_q.save_schema import FORMAT_2_FIELDS, TABLE_FIELDS
+from tabular_sb3.common.archive import InvalidModelFile
+from tabular_sb3.common.schedules import schedule_to_json
+from tabular_sb3.tabular_q.save_schema import EXCLUDABLE, FORMAT_2_FIELDS, TABLE_FIELDS
 
 SEED = 5
 # Non-default hyperparameters (FrozenLake's preset sets learning_rate, gamma, exploration_fraction).

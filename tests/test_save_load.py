@@ -16,7 +16,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularPolicy, TabularQ
-from tabular_sb3.schedules import ExponentialSchedule
+from tabular_sb3.common.schedules import ExponentialSchedule
 
 
 def _trained(env_id: str = "FrozenLake-v1", steps: int = 2_000, **kwargs) -> TabularQ:

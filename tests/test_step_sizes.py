@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from tabular_sb3 import TabularQ
+from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.common.step_sizes import StepSizes
-from tabular_sb3.schedules import PerVisitStepSize
 
 
 @pytest.mark.parametrize(

@@ -13,7 +13,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
 from tabular_sb3 import TabularPolicy, TabularQ
-from tabular_sb3.schedules import ExponentialSchedule
+from tabular_sb3.common.schedules import ExponentialSchedule
 
 # ----------------------------------------------------------------- constructor forms
 

@@ -11,7 +11,7 @@ from conftest import greedy_return
 from gymnasium import spaces
 
 from tabular_sb3 import TabularPolicy, TabularQ
-from tabular_sb3.tile_coding import TileCoder, TileCoding, TileSpace
+from tabular_sb3.common.tile_coding import TileCoder, TileCoding, TileSpace
 
 
 def test_tile_indices_on_hand_computed_points_in_one_dimension():

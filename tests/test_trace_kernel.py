@@ -12,9 +12,8 @@ import hashlib
 import numpy as np
 import pytest
 
-import tabular_sb3.common.kernels as common_kernels
-from tabular_sb3 import kernels
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common import kernels
+from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q.q_lambda import WatkinsQLambda, make_rule
 from tabular_sb3.tabular_q.updates import TDStats
 
@@ -103,12 +102,6 @@ def test_a_float32_table_keeps_the_numpy_code(monkeypatch, compiled):
     rule, *_ = _rule(monkeypatch, compiled, 10, "float32", None)
     assert isinstance(rule, WatkinsQLambda)
     assert rule._kernel_floats is None
-
-
-def test_the_old_kernels_path_is_the_same_module(monkeypatch):
-    assert kernels is common_kernels
-    monkeypatch.setattr(kernels, "AVAILABLE", not common_kernels.AVAILABLE)
-    assert kernels.AVAILABLE is common_kernels.AVAILABLE
 
 
 @pytest.mark.parametrize("case", ["MountainCar-default", "MountainCar-default-resume", "Taxi-traces"])

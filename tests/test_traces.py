@@ -10,8 +10,8 @@ from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.env_util import make_vec_env
 
 from tabular_sb3 import TabularQ
-from tabular_sb3.schedules import PerVisitStepSize
-from tabular_sb3.tile_coding import TileCoding
+from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.common.tile_coding import TileCoding
 
 
 def _greedy_chain(env: gym.Env, trace_lambda: float) -> TabularQ:

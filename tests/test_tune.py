@@ -19,9 +19,9 @@ import gymnasium as gym
 import pytest
 
 from tabular_sb3 import cli, tune
-from tabular_sb3.tile_coding import find_tile_coder
+from tabular_sb3.common.tile_coding import find_tile_coder
+from tabular_sb3.common.wrappers import find_discretizer
 from tabular_sb3.tune import study as tune_study
-from tabular_sb3.wrappers import find_discretizer
 
 ENV_ID = "FrozenLake-v1"
 TIMESTEPS = 1_000

@@ -25,19 +25,20 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from tabular_sb3 import DiscretizeObservation, TabularPolicy, TabularQ, kernels
-from tabular_sb3.callbacks import PeriodicEvalCallback
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3 import DiscretizeObservation, TabularPolicy, TabularQ
+from tabular_sb3.common import kernels
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
+from tabular_sb3.common.schedules import PerVisitStepSize
+from tabular_sb3.common.tile_coding import TileSpace
 from tabular_sb3.tabular_q import batched as vector_learn
 from tabular_sb3.tabular_q import batched_rule
 from tabular_sb3.tabular_q.updates import TDStats
-from tabular_sb3.tile_coding import TileSpace
+from tabular_sb3.tabular_q.vector_adapter import VectorEnvAdapter
+from tabular_sb3.tabular_q.vector_step import VectorStep
 from tabular_sb3.vector import (
     MOUNTAIN_CAR_ID,
     DiscretizeVectorObservation,
     MountainCarVectorEnv,
-    VectorEnvAdapter,
-    VectorStep,
     make_vector_env,
 )
 

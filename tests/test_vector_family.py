@@ -20,7 +20,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularPolicy, TabularQ, TabularSARSA
-from tabular_sb3.schedules import PerVisitStepSize
+from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.tabular_q import batched_rule
 from tabular_sb3.tabular_q.batched_family import (
     BatchedDoubleQ,

@@ -1,4 +1,4 @@
-"""Tests of tabular_sb3.wrappers: the lab grid, validation, spaces, pickling and the reward wrapper."""
+"""Tests of tabular_sb3.common.wrappers: the lab grid, validation, spaces, pickling and the reward wrapper."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from gymnasium.wrappers import DiscretizeObservation as GymDiscretizeObservation
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from tabular_sb3.common import discretizer, wrappers
-from tabular_sb3.wrappers import DiscretizeObservation, Discretizer, EarlyTerminationPenalty
+from tabular_sb3.common.discretizer import Discretizer
+from tabular_sb3.common.wrappers import DiscretizeObservation, EarlyTerminationPenalty
 
 CARTPOLE_LOW = [-4.8, -4.0, -0.418, -4.0]
 CARTPOLE_HIGH = [4.8, 4.0, 0.418, 4.0]

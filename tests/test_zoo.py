@@ -22,11 +22,11 @@ import yaml
 from stable_baselines3.common.utils import LinearSchedule
 
 from tabular_sb3 import TabularQ, zoo
-from tabular_sb3.presets import get_preset
-from tabular_sb3.schedules import ExponentialSchedule, PerVisitStepSize
+from tabular_sb3.common.presets import get_preset
+from tabular_sb3.common.schedules import ExponentialSchedule, PerVisitStepSize
+from tabular_sb3.common.tile_coding import find_tile_coder
+from tabular_sb3.common.wrappers import find_discretizer
 from tabular_sb3.tabular_q.construction import DEFAULTS as _DEFAULTS
-from tabular_sb3.tile_coding import find_tile_coder
-from tabular_sb3.wrappers import find_discretizer
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 YML_ENVS = (

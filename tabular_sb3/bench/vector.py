@@ -28,9 +28,10 @@ from stable_baselines3.common.logger import configure
 
 from tabular_sb3.common import kernels
 from tabular_sb3.envs.registration import VECTOR_IDS
+from tabular_sb3.tabular_q.batched_rule import BatchedEpsilonGreedy, BatchedQLearning
 from tabular_sb3.tabular_q.tabular_q import TabularQ
-from tabular_sb3.vector import VectorEnvAdapter, make_vector_env
-from tabular_sb3.vector import learn as vector_learn
+from tabular_sb3.tabular_q.vector_adapter import VectorEnvAdapter
+from tabular_sb3.vector import make_vector_env
 
 __all__ = [
     "VECTOR_BENCH_ENVS",
@@ -157,7 +158,7 @@ def vector_breakdown(
 
     A model is trained for ``warmup_steps`` (so the table and the episodes are typical), then
     ``recorded_steps`` further steps of its loop are recorded: the raw and the discretized
-    observations, the actions, the masks. Each part that ``tabular_sb3.vector.learn.learn_vector``
+    observations, the actions, the masks. Each part that ``tabular_sb3.tabular_q.batched.learn_vector``
     runs is then timed over those recorded steps (the env step over fresh steps of the same env),
     so episode ends and reset steps come as often as in training; the sum of the parts should come
     close to the learn loop's time per vector step.
@@ -175,8 +176,8 @@ def vector_breakdown(
     if not isinstance(adapter, VectorEnvAdapter):
         raise TypeError(f"the vector bench's model must have a VectorEnvAdapter env, got {adapter!r}")
     policy = model.policy
-    explorer = vector_learn.BatchedEpsilonGreedy(policy.q_rows, np.random.default_rng(seed), n_envs)
-    learner = vector_learn.BatchedQLearning(policy, model.gamma, model._td_stats, n_envs=n_envs)
+    explorer = BatchedEpsilonGreedy(policy.q_rows, np.random.default_rng(seed), n_envs)
+    learner = BatchedQLearning(policy, model.gamma, model._td_stats, n_envs=n_envs)
     epsilon = model.exploration_rate
 
     recorded = _record_vector_steps(model, explorer, epsilon, recorded_steps)

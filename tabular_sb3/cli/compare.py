@@ -21,7 +21,7 @@ def compare_config(args: argparse.Namespace) -> Any:
     :raises ValueError: naming the argument at fault
     """
     from tabular_sb3.compare import BACKENDS, CompareConfig
-    from tabular_sb3.compare.config import check_env_id, parse_algos, parse_timesteps
+    from tabular_sb3.compare.options import check_env_id, parse_algos, parse_timesteps
 
     check_env_id(args.env_id)
     if args.backend not in BACKENDS:

@@ -19,7 +19,7 @@ def tune_config(args: argparse.Namespace) -> Any:
     :param args: the parsed arguments
     :raises ValueError: naming the argument at fault
     """
-    from tabular_sb3.compare.config import check_env_id
+    from tabular_sb3.compare.options import check_env_id
     from tabular_sb3.tune import TuneConfig
 
     check_env_id(args.env_id)

@@ -1,7 +1,7 @@
 """Callbacks for the course lab's habits, driving TabularQ and SB3's DQN alike.
 
 - :class:`EpsilonScheduleCallback` decays epsilon by episode (as the course lab does) or by timestep.
-- :class:`~tabular_sb3.common.eval_callback.PeriodicEvalCallback` (re-exported here) is SB3's
+- :class:`~tabular_sb3.common.eval_callback.PeriodicEvalCallback` (in its own module) is SB3's
   ``EvalCallback`` with a cadence in env steps or training episodes, success rates,
   episode-length extremes and a ``history`` of evaluations.
 
@@ -18,15 +18,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import ConstantSchedule
 
 from tabular_sb3.common.checks import check_unit_interval
-from tabular_sb3.common.eval_callback import RECORD_SCALARS, EvaluationRecord, PeriodicEvalCallback, SuccessFn
 from tabular_sb3.common.schedules import CountdownSchedule
 
 __all__ = [
-    "RECORD_SCALARS",
     "EpsilonScheduleCallback",
-    "EvaluationRecord",
-    "PeriodicEvalCallback",
-    "SuccessFn",
 ]
 
 

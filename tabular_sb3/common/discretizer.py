@@ -103,7 +103,7 @@ class Discretizer:
             array.flags.writeable = False
         self._low_array = np.array(lows, dtype=np.float64)
         self._high_array = np.array(highs, dtype=np.float64)
-        # One tuple per dimension keeps the per-observation loop down to local-variable lookups.
+        # Each dimension's position, edges, bounds and bin count, as the per-observation loop reads them.
         self._dims = tuple(zip(range(len(counts)), edges, lows, highs, counts, strict=True))
         self._searched_dims, self._searched_dims32 = searched_edges(self._edge_arrays)
         self._strides = tuple(math.prod(counts[d + 1 :]) for d in range(len(counts)))
@@ -288,7 +288,7 @@ class Discretizer:
         return np.zeros(columns.shape[1], dtype=np.int64) if flat is None else flat
 
     def _index_batch_compiled(self, batch: np.ndarray) -> np.ndarray:
-        """:meth:`index_batch` through :func:`~tabular_sb3.kernels.grid_index`."""
+        """:meth:`index_batch` through :func:`~tabular_sb3.common.kernels.grid_index`."""
         index = np.empty(len(batch), dtype=np.int64)
         nan_at = kernels.grid_index(
             batch, self._low_array, self._high_array, *self._kernel_grid, index, self.clip_counts

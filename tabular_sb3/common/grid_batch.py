@@ -88,7 +88,7 @@ def kernel_grid(
     highs: Sequence[float],
     uniform: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The grid as flat arrays for :func:`~tabular_sb3.kernels.grid_index`.
+    """The grid as flat arrays for :func:`~tabular_sb3.common.kernels.grid_index`.
 
     A uniform grid also gets its scales, so the kernel starts its search at the bin its arithmetic
     gives.

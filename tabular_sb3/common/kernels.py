@@ -1,11 +1,10 @@
 """Compiled kernels, with numba (the ``fast`` extra): each does a few dozen numpy calls' work in one
 pass, with the same results bit for bit: the vector path's actions from the same draws
 (:func:`epsilon_greedy`, :func:`break_ties`), table updates (:func:`td_update`), grid indices
-(:func:`grid_index`) and adapter flags (:func:`step_flags`). The SB3 path's trace kernels
-(:func:`trace_update`, :func:`row_values`) live in :mod:`~tabular_sb3.common.trace_kernels` and
-are re-exported here. Callers use the kernels when numba is installed and their numpy code
-otherwise; the tests run both and compare them. Nothing here draws random numbers: the callers
-draw from the model's generator, as the numpy code does, and pass the draws in.
+(:func:`grid_index`) and adapter flags (:func:`step_flags`); the SB3 path's trace kernels are in
+:mod:`~tabular_sb3.common.trace_kernels`. Callers use the kernels when numba is installed and
+their numpy code otherwise; the tests run both and compare them. Nothing here draws random
+numbers: the callers draw from the model's generator, as the numpy code does, and pass the draws in.
 """
 
 from __future__ import annotations
@@ -21,10 +20,8 @@ __all__ = [
     "break_ties",
     "epsilon_greedy",
     "grid_index",
-    "row_values",
     "step_flags",
     "td_update",
-    "trace_update",
 ]
 
 #: Whether numba is installed, so that the kernels can run. numba itself is imported only when a
@@ -269,8 +266,3 @@ def step_flags(
         real[i] = not pending[i]
         n_pending += pending[i]
     return n_done, n_pending
-
-
-# The SB3 path's trace kernels, under their first import path (callers on the hot path use
-# trace_kernels' own names, which the compiled functions replace on their first call).
-from tabular_sb3.common.trace_kernels import row_values, trace_update  # noqa: E402

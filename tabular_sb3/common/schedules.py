@@ -242,7 +242,7 @@ def _accepted_types() -> str:
     own = ", ".join(sorted(SerializableSchedule.registry))
     return (
         "a float, or one of stable_baselines3.common.utils.ConstantSchedule, LinearSchedule, FloatSchedule, "
-        f"or a tabular_sb3.schedules class ({own})"
+        f"or a tabular_sb3.common.schedules class ({own})"
     )
 
 

@@ -1,7 +1,7 @@
 """Gymnasium spaces, and observations of them, as JSON and back, for the model files.
 
 Only the spaces a table can be indexed by are stored: ``Discrete``, 1-D ``MultiDiscrete``, ``Tuple``
-of ``Discrete``, ``MultiBinary`` and :class:`~tabular_sb3.tile_coding.TileSpace`. Reading a space
+of ``Discrete``, ``MultiBinary`` and :class:`~tabular_sb3.common.tile_coding.TileSpace`. Reading a space
 checks every field, so a file cannot make the loader build anything else.
 """
 

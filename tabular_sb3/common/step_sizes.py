@@ -10,8 +10,8 @@ __all__ = ["StepSizes"]
 class StepSizes(dict):
     """Step sizes by update count: ``rates[count]`` is ``at(count)``, computed on first use.
 
-    The learn loop looks one up at every update, and a dict lookup costs a tenth of a call to
-    ``at``. Counts past ``limit`` are computed each time and not kept, so the dict stays small.
+    The learn loop reads one at every update, so each is computed once. Counts past ``limit`` are
+    computed each time and not kept, so the dict stays small.
 
     :param at: the step size of an entry's ``count``-th update
     :param limit: the largest count kept

@@ -16,20 +16,15 @@ Needs the ``compare`` extra (matplotlib, scipy) for the report: ``pip install "t
 """
 
 from tabular_sb3.compare.command import CompareRun, run_compare
-from tabular_sb3.compare.config import (
-    ALGORITHMS,
-    QUICK,
-    SOLVED_THRESHOLDS,
-    CompareConfig,
-    RunSpec,
-    algorithm_label,
-    known_algorithms,
-    parse_algos,
-    parse_timesteps,
-)
-from tabular_sb3.compare.extras import INSTALL_HINT, MissingExtraError
+from tabular_sb3.compare.config import QUICK, SOLVED_THRESHOLDS, CompareConfig, RunSpec
+from tabular_sb3.compare.execute import execute_run
+from tabular_sb3.compare.extras import INSTALL_HINT
+from tabular_sb3.compare.options import parse_algos, parse_timesteps
 from tabular_sb3.compare.ray_backend import RayBackend  # registers "ray" in BACKENDS; imports no ray
-from tabular_sb3.compare.runner import BACKENDS, Backend, LocalBackend, RunOutcome, execute_run
+from tabular_sb3.compare.results import RunOutcome
+from tabular_sb3.compare.runner import BACKENDS, Backend, LocalBackend
+from tabular_sb3.compare.settings import ALGORITHMS, algorithm_label, known_algorithms
+from tabular_sb3.extras import MissingExtraError
 
 __all__ = [
     "ALGORITHMS",

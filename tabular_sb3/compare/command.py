@@ -13,8 +13,10 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.extras import check_extra
-from tabular_sb3.compare.report import results_table, write_report
-from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, read_result, write_result
+from tabular_sb3.compare.markdown import results_table
+from tabular_sb3.compare.report import write_report
+from tabular_sb3.compare.results import RunOutcome, load_result, read_result, write_result
+from tabular_sb3.compare.runner import BACKENDS, Backend
 from tabular_sb3.compare.settings import algorithm_label
 
 __all__ = ["CompareRun", "StepProgress", "run_compare"]

@@ -16,45 +16,24 @@ import os
 import pathlib
 from typing import Any
 
-from tabular_sb3.compare.options import check_env_id, check_out, default_out, parse_algos, parse_timesteps
+from tabular_sb3.compare.options import check_out, default_out
 from tabular_sb3.compare.settings import (
     ALGORITHMS,
-    DEFAULT_TIMESTEPS,
     algorithm_label,
     default_timesteps,
     dqn_settings,
     is_tabular,
     known_algorithms,
     package_versions,
-    tabular_q_settings,
     tabular_settings,
-    zoo_entry,
-    zoo_source,
 )
 
 __all__ = [
-    "ALGORITHMS",
-    "DEFAULT_TIMESTEPS",
     "FINAL_EVAL_EPISODES",
     "QUICK",
     "SOLVED_THRESHOLDS",
     "CompareConfig",
     "RunSpec",
-    "algorithm_label",
-    "check_env_id",
-    "check_out",
-    "default_out",
-    "default_timesteps",
-    "dqn_settings",
-    "is_tabular",
-    "known_algorithms",
-    "package_versions",
-    "parse_algos",
-    "parse_timesteps",
-    "tabular_q_settings",
-    "tabular_settings",
-    "zoo_entry",
-    "zoo_source",
 ]
 
 # The env ids' reward_threshold in Gymnasium's registry; others have none unless --threshold.
@@ -88,7 +67,7 @@ def _hash(data: Any) -> str:
 class RunSpec:
     """One training run: an algorithm on an env with one seed, and how it is evaluated.
 
-    Everything a backend needs to execute it (:func:`tabular_sb3.compare.runner.execute_run`), in
+    Everything a backend needs to execute it (:func:`tabular_sb3.compare.execute.execute_run`), in
     plain JSON types.
 
     :param env_id: the Gymnasium id

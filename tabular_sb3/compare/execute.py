@@ -22,7 +22,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.algorithms import get_algorithm
-from tabular_sb3.common.callbacks import RECORD_SCALARS, PeriodicEvalCallback
+from tabular_sb3.common.eval_callback import RECORD_SCALARS, PeriodicEvalCallback
 from tabular_sb3.common.schedules import schedule_from_json, schedule_to_json
 from tabular_sb3.compare.config import EVAL_SEED_OFFSET, FINAL_EVAL_SEED_OFFSET, RunSpec
 from tabular_sb3.compare.optimality import final_figures

@@ -6,14 +6,12 @@ from __future__ import annotations
 from types import ModuleType
 
 from tabular_sb3 import extras
-from tabular_sb3.extras import MissingExtraError, install_hint
+from tabular_sb3.extras import install_hint
 
 __all__ = [
     "EXTRAS",
     "INSTALL_HINT",
-    "MissingExtraError",
     "check_extra",
-    "install_hint",
     "require",
 ]
 

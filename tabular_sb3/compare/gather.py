@@ -2,7 +2,7 @@
 
 The workers of a cluster backend (:mod:`tabular_sb3.compare.ray_backend`) may be on other machines,
 where the caller's ``--out`` does not exist. Such a worker executes the run with
-:func:`execute_in_scratch`: :func:`~tabular_sb3.compare.runner.execute_run` in a temporary folder
+:func:`execute_in_scratch`: :func:`~tabular_sb3.compare.execute.execute_run` in a temporary folder
 of its own, then returns the outcome together with the run's files as bytes (its ``runs/RUN_ID``
 folder and its TensorBoard folder ``tb/ALGO_SEED``: kilobytes to a few megabytes per run). The
 caller writes them into ``--out`` with :func:`store_gathered`. The files are the ones a local run
@@ -18,16 +18,10 @@ import shutil
 import socket
 import tempfile
 
-from tabular_sb3.compare.config import RunSpec, package_versions
-from tabular_sb3.compare.runner import (
-    RESULT_FILE,
-    TRACEBACK_FILE,
-    OnSteps,
-    RunOutcome,
-    execute_run,
-    relocate_result,
-    write_result,
-)
+from tabular_sb3.compare.config import RunSpec
+from tabular_sb3.compare.execute import OnSteps, execute_run
+from tabular_sb3.compare.results import RESULT_FILE, TRACEBACK_FILE, RunOutcome, relocate_result, write_result
+from tabular_sb3.compare.settings import package_versions
 
 __all__ = ["Files", "check_versions", "execute_in_scratch", "store_gathered"]
 
@@ -39,7 +33,7 @@ def check_versions(spec: RunSpec) -> None:
     """Refuse to run on a worker whose packages differ from the caller's: a run's key hashes the
     caller's versions, so its result would be stored under a configuration it did not run.
 
-    :param spec: the run, with the caller's :func:`~tabular_sb3.compare.config.package_versions`
+    :param spec: the run, with the caller's :func:`~tabular_sb3.compare.settings.package_versions`
     :raises RuntimeError: naming the packages that differ
     """
     here = package_versions()
@@ -70,7 +64,7 @@ def execute_in_scratch(spec: RunSpec, progress: OnSteps | None = None) -> tuple[
     """Execute a run in a temporary folder on this machine; return its outcome and files.
 
     :param spec: the run, with the caller's output folder
-    :param progress: passed to :func:`~tabular_sb3.compare.runner.execute_run`
+    :param progress: passed to :func:`~tabular_sb3.compare.execute.execute_run`
     :return: the outcome (its paths in the scratch folder, which is gone) and the run's files
     :raises RuntimeError: if this machine's packages differ from the caller's (:func:`check_versions`)
     """

@@ -17,16 +17,11 @@ from collections.abc import Sequence
 from typing import Any
 
 from tabular_sb3.compare.config import CompareConfig, RunSpec
+from tabular_sb3.compare.execute import failure_outcome
 from tabular_sb3.compare.extras import require
 from tabular_sb3.compare.gather import Files, execute_in_scratch, store_gathered
-from tabular_sb3.compare.runner import (
-    BACKENDS,
-    PROGRESS_POLL_SECONDS,
-    OnOutcome,
-    OnProgress,
-    RunOutcome,
-    failure_outcome,
-)
+from tabular_sb3.compare.results import RunOutcome
+from tabular_sb3.compare.runner import BACKENDS, PROGRESS_POLL_SECONDS, OnOutcome, OnProgress
 
 __all__ = ["LOCAL_OBJECT_STORE_BYTES", "RayBackend", "run_task"]
 

@@ -14,36 +14,17 @@ import pathlib
 from collections.abc import Sequence
 from typing import Any
 
-from tabular_sb3.common.callbacks import RECORD_SCALARS
+from tabular_sb3.common.eval_callback import RECORD_SCALARS
 from tabular_sb3.common.files import write_atomically
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.figures import plot_learning_curves
-from tabular_sb3.compare.markdown import per_seed_table, render_markdown, results_table
+from tabular_sb3.compare.markdown import render_markdown
 from tabular_sb3.compare.results import RunOutcome
 from tabular_sb3.compare.settings import algorithm_label
-from tabular_sb3.compare.summary import Results, algorithm_summary, build_summary, finite
-from tabular_sb3.compare.texts import (
-    QUICK_NOTICE,
-    machine_info,
-    package_versions,
-    protocol_text,
-    quick_notice,
-    statistics_text,
-)
+from tabular_sb3.compare.summary import Results, build_summary, finite
 
 __all__ = [
     "CSV_FIELDS",
-    "QUICK_NOTICE",
-    "algorithm_summary",
-    "build_summary",
-    "machine_info",
-    "package_versions",
-    "per_seed_table",
-    "protocol_text",
-    "quick_notice",
-    "render_markdown",
-    "results_table",
-    "statistics_text",
     "write_report",
     "write_results_csv",
 ]

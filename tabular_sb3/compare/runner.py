@@ -21,39 +21,10 @@ from typing import Any, Protocol
 import torch
 
 from tabular_sb3.compare.config import CompareConfig, RunSpec
-from tabular_sb3.compare.execute import PROGRESS_REPORTS, OnSteps, build_model, execute_run, failure_outcome
-from tabular_sb3.compare.results import (
-    LOG_FILE,
-    RESULT_FILE,
-    RESULT_FORMAT,
-    TRACEBACK_FILE,
-    RunOutcome,
-    load_result,
-    read_result,
-    relocate_result,
-    write_result,
-)
+from tabular_sb3.compare.execute import execute_run, failure_outcome
+from tabular_sb3.compare.results import RunOutcome
 
-# One run and stored results live in execute.py and results.py; their names stay importable here.
-__all__ = [
-    "BACKENDS",
-    "LOG_FILE",
-    "PROGRESS_REPORTS",
-    "RESULT_FILE",
-    "RESULT_FORMAT",
-    "TRACEBACK_FILE",
-    "Backend",
-    "LocalBackend",
-    "OnSteps",
-    "RunOutcome",
-    "build_model",
-    "execute_run",
-    "failure_outcome",
-    "load_result",
-    "read_result",
-    "relocate_result",
-    "write_result",
-]
+__all__ = ["BACKENDS", "Backend", "LocalBackend"]
 
 # ------------------------------------------------------------------------------------ backends
 OnOutcome = Callable[[RunOutcome], None]

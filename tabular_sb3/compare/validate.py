@@ -7,7 +7,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from tabular_sb3.common.callbacks import RECORD_SCALARS
+from tabular_sb3.common.eval_callback import RECORD_SCALARS
 
 __all__ = ["result_problem"]
 

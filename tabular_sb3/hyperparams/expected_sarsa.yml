@@ -11,7 +11,7 @@ MountainCar-v0:
   policy: TabularPolicy
   n_timesteps: 100000
   env_wrapper:
-    - tabular_sb3.tile_coding.TileCoding: {tiles: 8, n_tilings: 8}
+    - tabular_sb3.common.tile_coding.TileCoding: {tiles: 8, n_tilings: 8}
   learning_rate:
     PerVisitStepSize: {initial: 0.5, power: 1.0, floor: 0.05, offset: 500}
   gamma: 1.0
@@ -25,7 +25,7 @@ CartPole-v1:
   n_timesteps: 150000
   env_wrapper:
     # Pole angle x angular velocity; one bin each for the cart's position and velocity.
-    - tabular_sb3.wrappers.DiscretizeObservation:
+    - tabular_sb3.DiscretizeObservation:
         bins: [1, 1, 6, 12]
         low: [-2.4, -3.0, -0.21, -3.5]
         high: [2.4, 3.0, 0.21, 3.5]
@@ -40,7 +40,7 @@ Acrobot-v1:
   policy: TabularPolicy
   n_timesteps: 300000
   env_wrapper:
-    - tabular_sb3.wrappers.DiscretizeObservation: {bins: [4, 4, 4, 4, 6, 6]}
+    - tabular_sb3.DiscretizeObservation: {bins: [4, 4, 4, 4, 6, 6]}
   learning_rate: 0.1
   gamma: 1.0
   exploration_initial_eps: 0.0
@@ -59,7 +59,7 @@ FrozenLake-v1:
   # info["is_success"], so rl-zoo3's own evaluation reports none. Its eval/mean_reward points are
   # logged among those of rl-zoo3's evaluation.
   callback:
-    - tabular_sb3.callbacks.PeriodicEvalCallback:
+    - tabular_sb3.common.eval_callback.PeriodicEvalCallback:
         eval_env: FrozenLake-v1
         eval_freq: 10000
         n_eval_episodes: 100

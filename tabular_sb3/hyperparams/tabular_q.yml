@@ -5,7 +5,7 @@
 # (--algo sarsa, ...) reads hyperparams/ALGO.yml beside this one, and this file while it has none
 # (it takes TabularQ's presets too).
 #
-# Each entry mirrors the env id's "default" preset in tabular_sb3/presets.py (tests/test_zoo.py
+# Each entry mirrors the env id's "default" preset in tabular_sb3/common/presets.py (tests/test_zoo.py
 # checks that they agree): the discretizer or tile coder as an env_wrapper, a time limit as
 # env_kwargs, and the preset's hyperparameters. rl-zoo3 builds the env itself, so the preset does not
 # apply; everything it sets is written out here. Keys a preset leaves out take TabularQ's defaults.
@@ -24,7 +24,7 @@ MountainCar-v0:
   policy: TabularPolicy
   n_timesteps: 100000
   env_wrapper:
-    - tabular_sb3.tile_coding.TileCoding: {tiles: 8, n_tilings: 8}
+    - tabular_sb3.common.tile_coding.TileCoding: {tiles: 8, n_tilings: 8}
   learning_rate:
     PerVisitStepSize: {initial: 0.5, power: 1.0, floor: 0.05, offset: 500}
   gamma: 1.0
@@ -40,7 +40,7 @@ CartPole-v1:
   n_timesteps: 150000
   env_wrapper:
     # Pole angle x angular velocity; one bin each for the cart's position and velocity.
-    - tabular_sb3.wrappers.DiscretizeObservation:
+    - tabular_sb3.DiscretizeObservation:
         bins: [1, 1, 6, 12]
         low: [-2.4, -3.0, -0.21, -3.5]
         high: [2.4, 3.0, 0.21, 3.5]
@@ -57,7 +57,7 @@ Acrobot-v1:
   policy: TabularPolicy
   n_timesteps: 300000
   env_wrapper:
-    - tabular_sb3.wrappers.DiscretizeObservation: {bins: [4, 4, 4, 4, 6, 6]}
+    - tabular_sb3.DiscretizeObservation: {bins: [4, 4, 4, 4, 6, 6]}
   learning_rate: 0.1
   gamma: 1.0
   exploration_initial_eps: 0.0
@@ -77,7 +77,7 @@ FrozenLake-v1:
   # info["is_success"], so rl-zoo3's own evaluation reports none. Its eval/mean_reward points are
   # logged among those of rl-zoo3's evaluation.
   callback:
-    - tabular_sb3.callbacks.PeriodicEvalCallback:
+    - tabular_sb3.common.eval_callback.PeriodicEvalCallback:
         eval_env: FrozenLake-v1
         eval_freq: 10000
         n_eval_episodes: 100

@@ -55,8 +55,8 @@ def plot_learning_curve(
 ) -> Figure:
     """Returns against training progress: greedy tests, training episodes, or both on one axes.
 
-    ``history`` (the records of :class:`~tabular_sb3.callbacks.PeriodicEvalCallback`) is drawn as the
-    mean return of each test, with the range of its middle half of episodes (25th to 75th
+    ``history`` (the records of :class:`~tabular_sb3.common.eval_callback.PeriodicEvalCallback`) is
+    drawn as the mean return of each test, with the range of its middle half of episodes (25th to 75th
     percentile) shaded: a mean alone hides whether every episode did about as well, or some
     failed and others did very well. ``episode_returns`` (the training episodes' returns, in order)
     are drawn as the course lab's "Average Reward vs Episodes": the mean of each block of ``window``
@@ -106,7 +106,8 @@ def plot_success_rate(
     label: str | None = None,
     title: str | None = "Successful test episodes",
 ) -> Figure:
-    """The success rate of each greedy test of :class:`~tabular_sb3.callbacks.PeriodicEvalCallback`.
+    """The success rate of each greedy test of a
+    :class:`~tabular_sb3.common.eval_callback.PeriodicEvalCallback`.
 
     :param history: evaluation records with ``success_rate`` (records where it is None are skipped)
     :param x: ``"episode"`` or ``"timestep"``

@@ -3,7 +3,7 @@ hyperparameters (``--algo``: any name of :data:`~tabular_sb3.algorithms.TABULAR_
 ``tabular_q`` by default).
 
 Each trial trains one model of the algorithm on ENV_ID and is scored by
-:class:`~tabular_sb3.callbacks.PeriodicEvalCallback`: the mean greedy return of every evaluation is
+:class:`~tabular_sb3.common.eval_callback.PeriodicEvalCallback`: the mean greedy return of every evaluation is
 reported to the trial (``trial.report``), a trial the pruner stops is ended there
 (``optuna.TrialPruned``), and a finished trial's value is the mean return of its last evaluation.
 

@@ -9,7 +9,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3.algorithms import get_algorithm
-from tabular_sb3.common.callbacks import PeriodicEvalCallback
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
 from tabular_sb3.tune.config import EVAL_SEED_OFFSET, TuneConfig, optuna_module
 from tabular_sb3.tune.space import SearchSpace
 

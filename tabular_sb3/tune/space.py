@@ -29,8 +29,8 @@ from tabular_sb3.tune.config import (
 __all__ = ["Candidate", "SearchSpace", "supports_traces"]
 
 _WRAPPER_PATHS = {
-    "grid": "tabular_sb3.wrappers.DiscretizeObservation",
-    "tiles": "tabular_sb3.tile_coding.TileCoding",
+    "grid": "tabular_sb3.DiscretizeObservation",
+    "tiles": "tabular_sb3.common.tile_coding.TileCoding",
 }
 
 
@@ -69,7 +69,7 @@ class Candidate:
         wrappers: list[dict[str, Any]] = []
         if base.early_termination_penalty is not None:
             wrappers.append(
-                {"tabular_sb3.wrappers.EarlyTerminationPenalty": {"penalty": base.early_termination_penalty}}
+                {"tabular_sb3.EarlyTerminationPenalty": {"penalty": base.early_termination_penalty}}
             )
         if self.representation in _WRAPPER_PATHS:
             wrappers.append({_WRAPPER_PATHS[self.representation]: dict(self.wrapper or {})})

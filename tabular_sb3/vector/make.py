@@ -10,9 +10,9 @@ from gymnasium.vector import VectorEnv
 from tabular_sb3.common.checks import check_positive_int
 from tabular_sb3.common.presets import get_preset, preset_names
 from tabular_sb3.common.vector_wrappers import DiscretizeVectorObservation
-from tabular_sb3.envs.registration import MOUNTAIN_CAR_ID, VECTOR_IDS
+from tabular_sb3.envs.registration import VECTOR_IDS
 
-__all__ = ["MOUNTAIN_CAR_ID", "VECTOR_IDS", "make_vector_env"]
+__all__ = ["make_vector_env"]
 
 
 def make_vector_env(env_id: str, num_envs: int, preset: str | None = None, **make_kwargs: Any) -> VectorEnv:
