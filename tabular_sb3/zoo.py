@@ -1,30 +1,9 @@
 """rl-zoo3 launcher: ``python -m tabular_sb3.zoo {train,enjoy,record_video} --algo tabular_q ...``.
 
-rl-zoo3's scripts take their ``--algo`` choices from its algorithm table, ``rl_zoo3.utils.ALGOS``,
-when they parse their arguments, so ``--algo tabular_q`` is refused unless TabularQ is in that table
-first. This launcher puts every algorithm of the registry there under its name
-(:data:`~tabular_sb3.algorithms.TABULAR_ALGORITHMS`: ``--algo tabular_q``, and the others the
-registry holds, e.g. ``--algo sarsa``; :func:`register`) and then runs rl-zoo3's own ``train``,
-``enjoy`` or ``record_video`` in the same process, with the remaining arguments. Everything else
-is rl-zoo3's: its options, its run folders (``logs/tabular_q/ENV_ID_1/``), its evaluation, its
-plots. It needs the ``zoo`` extra (rl-zoo3): ``pip install "tabular-sb3[zoo]"``.
-
-For a registry algorithm the launcher also:
-
-- reads the hyperparameters from the package's ``tabular_sb3/hyperparams/ALGO.yml`` unless
-  ``-conf``/``--conf-file`` names another file (rl-zoo3 would look for ``ALGO.yml`` among its
-  own files); an algorithm without a yml of its own takes ``tabular_q.yml``, as it takes
-  TabularQ's presets;
-- turns the yml's ``learning_rate`` into a schedule TabularQ can save (see
-  :func:`learning_rate_from_yml`), before rl-zoo3 would turn it into one it cannot;
-- passes the yml's ``env_kwargs`` to the evaluation env as well as to the training env, as rl-zoo3
-  means to (rl-zoo3 2.9.2 fixes the evaluation env's kwargs before it reads the yml, so a time
-  limit given there, as CliffWalking's, would be missing during evaluation and a greedy
-  evaluation could loop forever);
-- refuses ``-optimize``: rl-zoo3 has no search space for a table; ``tabular-sb3 tune --algo ALGO``
-  has one.
-
-Other ``--algo`` values run rl-zoo3 unchanged.
+rl-zoo3's scripts accept only the ``--algo`` names in ``rl_zoo3.utils.ALGOS``, so this puts the
+registry's algorithms there (:func:`register`), then runs rl-zoo3's own script in this process
+with the package's hyperparameter files (the ``zoo`` extra; ``docs/guide/zoo.md`` lists what else
+the launcher does and why).
 """
 
 from __future__ import annotations

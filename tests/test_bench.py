@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import statistics
 
 import pytest
@@ -38,7 +39,7 @@ def test_bench_env_reports_consistent_figures(env_id):
     assert result["learn_steps_per_second"] > 0
     # The row's ratio is the median of its rounds (two rounds: their mean, not either one).
     assert result["ratio"] == statistics.median(result["ratios"])
-    assert all(ratio > 0 for ratio in result["ratios"])
+    assert all(math.isfinite(ratio) and ratio > 0 for ratio in result["ratios"])
     assert result["peak_rss_bytes"] > 10 * 2**20
     assert {"action selection", "TD update", "callbacks", "info handling"} <= set(result["breakdown_us"])
     assert all(value > 0 for value in result["breakdown_us"].values())
@@ -101,6 +102,7 @@ def test_the_vector_bench_interleaves_its_sides_in_chunks():
     assert len(result["ratios"]) == len(result["ratios_callbacks"]) == len(result["ratios_infos"]) == 2
     for clock in (result, result["cpu"]):
         assert clock["ratio"] == statistics.median(clock["ratios"])
+        assert all(math.isfinite(ratio) and ratio > 0 for ratio in clock["ratios"])
         assert clock["learn_steps_per_second"] > 0
         assert clock["bare_steps_per_second"] > 0
     assert result["kernels"] is kernels.AVAILABLE
@@ -148,6 +150,7 @@ def test_bench_rows_interleave_a_family_on_one_env():
     for row in rows:
         assert len(row["ratios"]) == 2
         assert row["ratio"] == statistics.median(row["ratios"])
+        assert all(math.isfinite(ratio) and ratio > 0 for ratio in row["ratios"])
         assert row["learn_steps_per_second"] > 0
     # Double Q's two tables cost memory: tables A and B beside the acting table and the counts
     assert rows[1]["table_bytes"] - rows[0]["table_bytes"] == 2 * TabularQ("CliffWalking-v1").q_table.nbytes

@@ -1,28 +1,11 @@
 """``tabular-sb3 bench``: how close ``TabularQ.learn`` runs to the bare environment loop.
 
-Every figure is measured in one run, on one machine, and compared as a ratio within that run:
-
-- ``TabularQ.learn`` on a ``make_vec_env`` VecEnv (Monitor and the preset's discretizer
-  included), with SB3's full per-step obligations (callbacks, the info buffer, the truncation
-  bootstrap, logging);
-- the bare loop: an identical VecEnv stepped through the actions ``learn`` took, and nothing
-  else, so that its episodes end and reset where ``learn``'s did;
-- the discretizer's cost per observation against the course lab's inline ``np.round`` rounding;
-- peak resident memory, each env measured in its own process;
-- a per-step cost breakdown of the learn loop's parts, against the whole they add up to;
-- the vector path (:func:`bench_vector`): Gymnasium's native vector env (``N = 256`` envs) stepped
-  bare, against ``TabularQ.learn`` on it, with the default callback and with a callback list, and
-  the cost of each part of a vector step;
-- with ``--algos``, rows for each registered tabular algorithm on Taxi-v4 and CliffWalking-v1
-  (:func:`algorithm_rows`), each env's algorithms benched in one process, their chunks taking
-  turns (:func:`bench_rows`), against TabularQ's row measured beside them.
-
-``learn`` and the bare loop alternate in chunks of :data:`CHUNK_STEPS` steps, so that a slow
-moment of the machine hits both sides alike: the ratio of a run is the median of its chunk pairs'
-ratios, and the report gives the median over ``repeats`` runs (fresh envs and model each). The
-vector sides take turns in the same way, in chunks of :data:`VECTOR_CHUNK_STEPS` vector steps.
-
-The modules: :mod:`~tabular_sb3.bench.timing` (the harness), :mod:`~tabular_sb3.bench.breakdown`,
+Each row's ratio compares ``learn`` with a bare loop replaying its actions, the two alternating in
+chunks of :data:`CHUNK_STEPS` steps so that a slow moment of the machine hits both alike; the
+report gives the median over ``repeats`` runs, with peak memory, the discretizer's cost, a per-step
+breakdown, the vector path (:func:`bench_vector`) and the family's rows (:func:`algorithm_rows`).
+``docs/guide/performance.md`` says how each figure is measured. The modules:
+:mod:`~tabular_sb3.bench.timing` (the harness), :mod:`~tabular_sb3.bench.breakdown`,
 :mod:`~tabular_sb3.bench.rows` (the rows and the whole run), :mod:`~tabular_sb3.bench.vector` and
 :mod:`~tabular_sb3.bench.report`.
 """

@@ -1,13 +1,5 @@
-"""Running a spec away from its output folder, and bringing its files back to the caller.
-
-The workers of a cluster backend (:mod:`tabular_sb3.compare.ray_backend`) may be on other machines,
-where the caller's ``--out`` does not exist. Such a worker executes the run with
-:func:`execute_in_scratch`: :func:`~tabular_sb3.compare.execute.execute_run` in a temporary folder
-of its own, then returns the outcome together with the run's files as bytes (its ``runs/RUN_ID``
-folder and its TensorBoard folder ``tb/ALGO_SEED``: kilobytes to a few megabytes per run). The
-caller writes them into ``--out`` with :func:`store_gathered`. The files are the ones a local run
-writes, with the result's paths moved to the caller's folder, so no shared filesystem is needed,
-and a report cannot tell the backends apart.
+"""Running a spec away from its output folder (:func:`execute_in_scratch`) and writing its files
+into the caller's (:func:`store_gathered`), so a cluster backend needs no shared filesystem.
 """
 
 from __future__ import annotations

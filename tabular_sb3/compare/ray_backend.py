@@ -1,13 +1,5 @@
-"""``--backend ray``: each run is a Ray task on a Ray cluster, and its files come back to the caller.
-
-Needs the ``ray`` extra (``pip install "tabular-sb3[ray]"``); this module imports ray only when the
-backend is built, so it registers itself in :data:`~tabular_sb3.compare.runner.BACKENDS` without it.
-
-A task executes its run with :func:`~tabular_sb3.compare.gather.execute_in_scratch`, in a
-temporary folder on whichever node Ray chose, and returns the run's files as bytes; the caller
-writes them into ``--out`` (:func:`~tabular_sb3.compare.gather.store_gathered`). So the workers need
-the same Python environment as the caller (tabular-sb3 included), but no shared filesystem, and
-``--out`` holds the same files as with ``--backend local``.
+"""``--backend ray``: each run is a Ray task whose files come back to the caller (the ``ray``
+extra, imported only when the backend is built; ``docs/guide/compare.md`` describes it).
 """
 
 from __future__ import annotations

@@ -1,18 +1,6 @@
-"""The statistics of a comparison, over seeds: interquartile means and medians with bootstrap
-confidence intervals (``scipy.stats.bootstrap``), and the first evaluation reaching a threshold.
-
-- A final return or a speed is summarised by its interquartile mean (IQM, ``scipy.stats.trim_mean``
-  with 25% cut at each end, as rliable), which is robust to one bad seed. With fewer than 4 seeds
-  it cuts nothing and is the plain mean.
-- Steps (or seconds) to a threshold are infinite for a seed that never reached it, so they are
-  summarised by their median, which stays meaningful while fewer than half the seeds fail; the
-  interval's bounds may be infinite.
-- Intervals are 95% percentile bootstrap intervals over seeds, with a fixed generator so that a
-  report rebuilt from the same results is the same. The percentile method is used because the
-  BCa method fails on degenerate samples (all seeds equal, or infinite values).
-- Below :data:`MIN_CI_SEEDS` seeds there is no confidence interval: a bootstrap over two to four
-  values only restates them. The range of the seeds (lowest to highest) is given instead, and
-  called a range.
+"""The statistics of a comparison over seeds: interquartile means and medians with percentile
+bootstrap intervals, and the first evaluation reaching a threshold (``docs/guide/compare.md``,
+"The statistics", says which figure gets which and why).
 """
 
 from __future__ import annotations

@@ -1,22 +1,5 @@
-"""Sutton & Barto's maximization-bias MDP (Example 6.7), as a Gymnasium env.
-
-Two non-terminal states: A (observation 0), where each episode starts, and B (observation 1).
-From A, "right" ends the episode with reward 0 and "left" moves to B with reward 0; from B, every
-action ends the episode with a reward drawn from a normal distribution of mean -0.1 and variance 1.
-"Left" is therefore worse by 0.1 in expectation, yet Q-learning's max over B's noisy estimates
-makes it look better at first.
-
-Gymnasium gives every state the same action space, while A has two actions and B ten. The env
-uses ten actions everywhere; **in A, actions 0-4 mean "left" and 5-9 mean "right"**. A uniform
-random action is then "left" with probability 5/10, as a random choice between the book's two
-actions is, so the optimal epsilon-greedy agent (greedy "right", a random action with
-probability epsilon) goes left with probability ``epsilon * 5 / 10``: 5% at the book's
-epsilon 0.1. Each of A's ten actions has its own table entry, so a learner holds five estimates of
-"left" where the book's holds one.
-
-The episode ends in observation 2, which is never acted from. The step from A reports
-``info["left"]``, whether it went left, to count the share of left actions per episode.
-``reset(seed=...)`` seeds the reward draws.
+"""Sutton & Barto's maximization-bias MDP (Example 6.7) as a Gymnasium env, where Q-learning's
+max over noisy estimates prefers the worse action (``docs/guide/which_algorithm.md`` shows it).
 """
 
 from __future__ import annotations
@@ -48,7 +31,11 @@ def optimal_left_share(epsilon: float) -> float:
 
 
 class MaximizationBiasEnv(gym.Env[Any, Any]):
-    """The MDP of Sutton & Barto's Example 6.7 (see the module docstring for the action mapping).
+    """The MDP of Sutton & Barto's Example 6.7: from A (observation 0) "left" leads to B
+    (observation 1), "right" ends the episode; from B every action ends it with a normal reward.
+    Every state has ten actions (Gymnasium's one action space): **in A, 0-4 mean "left" and 5-9
+    "right"**, so a uniform random action is "left" with probability 5/10, as in the book. The
+    episode ends in observation 2; the step from A reports ``info["left"]``.
 
     :param mean: the mean of B's rewards (the book's -0.1)
     :param std: their standard deviation (the book's 1)
