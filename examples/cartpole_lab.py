@@ -53,7 +53,8 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tabular_sb3 import DiscretizeObservation, EarlyTerminationPenalty, TabularQ
-from tabular_sb3.common.callbacks import EpsilonScheduleCallback, PeriodicEvalCallback
+from tabular_sb3.common.callbacks import EpsilonScheduleCallback
+from tabular_sb3.common.eval_callback import PeriodicEvalCallback
 from tabular_sb3.common.presets import get_preset
 from tabular_sb3.common.wrappers import find_discretizer
 from tabular_sb3.plotting import plot_learning_curve, plot_success_rate, plot_visit_map

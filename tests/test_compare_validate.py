@@ -11,8 +11,7 @@ import pytest
 
 from tabular_sb3.common.optimality import OPTIMALITY_KEYS
 from tabular_sb3.compare.config import CompareConfig
-from tabular_sb3.compare.results import MAX_RESULT_BYTES
-from tabular_sb3.compare.runner import RESULT_FORMAT, read_result, write_result
+from tabular_sb3.compare.results import MAX_RESULT_BYTES, RESULT_FORMAT, read_result, write_result
 from tabular_sb3.compare.validate import result_problem
 
 KEY = "0123456789ab"

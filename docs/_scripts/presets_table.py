@@ -1,4 +1,4 @@
-"""Write the preset tables of docs/guide/presets.md from ``tabular_sb3.presets.PRESETS``.
+"""Write the preset tables of docs/guide/presets.md from ``tabular_sb3.common.presets.PRESETS``.
 
 Every value comes from the presets themselves: the observation space, the table's shape and the
 hyperparameters are read from ``TabularQ(env_id, preset=name)``, so they are what a user gets.

@@ -14,12 +14,14 @@ from tabular_sb3.common.files import real_folder
 from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.execute import run_folders
 from tabular_sb3.compare.extras import check_extra
+from tabular_sb3.compare.markdown import results_table
 from tabular_sb3.compare.progress import StepProgress, progress_display
-from tabular_sb3.compare.report import results_table, write_report
-from tabular_sb3.compare.runner import BACKENDS, Backend, RunOutcome, load_result, read_result, write_result
+from tabular_sb3.compare.report import write_report
+from tabular_sb3.compare.results import RunOutcome, load_result, read_result, write_result
+from tabular_sb3.compare.runner import BACKENDS, Backend
 from tabular_sb3.compare.settings import algorithm_label
 
-__all__ = ["CompareRun", "StepProgress", "check_folders", "run_compare"]
+__all__ = ["CompareRun", "check_folders", "run_compare"]
 
 
 @dataclasses.dataclass

@@ -161,7 +161,7 @@ class TabularAlgorithm(BaseAlgorithm):
         self._sync_encoder()
 
     def set_random_seed(self, seed: int | None = None) -> None:
-        """Seed SB3's generators (as ``BaseAlgorithm`` does) and the model's own generator.
+        """Seed SB3's generators and the model's own.
 
         :param seed: the seed; None leaves every generator as it is
         """
@@ -179,21 +179,13 @@ class TabularAlgorithm(BaseAlgorithm):
     def _make_rule(
         self, explorer: EpsilonGreedy | BatchedEpsilonGreedy, write: ScalarWrite | BatchedWrite
     ) -> TDRule:
-        """The algorithm's update rule for one ``learn`` call: the seam where the family differs.
-
-        :param explorer: the call's explorer (its draws are the model's random stream)
-        :param write: the table write the loop built: a scalar one (the SB3 path, with traces when
-            ``trace_lambda > 0``) or a batched one (the vector path)
-        """
+        """The algorithm's update rule for one ``learn`` call, on the ``write`` the loop built: scalar
+        (the SB3 path, with traces when ``trace_lambda > 0``) or batched (the vector path)."""
         raise NotImplementedError(f"{type(self).__name__} gives no update rule")
 
     @classmethod
     def _check_extra_tables(cls, tables: dict[str, np.ndarray]) -> None:
-        """Refuse a file's tables that disagree with each other (``q_table`` and :attr:`extra_tables`).
-
-        :param tables: the checked arrays, by name
-        :raises ValueError: naming the disagreement
-        """
+        """Refuse (``ValueError``) a file's ``q_table`` and :attr:`extra_tables` that disagree."""
 
     # ------------------------------------------------------------------ prediction
     def predict(
@@ -312,8 +304,7 @@ class TabularAlgorithm(BaseAlgorithm):
         """Use another env with the same spaces and number of envs (a ``ValueError`` otherwise).
 
         :param env: the new env
-        :param force_reset: reset it before the next ``learn`` (False keeps the last observation,
-            for continuing on the same env object)
+        :param force_reset: reset it before the next ``learn`` (False: go on from the last observation)
         """
         env = self._wrap_env(env, self.verbose)
         if env.num_envs != self.n_envs:
@@ -331,11 +322,8 @@ class TabularAlgorithm(BaseAlgorithm):
     def make_env(self, allow_import: bool = False, **make_kwargs: Any) -> gym.Env:
         """Build a new env like the one this model was trained on (preset, discretizer and all).
 
-        For a loaded model the env id comes from the file, so it is made only if Gymnasium's
-        registry has it and it names no module (``"module:Env"`` would import ``module``).
-
-        :param allow_import: for a loaded model, make an id that names a module or is not
-            registered (only for a file you trust)
+        :param allow_import: for a loaded model, also make an id that names a module or is not
+            registered (only for a file you trust: ``"module:Env"`` imports ``module``)
         :param make_kwargs: extra ``gym.make`` arguments, e.g. ``render_mode="rgb_array"``
         :return: the env (not vectorized)
         """
@@ -393,13 +381,11 @@ class TabularAlgorithm(BaseAlgorithm):
         :param path: a path (``.zip`` is tried too) or a readable binary file object
         :param env: the env to continue on; its spaces must equal the saved ones
         :param device: accepted for SB3's signature; the table lives on the CPU
-        :param custom_objects: saved fields to take from this dict instead of the file, checked
-            as the file's would be
+        :param custom_objects: fields to take from this dict instead of the file, checked alike
         :param print_system_info: print the saving system's and this system's versions
-        :param force_reset: reset ``env`` before the next ``learn`` (False continues from the saved
-            last observation, for the same env object)
+        :param force_reset: reset ``env`` before the next ``learn`` (False: the saved last observation)
         :param max_table_bytes: accept tables up to this size (default: the library's limit)
-        :param kwargs: constructor hyperparameters to change on the loaded model (e.g. ``gamma=0.9``)
+        :param kwargs: hyperparameters to change on the loaded model (e.g. ``gamma=0.9``)
         :return: the model
         """
         options = (device, custom_objects, print_system_info, force_reset, max_table_bytes, kwargs)
@@ -418,8 +404,7 @@ class TabularAlgorithm(BaseAlgorithm):
     ) -> None:
         """Set the table from :meth:`get_parameters`'s dict or from a saved model file.
 
-        :param load_path_or_dict: a dict like ``get_parameters()``'s, or a path or file object
-            (checked whole, as ``load`` checks it)
+        :param load_path_or_dict: a dict like ``get_parameters()``'s, or a model file (checked whole)
         :param exact_match: require both ``q_table`` and ``visits`` (otherwise either may be given)
         :param device: accepted for SB3's signature; the table lives on the CPU
         """
