@@ -8,7 +8,7 @@ from typing import Any
 import gymnasium as gym
 
 from tabular_sb3.common.checks import check_str, shown
-from tabular_sb3.common.presets import EnvSpec
+from tabular_sb3.common.env_spec import EnvSpec
 
 __all__ = ["LoadedEnvSpec", "check_env_id"]
 

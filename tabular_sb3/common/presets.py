@@ -6,170 +6,26 @@ env's success criterion (used by the evaluation callback). ``TabularQ("MountainC
 ``"default"`` preset of that id; ``TabularQ("MountainCar-v0", preset="lab")`` the course lab's exact
 settings. Arguments given to ``TabularQ`` explicitly win over the preset's.
 
-The model file stores the full environment description a preset produced (not just its name), so a
-loaded model rebuilds the env it was trained on even if a later version changes the preset.
+The model file stores the full environment description a preset produced (not just its name), an
+:class:`~tabular_sb3.common.env_spec.EnvSpec` (re-exported here), so a loaded model rebuilds the env
+it was trained on even if a later version changes the preset.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from tabular_sb3.common.env_spec import EnvSpec, SuccessCriterion
 from tabular_sb3.common.schedules import PerVisitStepSize
-from tabular_sb3.common.tile_coding import TileCoder, TileCoding
-from tabular_sb3.common.wrappers import DiscretizeObservation, EarlyTerminationPenalty
+from tabular_sb3.common.tile_coding import TileCoding
+from tabular_sb3.common.wrappers import OBSERVATION_WRAPPERS, DiscretizeObservation
 
 __all__ = ["PRESETS", "EnvSpec", "Preset", "SuccessCriterion", "get_preset", "preset_names"]
-
-_SUCCESS_KINDS = ("terminated", "truncated", "return_at_least")
-
-
-@dataclasses.dataclass(frozen=True)
-class SuccessCriterion:
-    """When an episode counts as a success.
-
-    :param kind: ``"terminated"`` (the episode reached a terminal state, e.g. MountainCar's goal),
-        ``"truncated"`` (it survived to the time limit, e.g. CartPole) or ``"return_at_least"``
-    :param threshold: the return needed, for ``"return_at_least"``
-
-    >>> SuccessCriterion("return_at_least", 1.0)(episode_return=1.0, terminated=True, truncated=False)
-    True
-    """
-
-    kind: str
-    threshold: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.kind not in _SUCCESS_KINDS:
-            raise ValueError(f"success kind must be one of {_SUCCESS_KINDS}, got {self.kind!r}")
-        needs_threshold = self.kind == "return_at_least"
-        if needs_threshold != (self.threshold is not None):
-            raise ValueError("a success threshold is required for 'return_at_least' and only for it")
-        if self.threshold is not None and not math.isfinite(self.threshold):
-            raise ValueError(f"success threshold must be finite, got {self.threshold}")
-
-    def __call__(self, episode_return: float, terminated: bool, truncated: bool) -> bool:
-        if self.kind == "terminated":
-            return terminated
-        if self.kind == "truncated":
-            return truncated and not terminated
-        return episode_return >= self.threshold  # type: ignore[operator]
-
-    def to_json(self) -> dict[str, Any]:
-        """The criterion as JSON data: ``{"kind": ..., "threshold": ...}``."""
-        return {"kind": self.kind, "threshold": self.threshold}
-
-    @classmethod
-    def from_json(cls, data: Any) -> SuccessCriterion:
-        """Rebuild a criterion from :meth:`to_json`'s output, checking every field (``ValueError``)."""
-        if not isinstance(data, Mapping) or set(data) != {"kind", "threshold"}:
-            raise ValueError(f"a success criterion must have the keys 'kind' and 'threshold', got {data!r}")
-        threshold = data["threshold"]
-        if threshold is not None and (isinstance(threshold, bool) or not isinstance(threshold, (int, float))):
-            raise ValueError(f"success threshold must be a number or null, got {threshold!r}")
-        return cls(data["kind"], None if threshold is None else float(threshold))
-
-
-@dataclasses.dataclass(frozen=True)
-class EnvSpec:
-    """Everything needed to rebuild a training env: the id and the wrappers around it.
-
-    Stored in model files as plain JSON (``to_json``), so ``TabularQ.make_env`` can rebuild the env.
-
-    :param env_id: the Gymnasium id
-    :param discretizer: the :class:`~tabular_sb3.common.wrappers.DiscretizeObservation` config, or None
-    :param tile_coding: the :class:`~tabular_sb3.common.tile_coding.TileCoding` config, or None
-    :param max_episode_steps: a time limit replacing the env's own, or None
-    :param early_termination_penalty: the reward of a terminating step, or None (no shaping)
-    :param success: the success criterion, or None
-    :param preset: the preset name the spec came from, or None
-    """
-
-    env_id: str
-    discretizer: dict[str, Any] | None = None
-    tile_coding: dict[str, Any] | None = None
-    max_episode_steps: int | None = None
-    early_termination_penalty: float | None = None
-    success: SuccessCriterion | None = None
-    preset: str | None = None
-
-    def make_env(self, **make_kwargs: Any) -> gym.Env:
-        """Build the env: ``gym.make`` with the time limit, then the reward shaping and discretizer.
-
-        :param make_kwargs: extra ``gym.make`` arguments, e.g. ``render_mode="rgb_array"``
-        :return: the wrapped env
-        """
-        if self.max_episode_steps is not None:
-            make_kwargs.setdefault("max_episode_steps", self.max_episode_steps)
-        env = gym.make(self.env_id, **make_kwargs)
-        if self.early_termination_penalty is not None:
-            env = EarlyTerminationPenalty(env, penalty=self.early_termination_penalty)
-        if self.discretizer is not None:
-            env = DiscretizeObservation.from_config(env, self.discretizer)
-        if self.tile_coding is not None:
-            env = TileCoding.from_config(env, self.tile_coding)
-        return env
-
-    def to_json(self) -> dict[str, Any]:
-        """The spec as plain JSON data, as stored in model files."""
-        return {
-            "env_id": self.env_id,
-            "discretizer": self.discretizer,
-            "tile_coding": self.tile_coding,
-            "max_episode_steps": self.max_episode_steps,
-            "early_termination_penalty": self.early_termination_penalty,
-            "success": None if self.success is None else self.success.to_json(),
-            "preset": self.preset,
-        }
-
-    @classmethod
-    def from_json(cls, data: Any) -> EnvSpec:
-        """Rebuild a spec from :meth:`to_json`'s output, checking every field (``ValueError``)."""
-        expected = {
-            "env_id",
-            "discretizer",
-            "tile_coding",
-            "max_episode_steps",
-            "early_termination_penalty",
-            "success",
-            "preset",
-        }
-        if not isinstance(data, Mapping) or set(data) != expected:
-            raise ValueError(f"an env spec must have the keys {sorted(expected)}")
-        if not isinstance(data["env_id"], str):
-            raise ValueError("env_spec.env_id must be a string")
-        if data["discretizer"] is not None and not isinstance(data["discretizer"], dict):
-            raise ValueError("env_spec.discretizer must be an object or null")
-        steps = data["max_episode_steps"]
-        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
-            raise ValueError("env_spec.max_episode_steps must be a positive int or null")
-        penalty = data["early_termination_penalty"]
-        if penalty is not None and (
-            isinstance(penalty, bool) or not isinstance(penalty, (int, float)) or not math.isfinite(penalty)
-        ):
-            raise ValueError("env_spec.early_termination_penalty must be a finite number or null")
-        if data["preset"] is not None and not isinstance(data["preset"], str):
-            raise ValueError("env_spec.preset must be a string or null")
-        if data["discretizer"] is not None:
-            DiscretizeObservation.check_config(data["discretizer"])
-        if data["tile_coding"] is not None:
-            if not isinstance(data["tile_coding"], dict):
-                raise ValueError("env_spec.tile_coding must be an object or null")
-            TileCoder.from_config(data["tile_coding"])
-        return cls(
-            env_id=data["env_id"],
-            discretizer=data["discretizer"],
-            tile_coding=data["tile_coding"],
-            max_episode_steps=steps,
-            early_termination_penalty=None if penalty is None else float(penalty),
-            success=None if data["success"] is None else SuccessCriterion.from_json(data["success"]),
-            preset=data["preset"],
-        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,6 +41,8 @@ class Preset:
     :param success: the env's success criterion
     :param max_episode_steps: a time limit replacing the env's own (CliffWalking has none)
     :param early_termination_penalty: the course lab's CartPole reward shaping, or None
+    :param observation_wrapper: the name of an observation wrapper put before the grid or tile
+        coder (:data:`~tabular_sb3.common.wrappers.OBSERVATION_WRAPPERS`), or None
     """
 
     env_id: str
@@ -196,11 +54,14 @@ class Preset:
     success: SuccessCriterion | None = None
     max_episode_steps: int | None = None
     early_termination_penalty: float | None = None
+    observation_wrapper: str | None = None
 
     def env_spec(self) -> EnvSpec:
         """The env description this preset produces, as stored in model files."""
         discretizer = tile_coding = None
         probe = gym.make(self.env_id)
+        if self.observation_wrapper is not None:
+            probe = OBSERVATION_WRAPPERS[self.observation_wrapper](probe)
         if self.discretize is not None:
             discretizer = DiscretizeObservation(probe, **self.discretize).config()
         if self.tile_code is not None:
@@ -214,6 +75,7 @@ class Preset:
             early_termination_penalty=self.early_termination_penalty,
             success=self.success,
             preset=self.name,
+            observation_wrapper=self.observation_wrapper,
         )
 
 
@@ -335,7 +197,19 @@ PRESETS: dict[tuple[str, str], Preset] = {
         Preset(
             "Acrobot-v1",
             "default",
-            "4 bins per cosine/sine and 6 per angular velocity; optimistic zero values with gamma=1.",
+            "Tile coding (8 tilings of 6x6x6x6 tiles) over the two joint angles (AcrobotAngles) and "
+            "velocities, with Watkins's Q(lambda=0.9) and step size 0.5; optimistic zero values with "
+            "gamma=1 explore without random actions.",
+            hyperparameters={"learning_rate": 0.5, "trace_lambda": 0.9, **_OPTIMISTIC_GREEDY},
+            tile_code={"tiles": 6, "n_tilings": 8},
+            success=_REACHES_GOAL,
+            observation_wrapper="AcrobotAngles",
+        ),
+        Preset(
+            "Acrobot-v1",
+            "grid",
+            "A plain grid: 4 bins per cosine/sine and 6 per angular velocity, the default before tile "
+            "coding; optimistic zero values with gamma=1.",
             hyperparameters={"learning_rate": 0.1, **_OPTIMISTIC_GREEDY},
             discretize={"bins": (4, 4, 4, 4, 6, 6)},
             success=_REACHES_GOAL,

@@ -1,5 +1,6 @@
 """Gymnasium wrappers around the grid (:class:`DiscretizeObservation`), the course lab's CartPole
-reward shaping (:class:`EarlyTerminationPenalty`), and helpers that find a wrapper inside an env."""
+reward shaping (:class:`EarlyTerminationPenalty`), Acrobot's joint angles (:class:`AcrobotAngles`),
+the table of wrappers an env description may name, and helpers that find a wrapper inside an env."""
 
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.common.grid import to_float
 
 __all__ = [
+    "OBSERVATION_WRAPPERS",
+    "AcrobotAngles",
     "DiscretizeObservation",
     "EarlyTerminationPenalty",
     "describe_grid_difference",
@@ -270,6 +273,52 @@ class EarlyTerminationPenalty(
         if terminated or (truncated and self.penalize_truncation):
             reward = self.penalty
         return obs, reward, terminated, truncated, info
+
+
+class AcrobotAngles(gym.ObservationWrapper[np.ndarray, ActType, np.ndarray], gym.utils.RecordConstructorArgs):
+    """Acrobot's observation as its two joint angles and two angular velocities.
+
+    Acrobot-v1 observes ``(cos t1, sin t1, cos t2, sin t2, dt1, dt2)``; this wrapper gives
+    ``(t1, t2, dt1, dt2)``, the angles recovered with ``atan2(sin, cos)`` in ``[-pi, pi]``, the
+    velocities as they are (within the env's own bounds). Tiles over the angles then cut the state
+    space where the dynamics change, which tiles over the cosines and sines, 4 of 6 dimensions tied
+    to 2 of them, do not. An env description names it as ``"AcrobotAngles"``.
+
+    :param env: an env with Acrobot's ``Box`` of shape ``(6,)``
+
+    >>> env = AcrobotAngles(gym.make("Acrobot-v1"))
+    >>> env.observation_space.shape
+    (4,)
+    >>> obs, _ = env.reset(seed=0)
+    >>> bool(abs(obs[0]) < 0.1 and abs(obs[1]) < 0.1)  # it starts hanging down, nearly at rest
+    True
+    """
+
+    def __init__(self, env: gym.Env[np.ndarray, ActType]) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ObservationWrapper.__init__(self, env)
+        space = env.observation_space
+        if not isinstance(space, spaces.Box) or space.shape != (6,):
+            raise TypeError(
+                f"AcrobotAngles needs Acrobot's observation space, a Box of shape (6,), got {space}"
+            )
+        velocity_high = np.asarray(space.high[4:], dtype=np.float64)
+        high = np.concatenate([[math.pi, math.pi], velocity_high])
+        self.observation_space = spaces.Box(-high, high, dtype=np.float64)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        """``(t1, t2, dt1, dt2)`` from ``(cos t1, sin t1, cos t2, sin t2, dt1, dt2)``, in float64.
+
+        :param observation: an Acrobot observation
+        """
+        values = np.asarray(observation, dtype=np.float64)
+        angles = np.arctan2(values[[1, 3]], values[[0, 2]])
+        return np.concatenate([angles, values[4:]])
+
+
+#: The observation wrappers an env description (``EnvSpec.observation_wrapper``) may name: a
+#: closed table, so that a model file can only ask for one of these, never import a class.
+OBSERVATION_WRAPPERS: dict[str, type[gym.ObservationWrapper]] = {"AcrobotAngles": AcrobotAngles}
 
 
 def find_discretizer(env: Any) -> Discretizer | None:

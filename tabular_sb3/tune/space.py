@@ -121,7 +121,11 @@ class SearchSpace:
         preset = get_preset(env_id)
         base = EnvSpec(env_id=env_id)
         if preset is not None:
-            base = dataclasses.replace(preset.env_spec(), discretizer=None, tile_coding=None)
+            # The search encodes the env's own observations: a preset's observation wrapper (Acrobot's
+            # angles) is part of its representation, as its grid or tile coder is.
+            base = dataclasses.replace(
+                preset.env_spec(), discretizer=None, tile_coding=None, observation_wrapper=None
+            )
         probe = base.make_env()
         try:
             observation_space, action_space = probe.observation_space, probe.action_space
@@ -149,6 +153,8 @@ class SearchSpace:
     ) -> SearchSpace:
         """A ``Box`` observation's space: grid or tiles over the preset's bounds, capped in size."""
         given = dict((preset.discretize or preset.tile_code or {}) if preset is not None else {})
+        if preset is not None and preset.observation_wrapper is not None:
+            given = {}  # its bounds are those of the wrapper's observations, not the env's
         bounds = {key: list(given[key]) for key in ("low", "high") if given.get(key) is not None}
         try:
             grid = Discretizer.from_box(observation_space, 1, **bounds)
