@@ -197,11 +197,13 @@ PRESETS: dict[tuple[str, str], Preset] = {
         Preset(
             "Acrobot-v1",
             "default",
-            "Tile coding (8 tilings of 6x6x6x6 tiles) over the two joint angles (AcrobotAngles) and "
+            "Tile coding (8 tilings of 9x9x9x9 tiles) over the two joint angles (AcrobotAngles) and "
             "velocities, with Watkins's Q(lambda=0.9) and step size 0.5; optimistic zero values with "
             "gamma=1 explore without random actions.",
+            # The angles, not their cosines and sines: tiles then cut where the dynamics change. 8
+            # intervals per dimension ended 50k steps at -81 to -85 (3 seeds); 6 ended 60k at -84 to -99.
             hyperparameters={"learning_rate": 0.5, "trace_lambda": 0.9, **_OPTIMISTIC_GREEDY},
-            tile_code={"tiles": 6, "n_tilings": 8},
+            tile_code={"tiles": 8, "n_tilings": 8},
             success=_REACHES_GOAL,
             observation_wrapper="AcrobotAngles",
         ),

@@ -38,11 +38,15 @@ CartPole-v1:
 
 Acrobot-v1:
   policy: TabularPolicy
-  n_timesteps: 300000
+  n_timesteps: 100000
   env_wrapper:
-    - tabular_sb3.wrappers.DiscretizeObservation: {bins: [4, 4, 4, 4, 6, 6]}
-  learning_rate: 0.1
+    # The two joint angles from their cosines and sines, and the two velocities, then the tiles.
+    - tabular_sb3.common.wrappers.AcrobotAngles
+    - tabular_sb3.tile_coding.TileCoding: {tiles: 8, n_tilings: 8}
+  learning_rate: 0.5
   gamma: 1.0
+  trace_lambda: 0.9
+  # Optimistic zero values with gamma=1 explore without random actions.
   exploration_initial_eps: 0.0
   exploration_final_eps: 0.0
   exploration_fraction: 0.0
