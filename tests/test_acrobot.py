@@ -7,6 +7,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import greedy_return
 from gymnasium import spaces
 
 from tabular_sb3 import TabularQ
@@ -118,3 +119,12 @@ def _wrapper_types(env: gym.Env) -> list[type]:
         types.append(type(env))
         env = env.env
     return types
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_default_preset_swings_up_within_a_small_budget(seed):
+    # After 10k steps the greedy policy swings up in 109 to 154 steps on seeds 0 to 4 (the 20-episode
+    # evaluations of `tabular-sb3 compare Acrobot-v1`); a random policy did in none of 20 episodes
+    # within the 500-step limit (-500). -250 leaves a margin of about 100 below the worst seed.
+    model = TabularQ("Acrobot-v1", seed=seed).learn(10_000)
+    assert greedy_return(model, model.make_env, episodes=20, seed=1_000) >= -250
