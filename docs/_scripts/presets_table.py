@@ -12,6 +12,7 @@ and paste the output between the ``presets-table`` markers of docs/guide/presets
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from tabular_sb3 import TabularQ
@@ -37,6 +38,10 @@ def _number(value: Any) -> str:
 
 
 def _representation(preset: Preset, model: TabularQ) -> str:
+    if preset.observation_wrapper is not None:
+        # The wrapper's observations are what the grid or the tile coder below cuts up.
+        inner = _representation(dataclasses.replace(preset, observation_wrapper=None), model)
+        return f"`{preset.observation_wrapper}`, then {inner}"
     if preset.tile_code is not None:
         coder = model.tile_coder
         assert coder is not None
