@@ -32,7 +32,8 @@ def huber_loss_sum(delta: np.ndarray) -> float:
     # Huber(d) = m * (|d| - m / 2) with m = min(|d|, 1). Not np.dot: BLAS may start threads.
     magnitude -= 0.5 * clipped
     magnitude *= clipped
-    return float(magnitude.sum())
+    with np.errstate(over="ignore"):  # a sum past the float range is logged as inf, not warned of
+        return float(magnitude.sum())
 
 
 # The smallest magnitude that float32 rounds to infinity: halfway between its largest and 2**128.
