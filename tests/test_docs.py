@@ -123,7 +123,7 @@ def test_api_page_documents_the_modules(html):
         "tabular_sb3.common.tile_coding.TileCoding",
         "tabular_sb3.common.tile_coding.TileSpace",
         "tabular_sb3.common.presets.PRESETS",
-        "tabular_sb3.common.presets.EnvSpec",
+        "tabular_sb3.common.env_spec.EnvSpec",
         "tabular_sb3.common.callbacks.EpsilonScheduleCallback",
         "tabular_sb3.common.eval_callback.PeriodicEvalCallback",
         "tabular_sb3.envs.mountain_car.MountainCarVectorEnv",

@@ -12,7 +12,8 @@ from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
 
 from tabular_sb3 import DiscretizeObservation, TabularQ
-from tabular_sb3.common.presets import PRESETS, EnvSpec, SuccessCriterion, get_preset, preset_names
+from tabular_sb3.common.env_spec import EnvSpec, SuccessCriterion
+from tabular_sb3.common.presets import PRESETS, get_preset, preset_names
 from tabular_sb3.common.tile_coding import TileSpace
 
 CONTINUOUS_IDS = ["MountainCar-v0", "CartPole-v0", "CartPole-v1", "Acrobot-v1"]

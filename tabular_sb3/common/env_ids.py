@@ -57,7 +57,7 @@ def _registered(env_id: str) -> bool:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class LoadedEnvSpec(EnvSpec):
-    """An :class:`~tabular_sb3.common.presets.EnvSpec` read from a model file: it checks its env id
+    """An :class:`~tabular_sb3.common.env_spec.EnvSpec` read from a model file: it checks its env id
     with :func:`check_env_id` before making the env, so that a file cannot make it import a module.
     """
 

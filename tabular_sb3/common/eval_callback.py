@@ -24,8 +24,9 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
 from tabular_sb3.common.checks import check_positive_int
+from tabular_sb3.common.env_spec import SuccessCriterion
 from tabular_sb3.common.files import write_atomically
-from tabular_sb3.common.presets import SuccessCriterion, get_preset
+from tabular_sb3.common.presets import get_preset
 from tabular_sb3.common.tile_coding import TileCoding
 from tabular_sb3.common.wrappers import DiscretizeObservation
 

@@ -7,7 +7,7 @@ env's success criterion (used by the evaluation callback). ``TabularQ("MountainC
 settings. Arguments given to ``TabularQ`` explicitly win over the preset's.
 
 The model file stores the full environment description a preset produced (not just its name), an
-:class:`~tabular_sb3.common.env_spec.EnvSpec` (re-exported here), so a loaded model rebuilds the env
+:class:`~tabular_sb3.common.env_spec.EnvSpec` so a loaded model rebuilds the env
 it was trained on even if a later version changes the preset.
 """
 
@@ -25,7 +25,7 @@ from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.common.tile_coding import TileCoding
 from tabular_sb3.common.wrappers import OBSERVATION_WRAPPERS, DiscretizeObservation
 
-__all__ = ["PRESETS", "EnvSpec", "Preset", "SuccessCriterion", "get_preset", "preset_names"]
+__all__ = ["PRESETS", "Preset", "get_preset", "preset_names"]
 
 
 @dataclasses.dataclass(frozen=True)

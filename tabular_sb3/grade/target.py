@@ -15,8 +15,9 @@ import numpy as np
 
 from tabular_sb3.common.checks import check_str
 from tabular_sb3.common.env_ids import check_env_id
+from tabular_sb3.common.env_spec import SuccessCriterion
 from tabular_sb3.common.optimum import Optimum, value_iteration
-from tabular_sb3.common.presets import SuccessCriterion, get_preset
+from tabular_sb3.common.presets import get_preset
 from tabular_sb3.grade.walker import TransitionWalker
 
 __all__ = ["GradingTarget"]

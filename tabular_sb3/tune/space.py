@@ -11,7 +11,8 @@ from gymnasium import spaces
 
 from tabular_sb3.algorithms import get_algorithm
 from tabular_sb3.common.discretizer import Discretizer
-from tabular_sb3.common.presets import EnvSpec, get_preset
+from tabular_sb3.common.env_spec import EnvSpec
+from tabular_sb3.common.presets import get_preset
 from tabular_sb3.common.table_spaces import check_spaces
 from tabular_sb3.common.tile_coding import TileCoding
 from tabular_sb3.common.wrappers import DiscretizeObservation

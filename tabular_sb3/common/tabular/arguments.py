@@ -18,7 +18,8 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, check_for_correct_spaces
 
 from tabular_sb3.common.checks import MAX_VISITS, check_int, check_range, shown
-from tabular_sb3.common.presets import EnvSpec, get_preset
+from tabular_sb3.common.env_spec import EnvSpec
+from tabular_sb3.common.presets import get_preset
 from tabular_sb3.common.schedules import check_schedule, check_step_size
 from tabular_sb3.common.table_spaces import check_spaces
 from tabular_sb3.common.tabular.policies import TabularPolicy

@@ -19,6 +19,7 @@ from tabular_sb3.common.archive import InvalidModelFile
 from tabular_sb3.common.checks import shown
 from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.common.env_ids import LoadedEnvSpec
+from tabular_sb3.common.env_spec import EnvSpec
 from tabular_sb3.common.file_fields import (
     exact_keys,
     file_finite,
@@ -27,7 +28,6 @@ from tabular_sb3.common.file_fields import (
     file_unit,
     from_file,
 )
-from tabular_sb3.common.presets import EnvSpec
 from tabular_sb3.common.schedules import check_step_size, schedule_bounds, schedule_from_json
 from tabular_sb3.common.spaces import observation_from_json
 from tabular_sb3.common.tile_coding import TileCoder, TileSpace
