@@ -164,3 +164,21 @@ def test_the_adapter_reports_the_same_steps(mode, monkeypatch):
         assert [(e["r"], e["l"]) for e in plain.episodes] == [(e["r"], e["l"]) for e in fast.episodes]
         n_done += len(plain.done_index)
     assert n_done > 4  # random CartPole episodes end within 80 steps
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("n_actions", [1, 2, 3, 6, 9])
+def test_q_learnings_compiled_targets_are_the_numpy_ones_bit_for_bit(dtype, n_actions):
+    rng = np.random.default_rng(n_actions)
+    q_rows = (rng.normal(size=(40, n_actions)) * 100).astype(dtype)
+    q_rows[3] = 7.0  # a row of ties
+    next_rows = rng.integers(40, size=300)
+    rewards = rng.normal(size=300).astype(np.float32)
+    expected = rewards + 0.97 * row_max(q_rows.take(next_rows, axis=0)).astype(np.float64)
+    assert kernels.greedy_targets(q_rows, next_rows, rewards, 0.97).tobytes() == expected.tobytes()
+
+
+@pytest.mark.parametrize("row", [-1, 40])
+def test_q_learnings_compiled_targets_read_no_row_outside_the_table(row):
+    with pytest.raises(ValueError, match="outside the table"):
+        kernels.greedy_targets(np.zeros((40, 3)), np.array([0, row]), np.zeros(2, np.float32), 0.9)

@@ -1,6 +1,7 @@
 """Compiled kernels, with numba (the ``fast`` extra): each does a few dozen numpy calls' work in one
 pass, with the same results bit for bit: the vector path's actions from the same draws
-(:func:`epsilon_greedy`, :func:`break_ties`), table writes (:func:`td_write`), grid indices
+(:func:`epsilon_greedy`, :func:`break_ties`), Q-learning's targets (:func:`greedy_targets`), table
+writes (:func:`td_write`), grid indices
 (:func:`grid_index`) and adapter flags (:func:`step_flags`); the SB3 path's trace kernels are in
 :mod:`~tabular_sb3.common.trace_kernels`. Callers use the kernels when numba is installed and
 their numpy code otherwise; the tests run both and compare them. Nothing here draws random
@@ -19,6 +20,7 @@ __all__ = [
     "AVAILABLE",
     "break_ties",
     "epsilon_greedy",
+    "greedy_targets",
     "grid_index",
     "step_flags",
     "td_write",
@@ -113,6 +115,30 @@ def break_ties(
                     chosen, key = action, tie_draws[i, action]
         out[i] = chosen
         cells[i] = row * n_actions + chosen
+
+
+@_compiled
+def greedy_targets(
+    q_rows: np.ndarray, next_rows: np.ndarray, rewards: np.ndarray, gamma: float
+) -> np.ndarray:  # pragma: no cover
+    """``rewards[i] + gamma * max_a q_rows[next_rows[i], a]`` for a batch, in float64: Q-learning's
+    batched target, in the numpy code's order of operations, without its four temporary arrays.
+
+    :raises ValueError: for a row outside the table (nothing is read out of bounds)
+    """
+    n_rows, n_actions = q_rows.shape
+    out = np.empty(next_rows.shape[0], dtype=np.float64)
+    for i in range(next_rows.shape[0]):
+        row = next_rows[i]
+        if row < 0 or row >= n_rows:
+            raise ValueError("a next row is outside the table")
+        best = np.float64(q_rows[row, 0])
+        for action in range(1, n_actions):
+            value = np.float64(q_rows[row, action])
+            if value > best:
+                best = value
+        out[i] = np.float64(rewards[i]) + gamma * best
+    return out
 
 
 @_compiled

@@ -12,7 +12,7 @@ __all__ = ["check_spaces", "observation_sizes", "space_parts", "table_shape"]
 
 _NETWORK_POLICY_HINT = (
     "a Box observation space must be discretized first: wrap the env in tabular_sb3.DiscretizeObservation "
-    "or tabular_sb3.tile_coding.TileCoding"
+    "or tabular_sb3.common.tile_coding.TileCoding"
 )
 
 
@@ -33,7 +33,7 @@ def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) ->
     """Raise a ``TypeError`` naming the space unless a table can be built for these spaces.
 
     Observations may be ``Discrete`` (any ``start``), a 1-D ``MultiDiscrete``, a ``Tuple`` of
-    ``Discrete``, or tile-coded (a :class:`~tabular_sb3.tile_coding.TileSpace`); actions must be
+    ``Discrete``, or tile-coded (a :class:`~tabular_sb3.common.tile_coding.TileSpace`); actions must be
     ``Discrete`` (any ``start``).
 
     :param observation_space: the env's observation space

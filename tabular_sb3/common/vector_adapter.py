@@ -155,7 +155,8 @@ class VectorEnvAdapter(VecEnv):
         expected = (self.num_envs,)
         if rewards.shape != expected or terminated.shape != expected or truncated.shape != expected:
             _refuse_step_arrays(expected, rewards=rewards, terminated=terminated, truncated=truncated)
-        _check_observations(obs, self.num_envs)
+        if type(obs) is not np.ndarray or obs.shape[:1] != expected:
+            _check_observations(obs, self.num_envs)
         dones, real, n_done, n_resetting = self._flags(terminated, truncated, rewards)
         n_real = self.num_envs - n_resetting
         self._steps += 1

@@ -16,6 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from tabular_sb3.common import kernels
 from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.common.tabular.batched_write import BatchedWrite, row_max
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
@@ -32,8 +33,10 @@ class QLearning(TDRule):
         return reward + self.gamma * max(self.values(next_rows))
 
     def batched_target(self, rewards: np.ndarray, next_rows: np.ndarray) -> np.ndarray:
-        next_best = row_max(self.q_rows.take(next_rows, axis=0))
-        return rewards + self.gamma * next_best.astype(np.float64, copy=False)
+        if not self.batch.compiled:
+            next_best = row_max(self.q_rows.take(next_rows, axis=0))
+            return rewards + self.gamma * next_best.astype(np.float64, copy=False)
+        return kernels.greedy_targets(self.q_rows, next_rows, rewards, self.gamma)  # the same, in one pass
 
 
 class WatkinsQLambda(QLearning):
