@@ -144,7 +144,7 @@ class VectorEnvAdapter(VecEnv):
         :return: the step
         """
         obs, rewards, terminated, truncated, info = self.venv.step(actions)
-        # Native vector envs already return these types; a dtype check costs less than asarray.
+        # Native vector envs already return these types; others are converted.
         if type(rewards) is not np.ndarray or rewards.dtype != np.float32:
             rewards = np.asarray(rewards, dtype=np.float32)
         if type(terminated) is not np.ndarray or terminated.dtype != np.bool_:
@@ -196,7 +196,7 @@ class VectorEnvAdapter(VecEnv):
         next_start = steps + (self.autoreset_mode is AutoresetMode.NEXT_STEP)
         returns, starts = self._returns, self._starts
         episodes = []
-        # A few episodes end per step: scalar access costs less than four numpy calls here.
+        # A few episodes end per step: each is finished on its own.
         for i in done_index.tolist():
             episodes.append({"r": round(returns.item(i), 6), "l": steps - starts.item(i), "t": now})
             returns[i] = 0.0
