@@ -117,7 +117,7 @@ def test_the_vector_bench_interleaves_its_sides_in_chunks():
 def test_the_breakdown_sets_its_parts_against_the_measured_whole():
     result = bench_env("Taxi-v4", steps=500, repeats=1)
     assert set(result["breakdown_whole_us"]) == {ENV_EXTRA, WHOLE}
-    assert "loop statements (the rest of _steps and _learn_step)" in result["breakdown_us"]
+    assert "loop statements (the rest of the SB3 path's loop)" in result["breakdown_us"]
     report = {"date": "d", "machine": {"platform": "p", "cpus": 2}, "envs": [result]}
     printed = format_report(report)
     share = sum(result["breakdown_us"].values()) + result["breakdown_whole_us"][ENV_EXTRA]

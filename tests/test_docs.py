@@ -447,7 +447,7 @@ def test_the_package_has_docstring_examples():
     names = {test.name for test in DOCTESTS}
     assert {
         "tabular_sb3.tabular_q.tabular_q.TabularQ",
-        "tabular_sb3.tabular_q.policies.TabularPolicy",
+        "tabular_sb3.common.tabular.policies.TabularPolicy",
         "tabular_sb3.common.schedules.ExponentialSchedule",
         "tabular_sb3.common.discretizer.Discretizer",
         "tabular_sb3.common.wrappers.DiscretizeObservation",

@@ -151,8 +151,9 @@ def test_stop_training_on_max_episodes_counts_dones():
     callback = StopTrainingOnMaxEpisodes(max_episodes=5)
     model = TabularQ(frozen_lake(), seed=0).learn(100_000, callback=callback)
     assert callback.n_episodes == 5
-    # As in DQN, the episode that triggered the stop is not counted by the model.
-    assert model._episode_num == 4
+    # Unlike DQN, the step that stopped it is learned, so its episode is counted by the model too.
+    assert model._episode_num == 5
+    assert model.policy.visits.sum() == model.num_timesteps
 
 
 def test_progress_bar_runs(capsys):

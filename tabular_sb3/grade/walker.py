@@ -28,6 +28,14 @@ _STEPPED_BY_P = (FrozenLakeEnv, CliffWalkingEnv, TaxiEnv)
 _PLAIN_WRAPPERS = (TimeLimit, OrderEnforcing, PassiveEnvChecker)
 
 
+def _plain(layer: gym.Wrapper) -> bool:
+    kind = type(layer)
+    # Importing rl-zoo3 replaces TimeLimit by its PatchedTimeLimit, which ends episodes alike.
+    return kind in _PLAIN_WRAPPERS or (
+        isinstance(layer, TimeLimit) and kind.__module__ == "rl_zoo3.gym_patches"
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class TransitionWalker:
     """``P`` as arrays ``(n_states, n_actions, most outcomes)``, in ``P``'s order of outcomes.
@@ -53,7 +61,7 @@ class TransitionWalker:
         """
         max_steps, layer = None, env
         while isinstance(layer, gym.Wrapper):
-            if type(layer) not in _PLAIN_WRAPPERS:
+            if not _plain(layer):
                 return None
             if isinstance(layer, TimeLimit):
                 max_steps = int(layer._max_episode_steps)

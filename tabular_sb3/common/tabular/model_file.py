@@ -311,15 +311,16 @@ def table_dtype(settings: dict[str, Any]) -> str:
 
 
 def custom_fields(custom_objects: Any) -> dict[str, Any]:
+    """``load``'s ``custom_objects`` as a file would store them; as in SB3, a name the file does not
+    hold has no effect (rl-zoo3 passes ``lr_schedule`` and ``clip_range`` to every algorithm)."""
     if custom_objects is None:
         return {}
-    if not isinstance(custom_objects, dict):
-        raise TypeError(f"custom_objects must be a dict or None, got {type(custom_objects).__name__}")
-    unknown = set(custom_objects) - set(FIELDS)
-    if unknown:
-        raise ValueError(f"custom_objects names no field of a model file: {shown(sorted(unknown))}")
+    if not isinstance(custom_objects, dict) or not all(isinstance(name, str) for name in custom_objects):
+        raise TypeError(f"custom_objects must be a dict of field names or None, got {shown(custom_objects)}")
     converted = {}
     for name, value in custom_objects.items():
+        if name not in FIELDS:
+            continue
         try:  # the value as a file would store it, then checked as the file's would be
             converted[name] = FIELDS[name].to_json(value)
         except (TypeError, ValueError, AttributeError) as error:
