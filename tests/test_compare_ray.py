@@ -45,7 +45,13 @@ RUN_TIMING = {
 }
 RECORD_TIMING = {"train_time", "wall_time"}
 SUMMARY_TIMING = {"created", "runs_started", "runs_finished", "runs_load_average", "command", "backend"}
-ALGORITHM_TIMING = {"steps_per_second", "train_seconds", "wall_seconds", "train_seconds_to_threshold"}
+ALGORITHM_TIMING = {
+    "steps_per_second",
+    "train_seconds",
+    "wall_seconds",
+    "train_seconds_to_threshold",
+    "figure_seconds",
+}
 RATIO_TIMING = {"steps_per_second", "train_seconds_to_threshold"}
 
 
