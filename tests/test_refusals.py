@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import TinyChain
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -118,3 +119,68 @@ def test_sarsa_learns_its_waiting_transition_when_loaded_onto_another_number_of_
     loaded.learn(3, reset_num_timesteps=False)
     # Every waiting transition is learned (with the expectation), then one step of 3 envs waits.
     assert int(loaded.policy.visits.sum()) == visits + waiting
+
+
+def _sarsa_waiting_on_tiles(tmp_path: Any) -> Any:
+    model = TabularSARSA("MountainCar-v0", seed=0).learn(50)
+    assert model._pending_updates is not None
+    model.save(tmp_path / "model.zip")
+    return tmp_path / "model.zip"
+
+
+def test_a_tile_coded_files_waiting_rows_must_be_one_per_tiling(tmp_path):
+    from test_save_exclude import rewritten
+
+    def shuffle(data: dict[str, Any]) -> None:
+        rows = data["pending_updates"][0]["rows"]
+        data["pending_updates"][0]["rows"] = [rows[1], rows[0], *rows[2:]]  # tilings 1, 0, ...
+
+    path = rewritten(_sarsa_waiting_on_tiles(tmp_path), shuffle)
+    with pytest.raises(InvalidModelFile, match="must hold one row of each tiling, in order"):
+        TabularSARSA.load(path)
+
+
+def test_a_files_grid_that_does_not_fit_its_table_is_refused(tmp_path):
+    from test_save_exclude import rewritten
+
+    TabularQ("MountainCar-v0", preset="grid", seed=0).learn(50).save(tmp_path / "model.zip")
+
+    def wider(data: dict[str, Any]) -> None:
+        data["discretizer"]["bins"] = [11, 10]  # 110 cells for a table of 100 rows
+
+    with pytest.raises(InvalidModelFile, match="discretizer"):
+        TabularQ.load(rewritten(tmp_path / "model.zip", wider))
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_huge_finite_values_make_learn_refuse_with_a_value_error(algo):
+    model = algo("FrozenLake-v1", learning_rate=1.0, gamma=1.0, seed=0)
+    model.q_table[:, 0] = -1.7e308  # a TD error from -1.7e308 to +1.7e308 overflows
+    model.q_table[:, 1:] = 1.7e308
+    if isinstance(model, DoubleQ):
+        model.q_table_a[...] = model.q_table_b[...] = model.q_table
+    with pytest.raises(ValueError, match="non-finite TD update"):
+        model.learn(2_000)
+    assert np.isfinite(model.q_table).all()
+
+
+class RaiseAtStart(BaseCallback):
+    def _on_training_start(self) -> None:
+        raise RuntimeError("refused at the start")
+
+    def _on_step(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_a_callback_raising_at_the_start_leaves_a_fresh_start_that_learns_as_one(algo):
+    # With reset_num_timesteps=True the counters and the env are reset before on_training_start:
+    # the model is then a fresh start on its table, and learning goes on as from one.
+    model = algo("FrozenLake-v1", seed=0).learn(300)
+    twin = algo("FrozenLake-v1", seed=0).learn(300)
+    with pytest.raises(RuntimeError, match="refused at the start"):
+        model.learn(500, callback=RaiseAtStart())
+    assert model.num_timesteps == 0
+    model.learn(500, reset_num_timesteps=False)
+    twin.learn(500)
+    np.testing.assert_array_equal(model.q_table, twin.q_table)
