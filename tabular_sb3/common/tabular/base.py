@@ -388,8 +388,10 @@ class TabularAlgorithm(BaseAlgorithm):
         :param kwargs: hyperparameters to change on the loaded model (e.g. ``gamma=0.9``)
         :return: the model
         """
+        args.check_load_overrides(kwargs)
+        rebuild_exploration = bool(args.EXPLORATION_ARGUMENTS & set(kwargs))
         options = (device, custom_objects, print_system_info, force_reset, max_table_bytes, kwargs)
-        return model_load.load_model(cls, path, env, *options)  # type: ignore[return-value]
+        return model_load.load_model(cls, path, env, *options, rebuild_exploration)  # type: ignore[return-value]
 
     def get_parameters(self) -> dict[str, dict]:
         """The table, as ``{"policy": {"q_table": array, "visits": array}}`` (copies)."""

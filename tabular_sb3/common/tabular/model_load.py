@@ -236,11 +236,10 @@ def load_model(
     force_reset: bool,
     max_table_bytes: int | None,
     overrides: dict[str, Any],
+    rebuild_exploration: bool,
 ) -> TabularAlgorithm:
-    """``TabularAlgorithm.load``: read and check the file, build the model, attach ``env``."""
-    from tabular_sb3.common.tabular import arguments as args
-
-    args.check_load_overrides(overrides)
+    """``TabularAlgorithm.load``, its arguments checked: read and check the file, build the model,
+    attach ``env``."""
     loaded = read_model_file(path, model_class, custom_objects, max_table_bytes)
     wrapped = None if env is None else model_class._wrap_env(env, int(loaded.arguments.get("verbose", 0)))
     if print_system_info:
@@ -248,7 +247,6 @@ def load_model(
         print(loaded.system_info or "(not stored)")
         print("== CURRENT SYSTEM INFO ==")
         print(system_info())
-    rebuild_exploration = bool(args.EXPLORATION_ARGUMENTS & set(overrides))
     model = build_model(model_class, loaded, overrides, device, rebuild_exploration)
     if wrapped is not None:
         model._check_env(wrapped)
