@@ -19,6 +19,7 @@ from conftest import frozen_lake
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.common.archive import InvalidModelFile
+from tabular_sb3.common.tabular.model_file import Field
 
 
 class TwoTables(TabularQ):
@@ -191,4 +192,76 @@ def test_an_extra_table_name_must_be_free(name, tmp_path):
         extra_tables: ClassVar[tuple[Any, ...]] = (name,)
 
     with pytest.raises(TypeError, match=r"extra_tables holds .*, not a free array name"):
+        Clashing(frozen_lake()).save(tmp_path / "model.zip")
+
+
+def _counts_field(name: str, value: Any, stored: Any) -> list[int]:
+    if not isinstance(value, list) or len(value) != stored.rows or not all(type(v) is int for v in value):
+        raise InvalidModelFile(f"{name} must be a list of {stored.rows} ints, got {value!r}")
+    return value
+
+
+class OwnState(TabularQ):
+    """An algorithm with state of its own across ``learn`` calls, as Dyna-Q's model is."""
+
+    algorithm_name: ClassVar[str] = "own_state"
+    extra_fields: ClassVar[dict[str, Any]] = {"row_counts": Field("row_counts", _counts_field, list)}
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self.row_counts = [0] * self.policy.q_table.shape[0]
+
+
+def own_state() -> OwnState:
+    model = OwnState(frozen_lake(), seed=0).learn(100)
+    model.row_counts = list(range(model.q_table.shape[0]))
+    return model
+
+
+def test_an_algorithms_own_field_round_trips():
+    model = own_state()
+    loaded = OwnState.load(io.BytesIO(saved(model)))
+    assert loaded.row_counts == model.row_counts
+    assert json.loads(members(saved(model))["data"])["row_counts"] == model.row_counts
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (lambda data: data.pop("row_counts"), r"lacks the fields \['row_counts'\]"),
+        (lambda data: data.update(row_counts=[1.5] * 16), r"row_counts must be a list of 16 ints"),
+    ],
+)
+def test_an_algorithms_own_field_is_checked(change, match):
+    stored = members(saved(own_state()))
+    data = json.loads(stored["data"])
+    change(data)
+    stored["data"] = json.dumps(data).encode()
+    with pytest.raises(InvalidModelFile, match=match):
+        OwnState.load(rezip(stored))
+
+
+def test_an_algorithms_own_field_is_unknown_to_other_algorithms():
+    stored = members(saved(TabularQ(frozen_lake(), seed=0)))
+    data = json.loads(stored["data"])
+    data["row_counts"] = [0] * 16
+    stored["data"] = json.dumps(data).encode()
+    with pytest.raises(InvalidModelFile, match=r"unknown to format_version 2: \['row_counts'\]"):
+        TabularQ.load(rezip(stored))
+
+
+def test_custom_objects_reach_an_algorithms_own_field():
+    counts = [2] * 16
+    loaded = OwnState.load(io.BytesIO(saved(own_state())), custom_objects={"row_counts": counts})
+    assert loaded.row_counts == counts
+    with pytest.raises(ValueError, match=r"row_counts.*must be a list of 16 ints"):
+        OwnState.load(io.BytesIO(saved(own_state())), custom_objects={"row_counts": [0.5]})
+
+
+@pytest.mark.parametrize("name", ["gamma", "algorithm", "checksums"])
+def test_an_own_field_name_must_be_free(name, tmp_path):
+    class Clashing(OwnState):
+        extra_fields: ClassVar[dict[str, Any]] = {name: Field("row_counts", _counts_field, list)}
+
+    with pytest.raises(TypeError, match=r"extra_fields must map new field names"):
         Clashing(frozen_lake()).save(tmp_path / "model.zip")

@@ -28,7 +28,7 @@ from tabular_sb3.common.archive import write_archive
 from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.common.env_spec import SuccessCriterion
 from tabular_sb3.common.tabular import arguments as args
-from tabular_sb3.common.tabular import logs, model_file, model_load, sb3_path, vector_path
+from tabular_sb3.common.tabular import field_names, logs, model_file, model_load, sb3_path, vector_path
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
 from tabular_sb3.common.tabular.policies import TabularPolicy
@@ -63,6 +63,8 @@ class TabularAlgorithm(BaseAlgorithm):
     batched_rule: ClassVar[bool] = True
     #: Arrays of ``q_table``'s shape and dtype, attributes of the model, saved and loaded beside it.
     extra_tables: ClassVar[tuple[str, ...]] = ()
+    #: The algorithm's own ``data`` fields, for the state its rule keeps across ``learn`` calls.
+    extra_fields: ClassVar[dict[str, model_file.Field]] = {}
     policy: TabularPolicy
     exploration_schedule: Schedule
 
@@ -360,7 +362,7 @@ class TabularAlgorithm(BaseAlgorithm):
             gives them the preset's value, else the default; the table's own fields are refused
         :param include: names to keep even if ``exclude`` lists them
         """
-        excluded = model_file.excluded_fields(type(self), exclude, include)
+        excluded = field_names.excluded_fields(type(self), exclude, include)
         data, arrays = model_file.model_to_file(self, excluded)
         write_archive(path, data, arrays, kind="model")
 

@@ -25,16 +25,15 @@ from tabular_sb3.common.checks import DEFAULT_MAX_TABLE_BYTES, check_int, check_
 from tabular_sb3.common.file_fields import exact_keys, file_int, file_str, from_file
 from tabular_sb3.common.spaces import space_from_json
 from tabular_sb3.common.table_spaces import table_shape
+from tabular_sb3.common.tabular.field_names import check_names, custom_fields, preset_arguments
 from tabular_sb3.common.tabular.file_checks import Stored, pending_draws_array, traces_array
 from tabular_sb3.common.tabular.model_file import (
-    FIELDS,
     POLICY_FIELDS,
     TABLE_FIELDS,
+    Field,
     PathOrFile,
     check_extra_table_names,
-    check_names,
-    custom_fields,
-    preset_arguments,
+    fields_of,
     table_dtype,
     table_settings,
 )
@@ -85,20 +84,21 @@ def read_model_file(
     if max_table_bytes is not None:
         check_int("max_table_bytes", max_table_bytes, low=1)
     check_extra_table_names(model_class)
-    custom = custom_fields(custom_objects)
+    fields = fields_of(model_class)
+    custom = custom_fields(custom_objects, fields)
     extra = model_class.extra_tables
     data, arrays = read_archive(
         path, "model", lambda data: _member_limits(data, model_class, max_table_bytes)
     )
-    excluded = check_names(data, arrays, custom)
-    values = {name: value for name, value in data.items() if name in FIELDS}
+    excluded = check_names(data, arrays, custom, fields)
+    values = {name: value for name, value in data.items() if name in fields}
     values.update(custom)
 
     def field(name: str, stored: Stored | None = None) -> Any:
         """The checked value of a field; a ``custom_objects`` entry's error is a ``ValueError``."""
         where = name if name not in custom else f"custom_objects[{name!r}]"
         try:
-            return FIELDS[name].check(where, values[name], stored)  # type: ignore[arg-type]
+            return fields[name].check(where, values[name], stored)  # type: ignore[arg-type]
         except InvalidModelFile as error:
             if name not in custom:
                 raise
@@ -121,7 +121,7 @@ def read_model_file(
         model_class._check_extra_tables({name: arrays[name] for name in ("q_table", *extra)})
     except ValueError as error:
         raise InvalidModelFile(str(error)) from None
-    return _loaded(stored, settings, checked, excluded, arrays, extra)
+    return _loaded(stored, settings, checked, excluded, arrays, extra, fields)
 
 
 def _member_limits(
@@ -148,15 +148,16 @@ def _loaded(
     excluded: set[str],
     arrays: dict[str, np.ndarray],
     extra: tuple[str, ...],
+    fields: dict[str, Field],
 ) -> LoadedModel:
     """The checked fields sorted into constructor arguments and attributes."""
     saved_system = checked.pop("system_info", None)
     arguments: dict[str, Any] = {
-        str(f.argument): checked.pop(name) for name, f in FIELDS.items() if f.argument and name in checked
+        str(f.argument): checked.pop(name) for name, f in fields.items() if f.argument and name in checked
     }
     arguments.update(policy_kwargs=settings, **preset_arguments(excluded, checked.get("env_spec")))
     attributes: dict[str, Any] = {
-        str(FIELDS[name].attribute): value for name, value in checked.items() if FIELDS[name].attribute
+        str(fields[name].attribute): value for name, value in checked.items() if fields[name].attribute
     }
     attributes.update(
         observation_space=stored.observation_space, action_space=stored.action_space, n_envs=stored.n_envs
