@@ -6,6 +6,7 @@ from tabular_sb3.common.wrappers import DiscretizeObservation, EarlyTerminationP
 from tabular_sb3.double_q import DoubleQ
 from tabular_sb3.envs import register_envs
 from tabular_sb3.expected_sarsa import ExpectedSARSA
+from tabular_sb3.n_step_sarsa import NStepSARSA
 from tabular_sb3.sarsa import TabularSARSA
 from tabular_sb3.tabular_q import TabularQ
 from tabular_sb3.version import __version__
@@ -16,6 +17,7 @@ __all__ = [
     "DoubleQ",
     "EarlyTerminationPenalty",
     "ExpectedSARSA",
+    "NStepSARSA",
     "TabularPolicy",
     "TabularQ",
     "TabularSARSA",

@@ -46,6 +46,7 @@ __all__ = [
     "rng_state_field",
     "tile_coder_field",
     "waiting_field",
+    "waiting_transition",
 ]
 
 
@@ -204,6 +205,12 @@ def waiting_field(name: str, value: Any, stored: Stored) -> list[Any] | None:
         None if entry is None else _waiting(f"{name}[{env}]", entry, stored)
         for env, entry in enumerate(value)
     ]
+
+
+def waiting_transition(name: str, entry: Any, stored: Stored) -> tuple[Any, ...]:
+    """One waiting transition, ``{rows, action, reward, next_rows, lr}``, as the model keeps it: an
+    entry of :func:`waiting_field`, or of an algorithm's own field (n-step SARSA's windows)."""
+    return _waiting(name, entry, stored)
 
 
 def _waiting(name: str, entry: Any, stored: Stored) -> tuple[Any, ...]:
