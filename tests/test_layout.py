@@ -72,7 +72,7 @@ def test_common_imports_only_common(name):
     assert not outside, f"common/{name}.py imports {sorted(outside)}"
 
 
-ALGORITHMS = ("tabular_q", "sarsa", "expected_sarsa", "double_q")
+ALGORITHMS = ("tabular_q", "sarsa", "expected_sarsa", "double_q", "n_step_sarsa")
 APPLICATIONS = ("bench", "cli", "compare", "grade", "plotting", "tune", "vector", "zoo")
 BASE_MODULES = sorted(path.stem for path in (PACKAGE / "common" / "tabular").glob("*.py"))
 
