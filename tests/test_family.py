@@ -18,14 +18,15 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, ExpectedSARSA, NStepSARSA, TabularQ, TabularSARSA
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
 from tabular_sb3.common.tabular.explorer import expected_value
 from tabular_sb3.common.tabular.td_write import StepWrite, TDStats
 from tabular_sb3.double_q.double_q import DoubleQLearning
 from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
 
-FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
+# Every registered algorithm beside TabularQ: a newly registered one is run by these tests too.
+FAMILY = [algo for algo in TABULAR_ALGORITHMS.values() if algo is not TabularQ]
 LR, GAMMA = 0.5, 0.9
 INITIAL = np.array([[0.2, 0.1], [0.0, 0.3], [0.0, 0.0]])
 
@@ -123,7 +124,7 @@ def test_double_q_acts_on_the_mean_and_picks_both_tables():
     assert changed_b > 0
 
 
-@pytest.mark.parametrize("algo", [ExpectedSARSA, DoubleQ])
+@pytest.mark.parametrize("algo", [algo for algo in FAMILY if not algo.supports_traces])
 def test_algorithms_without_traces_refuse_a_lambda_and_drop_the_presets(algo):
     with pytest.raises(ValueError, match=f"{algo.__name__} has no eligibility traces"):
         algo("FrozenLake-v1", trace_lambda=0.9)
@@ -144,6 +145,7 @@ def test_the_registry_names_every_algorithm():
         "sarsa": "TabularSARSA",
         "expected_sarsa": "ExpectedSARSA",
         "double_q": "DoubleQ",
+        "n_step_sarsa": "NStepSARSA",
     }
     with pytest.raises(ValueError, match="unknown tabular algorithm 'sarsa_lambda'; known: tabular_q"):
         get_algorithm("sarsa_lambda")
@@ -184,10 +186,11 @@ def test_learning_runs_are_reproducible(algo):
 
 
 @pytest.mark.parametrize(
-    ("algo", "kwargs"), [(TabularSARSA, {}), (TabularSARSA, {"trace_lambda": 0.5}), (DoubleQ, {})]
+    ("algo", "kwargs"),
+    [(TabularSARSA, {}), (TabularSARSA, {"trace_lambda": 0.5}), (DoubleQ, {}), (NStepSARSA, {"n_steps": 4})],
 )
 def test_a_saved_and_loaded_run_resumes_exactly(algo, kwargs, tmp_path):
-    """SARSA's waiting transitions and Double Q's two tables are part of the file."""
+    """SARSA's waiting transitions, Double Q's two tables and n-step SARSA's windows are part of the file."""
     uninterrupted = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
     saved = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
     saved.save(tmp_path / "model.zip")

@@ -5,9 +5,10 @@ from __future__ import annotations
 import pytest
 from stable_baselines3.common.env_util import make_vec_env
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
+from tabular_sb3 import TabularQ
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 
-ALGORITHMS = [TabularQ, TabularSARSA, ExpectedSARSA, DoubleQ]
+ALGORITHMS = list(TABULAR_ALGORITHMS.values())  # every registered algorithm
 
 
 @pytest.mark.parametrize("algo", ALGORITHMS)

@@ -14,10 +14,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, TabularQ, TabularSARSA
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.common.archive import InvalidModelFile
 
-ALGORITHMS = [TabularQ, TabularSARSA, ExpectedSARSA, DoubleQ]
+ALGORITHMS = list(TABULAR_ALGORITHMS.values())  # every registered algorithm
 
 
 def _state(model: Any) -> tuple[Any, ...]:
@@ -39,6 +40,8 @@ def _state(model: Any) -> tuple[Any, ...]:
 @pytest.mark.parametrize("total", [10**400, 2**62 + 1, 0, -3])
 @pytest.mark.parametrize("reset", [True, False])
 def test_a_refused_step_budget_changes_nothing(algo, vector, total, reset):
+    if vector and not algo.batched_rule:
+        pytest.skip(f"{algo.__name__} has no batched rule: the vector path refuses it (test_vector_family)")
     env = SyncVectorEnv([TinyChain] * 2, autoreset_mode=AutoresetMode.NEXT_STEP) if vector else None
     model = algo(env if vector else DummyVecEnv([TinyChain]), seed=0).learn(50)
     before = _state(model)

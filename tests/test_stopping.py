@@ -16,9 +16,10 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from stable_baselines3.common.callbacks import BaseCallback, StopTrainingOnMaxEpisodes
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 
-ALGORITHMS = [TabularQ, TabularSARSA, ExpectedSARSA, DoubleQ]
+ALGORITHMS = list(TABULAR_ALGORITHMS.values())  # every registered algorithm
 
 
 def chain_env(vector: bool) -> Any:
@@ -45,6 +46,8 @@ class StopAt(BaseCallback):
 @pytest.mark.parametrize("vector", [False, True], ids=["VecEnv", "VectorEnv"])
 @pytest.mark.parametrize("algo", ALGORITHMS)
 def test_one_episode_per_learn_call_learns_every_terminal_step(algo, vector):
+    if vector and not algo.batched_rule:
+        pytest.skip(f"{algo.__name__} has no batched rule: the vector path refuses it (test_vector_family)")
     # The chain's only reward above 0 is its terminal one: unlearned, every value stays at or below 0.
     model = algo(chain_env(vector), learning_rate=0.5, gamma=0.9, seed=0)
     for _ in range(20):
@@ -76,6 +79,8 @@ def test_the_callback_sees_the_table_before_the_step_it_stops_at(algo, vector):
 @pytest.mark.parametrize("vector", [False, True], ids=["VecEnv", "VectorEnv"])
 @pytest.mark.parametrize("algo", ALGORITHMS)
 def test_a_stopped_run_resumed_equals_an_uninterrupted_one(algo, vector):
+    if vector and not algo.batched_rule:
+        pytest.skip(f"{algo.__name__} has no batched rule: the vector path refuses it (test_vector_family)")
     settings = {"seed": 2, **FLAT}
     whole = algo(chain_env(vector), **settings).learn(300)
     stopped = algo(chain_env(vector), **settings).learn(300, callback=StopAt(37))

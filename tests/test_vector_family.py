@@ -20,7 +20,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularPolicy, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, TabularPolicy, TabularQ, TabularSARSA
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.common.tabular import batched_write
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
@@ -30,7 +31,9 @@ from tabular_sb3.double_q.double_q import BatchedDoubleQLearning
 from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
 from tabular_sb3.sarsa.sarsa import BatchedSARSA
 
-FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
+# Every registered algorithm beside TabularQ with a batched rule; the others are refused here.
+FAMILY = [algo for algo in TABULAR_ALGORITHMS.values() if algo is not TabularQ and algo.batched_rule]
+ONE_ENV_ONLY = [algo for algo in TABULAR_ALGORITHMS.values() if not algo.batched_rule]
 GAMMA, LR, EPS = 0.5, 0.1, 0.4
 
 # A batch of six envs on a 3-state, 2-action table: envs 0 and 1 take the same entry (0, 1), env 3
@@ -279,6 +282,19 @@ def test_an_algorithm_without_a_batched_rule_is_refused():
 
     with pytest.raises(ValueError, match="OneEnvOnly has no batched update rule"):
         OneEnvOnly(chains([None, None]))
+
+
+@pytest.mark.parametrize("algo", ONE_ENV_ONLY)
+def test_a_registered_algorithm_without_a_batched_rule_is_refused_before_learning(algo, tmp_path):
+    with pytest.raises(ValueError, match=f"{algo.__name__} has no batched update rule"):
+        algo(chains([None, None]))
+    algo(TinyChain(), seed=0).learn(5).save(tmp_path / "model.zip")
+    loaded = algo.load(tmp_path / "model.zip", env=chains([None, None]))
+    before = loaded.q_table.copy()
+    with pytest.raises(ValueError, match=f"{algo.__name__} has no batched update rule"):
+        loaded.learn(10)
+    np.testing.assert_array_equal(loaded.q_table, before)
+    assert loaded.num_timesteps == 5
 
 
 # ------------------------------------------------------------------------ learning, SB3 tools
