@@ -391,3 +391,34 @@ def test_one_episode_strengthens_the_last_n_actions(n):
     assert model.num_timesteps == 11
     strengthened = np.flatnonzero(model.q_table[:, 1] > 1e-6)
     assert strengthened.tolist() == list(range(11 - min(n, 11), 11))
+
+
+# ------------------------------------------------------------------ learning
+OPEN_GRID = ["SFFFFFFF"] + ["FFFFFFFF"] * 6 + ["FFFFFFFG"]  # FrozenLake without holes: 14 steps
+
+
+def first_episodes_steps(n: int, seed: int, episodes: int = 20) -> int:
+    env = gym.make("FrozenLake-v1", desc=OPEN_GRID, is_slippery=False, max_episode_steps=400)
+    model = NStepSARSA(
+        env,
+        n_steps=n,
+        learning_rate=0.1,
+        gamma=0.95,
+        exploration_initial_eps=0.1,
+        exploration_final_eps=0.1,
+        q_init=0.0,
+        seed=seed,
+    )
+    model.learn(10**6, callback=StopTrainingOnMaxEpisodes(max_episodes=episodes))
+    assert len(model.ep_info_buffer) == episodes
+    return sum(int(info["l"]) for info in model.ep_info_buffer)
+
+
+def test_more_steps_propagate_the_goal_faster():
+    """Sutton & Barto's section 7.2 claim, on an open 8x8 grid whose only reward is the goal's:
+    n=4 needs fewer steps over the first 20 episodes than one-step SARSA. Over seeds 0-9, 10-19
+    and 20-29 the ratio of the means was 0.50, 0.49 and 0.53; the test asks for 0.75."""
+    seeds = range(10)
+    one_step = np.mean([first_episodes_steps(1, seed) for seed in seeds])
+    four_step = np.mean([first_episodes_steps(4, seed) for seed in seeds])
+    assert four_step < 0.75 * one_step

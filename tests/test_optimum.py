@@ -289,7 +289,7 @@ def test_q_learning_with_step_size_one_reaches_q_star_on_deterministic_envs(
 # At a constant epsilon the on-policy rules learn the values of the epsilon-greedy policy they
 # follow, whose best greedy action can differ from Q*'s (FrozenLake's state 2); the off-policy
 # ones learn Q* itself.
-ON_POLICY = {"sarsa": 0.1, "expected_sarsa": 0.1}
+ON_POLICY = {"sarsa": 0.1, "expected_sarsa": 0.1, "n_step_sarsa": 0.1}
 OFF_POLICY = {"tabular_q": 0.0, "double_q": 0.0}
 
 
