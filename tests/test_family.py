@@ -151,10 +151,15 @@ def test_the_registry_names_every_algorithm():
         get_algorithm("sarsa_lambda")
 
 
+# n-step returns carry each exploratory -10 into n targets: at the preset's step size 0.5,
+# NStepSARSA (n=4) scored -114 to -8 over seeds 1-4 (100 evaluation episodes), at 0.2 4 to 7.
+TAXI_SETTINGS = {"n_step_sarsa": {"learning_rate": 0.2}}
+
+
 @pytest.mark.parametrize("algo", FAMILY)
 def test_taxi_is_learned_by_every_member(algo):
     env_id = "Taxi-v4"
-    model = algo(env_id, seed=1).learn(100_000)
+    model = algo(env_id, seed=1, **TAXI_SETTINGS.get(algo.algorithm_name, {})).learn(100_000)
     mean, _ = evaluate_policy(model, gym.make(env_id, max_episode_steps=200), n_eval_episodes=20, warn=False)
     # A random policy scores about -770 and an optimal one about 8. At this budget, over seeds 1 to 3,
     # Expected SARSA and Double Q reach 7 to 8; SARSA (on-policy, step size 0.5) -45 to -4.

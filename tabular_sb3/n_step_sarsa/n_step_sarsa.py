@@ -119,13 +119,8 @@ class NStepSARSARule(TDRule):
 
 def _transition_to_json(transition: Transition) -> dict[str, Any]:
     rows, action, reward, next_rows, lr = transition
-    return dict(
-        zip(
-            _KEYS,
-            ([int(r) for r in rows], int(action), float(reward), [int(r) for r in next_rows], float(lr)),
-            strict=True,
-        )
-    )
+    values = ([int(r) for r in rows], int(action), float(reward), [int(r) for r in next_rows], float(lr))
+    return dict(zip(_KEYS, values, strict=True))
 
 
 def _windows_to_json(windows: list[list[Transition]]) -> list[list[dict[str, Any]]]:
