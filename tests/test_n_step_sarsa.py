@@ -261,6 +261,17 @@ def test_a_reset_env_learns_the_loaded_windows_at_once(tmp_path):
     assert len(loaded._windows[0]) == 1
 
 
+def test_a_model_loaded_on_more_envs_saves_its_windows_for_its_next_learn(tmp_path):
+    NStepSARSA("CliffWalking-v1", n_steps=4, seed=0).learn(999).save(tmp_path / "one.zip")
+    three = NStepSARSA.load(tmp_path / "one.zip", env=make_vec_env("CliffWalking-v1", n_envs=3))
+    three.save(tmp_path / "three.zip")  # before it learns: the one env's window is kept
+    reloaded = NStepSARSA.load(tmp_path / "three.zip", env=make_vec_env("CliffWalking-v1", n_envs=3))
+    assert reloaded._windows == NStepSARSA.load(tmp_path / "one.zip")._windows
+    assert len(reloaded._windows[0]) == 4
+    reloaded.learn(30)  # they are flushed (their episode does not go on), then each env has its own
+    assert len(reloaded._windows) == 3
+
+
 def _stored(model: NStepSARSA) -> dict[str, bytes]:
     buffer = io.BytesIO()
     model.save(buffer)
@@ -288,7 +299,10 @@ FILE_DEFECTS = {
     "n_steps 0": (lambda d: d.update(n_steps=0), r"n_steps must be >= 1"),
     "n_steps a bool": (lambda d: d.update(n_steps=True), r"n_steps must be an int"),
     "no windows": (lambda d: d.pop("n_step_windows"), r"lacks the fields \['n_step_windows'\]"),
-    "a window per env": (lambda d: d.update(n_step_windows=[]), r"n_step_windows must be a list of 1 lists"),
+    "a window per env": (
+        lambda d: d.update(n_step_windows=[]),
+        r"n_step_windows must be a non-empty list of lists of transitions",
+    ),
     "too long for n": (
         _window_edit(lambda w: w.extend([dict(w[-1], rows=w[-1]["next_rows"])] * 1)),
         r"n_step_windows\[0\] holds 4 transitions, more than n_steps=3",

@@ -128,15 +128,13 @@ def _windows_to_json(windows: list[list[Transition]]) -> list[list[dict[str, Any
 
 
 def _windows_field(name: str, value: Any, stored: Stored) -> list[list[Transition]]:
-    """The stored windows: one list per env of transitions that follow on from each other
-    (each checked as SARSA's waiting ones are); their length is checked against ``n_steps`` when
-    the model takes them (:attr:`NStepSARSA._windows`)."""
-    if (
-        not isinstance(value, list)
-        or len(value) != stored.n_envs
-        or not all(isinstance(w, list) for w in value)
-    ):
-        raise InvalidModelFile(f"{name} must be a list of {stored.n_envs} lists of transitions")
+    """The stored windows: one list per env of the run that left them, of transitions that follow
+    on from each other (each checked as SARSA's waiting ones are). Their number may differ from the
+    file's ``n_envs`` (a model loaded on another number of envs, saved before it learned: its next
+    ``learn`` flushes them); their length is checked against ``n_steps`` when the model takes them
+    (:attr:`NStepSARSA._windows`)."""
+    if not isinstance(value, list) or not value or not all(isinstance(w, list) for w in value):
+        raise InvalidModelFile(f"{name} must be a non-empty list of lists of transitions, one per env")
     windows = []
     for env, entries in enumerate(value):
         if len(entries) > MAX_N_STEPS:
