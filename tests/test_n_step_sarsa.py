@@ -80,7 +80,7 @@ def hand_n_step_sarsa(env: gym.Env, n: int, steps: int, alpha: float, gamma: flo
     due when the budget ends stay undone (the package keeps them waiting).
     """
     q = [[0.0] * env.action_space.n for _ in range(env.observation_space.n)]
-    draws = Draws(seed)
+    draws, ends = Draws(seed), {"terminated": 0, "truncated": 0}
     done_steps = 0
     while done_steps < steps:
         s_list, a_list, r_list = [env.reset()[0]], [draws.choose(q[0], eps)], [0.0]
@@ -91,6 +91,7 @@ def hand_n_step_sarsa(env: gym.Env, n: int, steps: int, alpha: float, gamma: flo
             s_list.append(s)
             r_list.append(r)
             if terminated or truncated:
+                ends["terminated" if terminated else "truncated"] += 1
                 big_t = t + 1
                 for tau in range(max(0, t - n + 1), big_t):
                     g = sum(gamma ** (i - tau - 1) * r_list[i] for i in range(tau + 1, big_t + 1))
@@ -101,7 +102,7 @@ def hand_n_step_sarsa(env: gym.Env, n: int, steps: int, alpha: float, gamma: flo
                     q[s_list[tau]][a_list[tau]] += alpha * (g - q[s_list[tau]][a_list[tau]])
                 break
             if done_steps == steps:
-                return q
+                return q, ends
             a_list.append(draws.choose(q[s], eps))
             tau = t - n + 1
             if tau >= 0:
@@ -109,7 +110,7 @@ def hand_n_step_sarsa(env: gym.Env, n: int, steps: int, alpha: float, gamma: flo
                 g += gamma**n * q[s_list[tau + n]][a_list[tau + n]]
                 q[s_list[tau]][a_list[tau]] += alpha * (g - q[s_list[tau]][a_list[tau]])
             t += 1
-    return q
+    return q, ends
 
 
 def constant_model(algo: type, env: Any, **kwargs: Any) -> Any:
@@ -122,22 +123,10 @@ def constant_model(algo: type, env: Any, **kwargs: Any) -> Any:
 def test_n_step_sarsa_matches_the_books_pseudocode_by_hand(n, seed):
     steps = 300  # many episodes, terminated and truncated, and a window left waiting at the end
     model = constant_model(NStepSARSA, corridor(), n_steps=n, seed=seed).learn(steps)
-    expected = hand_n_step_sarsa(corridor(), n, steps, 0.3, 0.9, 0.2, seed)
+    expected, ends = hand_n_step_sarsa(corridor(), n, steps, 0.3, 0.9, 0.2, seed)
+    assert min(ends.values()) >= 1  # both kinds of episode end were learned
+    assert model._episode_num == sum(ends.values())
     np.testing.assert_array_equal(model.q_table, np.array(expected))
-
-
-def test_the_hand_run_sees_both_episode_ends():
-    ends = {"terminated": 0, "truncated": 0}
-    env, draws = corridor(), Draws(0)
-    for _ in range(40):
-        env.reset()
-        while True:
-            _, _, terminated, truncated, _ = env.step(draws.choose([0.0, 0.0], 0.2))
-            if terminated or truncated:
-                ends["terminated" if terminated else "truncated"] += 1
-                break
-    assert ends["terminated"] > 0
-    assert ends["truncated"] > 0
 
 
 # ------------------------------------------------------------------ n_steps=1 is SARSA
