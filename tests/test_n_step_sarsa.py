@@ -17,6 +17,7 @@ from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from tabular_sb3 import NStepSARSA, TabularSARSA
 from tabular_sb3.common.archive import InvalidModelFile
@@ -126,6 +127,46 @@ def test_n_step_sarsa_matches_the_books_pseudocode_by_hand(n, seed):
     expected, ends = hand_n_step_sarsa(corridor(), n, steps, 0.3, 0.9, 0.2, seed)
     assert min(ends.values()) >= 1  # both kinds of episode end were learned
     assert model._episode_num == sum(ends.values())
+    np.testing.assert_array_equal(model.q_table, np.array(expected))
+
+
+def hand_vec_n_step_sarsa(n_envs: int, n: int, steps: int, alpha: float, gamma: float, eps: float, seed: int):
+    """The same rule on a VecEnv by hand, in the package's order: every env's action is chosen
+    (one stream of draws, env by env), then each env's full window learns its oldest pair, then the
+    envs step and each env's transition joins its own window (flushed if its episode ended)."""
+    envs = [corridor() for _ in range(n_envs)]
+    q = [[0.0] * 2 for _ in range(envs[0].observation_space.n)]
+    draws = Draws(seed)
+    states = [env.reset()[0] for env in envs]
+    windows: list[list[tuple]] = [[] for _ in envs]
+
+    def write(window: list[tuple], target: float) -> None:
+        s, a = window.pop(0)[:2]
+        q[s][a] += alpha * (target - q[s][a])
+
+    for _ in range(steps // n_envs):
+        actions = [draws.choose(q[s], eps) for s in states]
+        for env, window in enumerate(windows):
+            if len(window) == n:
+                g = sum(gamma**k * window[k][2] for k in range(n))
+                write(window, g + gamma**n * q[window[-1][3]][actions[env]])
+        for env, window in enumerate(windows):
+            s, r, terminated, truncated, _ = envs[env].step(actions[env])
+            window.append((states[env], actions[env], r, s))
+            while window and (terminated or truncated):
+                g = sum(gamma**k * window[k][2] for k in range(len(window)))
+                if truncated:
+                    values = q[s]
+                    g += gamma ** len(window) * ((1 - eps) * max(values) + eps * (sum(values) / len(values)))
+                write(window, g)
+            states[env] = envs[env].reset()[0] if terminated or truncated else s
+    return q
+
+
+@pytest.mark.parametrize("n", [1, 3, 6])
+def test_each_env_of_a_vec_env_learns_its_own_window_by_hand(n):
+    model = constant_model(NStepSARSA, DummyVecEnv([corridor] * 3), n_steps=n, seed=5).learn(600)
+    expected = hand_vec_n_step_sarsa(3, n, 600, 0.3, 0.9, 0.2, 5)
     np.testing.assert_array_equal(model.q_table, np.array(expected))
 
 
