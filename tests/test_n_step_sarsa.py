@@ -21,7 +21,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from tabular_sb3 import NStepSARSA, TabularSARSA
 from tabular_sb3.common.archive import InvalidModelFile
-from tabular_sb3.common.tabular.explorer import DRAW_BLOCK
+from tabular_sb3.common.tabular.explorer import DRAW_BLOCK, EpsilonGreedy
+from tabular_sb3.common.tabular.sb3_path import make_write
 
 
 class Corridor(gym.Env):
@@ -466,3 +467,26 @@ def test_more_steps_propagate_the_goal_faster():
     one_step = np.mean([first_episodes_steps(1, seed) for seed in seeds])
     four_step = np.mean([first_episodes_steps(4, seed) for seed in seeds])
     assert four_step < 0.75 * one_step
+
+
+def test_no_next_action_flushes_every_window_as_a_reset_does():
+    """The rule's contract (``after_actions(None)``: no action will follow) learns what waits with
+    the expectation, as the start of a call that resets the env does."""
+
+    def rule_of(model: NStepSARSA) -> Any:
+        policy = model.policy
+        write = make_write(model, 2, policy.q_rows, policy.visits.reshape(policy.q_rows.shape))
+        return model._make_rule(EpsilonGreedy(policy.n_actions, model._rng, []), write)
+
+    def learned() -> NStepSARSA:
+        return NStepSARSA(make_vec_env("CliffWalking-v1", n_envs=2, seed=0), n_steps=5, seed=0).learn(1_000)
+
+    ended, reset = learned(), learned()
+    assert all(len(window) == 5 for window in ended._windows)
+    rule_of(ended).after_actions(None, None)
+    reset._continues_episode = False
+    rule_of(reset).start()
+    assert ended._windows == [[], []]
+    assert reset._windows == [[], []]
+    np.testing.assert_array_equal(ended.q_table, reset.q_table)
+    assert not np.array_equal(ended.q_table, learned().q_table)
