@@ -175,12 +175,15 @@ class RaiseAtStart(BaseCallback):
         return True
 
 
+@pytest.mark.parametrize("env_id", ["FrozenLake-v1", "CliffWalking-v1"])
 @pytest.mark.parametrize("algo", ALGORITHMS)
-def test_a_callback_raising_at_the_start_leaves_a_fresh_start_that_learns_as_one(algo):
+def test_a_callback_raising_at_the_start_leaves_a_fresh_start_that_learns_as_one(algo, env_id):
     # With reset_num_timesteps=True the counters and the env are reset before on_training_start:
-    # the model is then a fresh start on its table, and learning goes on as from one.
-    model = algo("FrozenLake-v1", seed=0).learn(300)
-    twin = algo("FrozenLake-v1", seed=0).learn(300)
+    # the model is then a fresh start on its table, and learning goes on as from one (the
+    # transitions SARSA kept waiting belong to the episodes the reset ended; CliffWalking's
+    # rewards make them count).
+    model = algo(env_id, seed=0).learn(300)
+    twin = algo(env_id, seed=0).learn(300)
     with pytest.raises(RuntimeError, match="refused at the start"):
         model.learn(500, callback=RaiseAtStart())
     assert model.num_timesteps == 0

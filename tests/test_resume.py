@@ -13,7 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import LinearSchedule
 
-from tabular_sb3 import TabularQ
+from tabular_sb3 import NStepSARSA, TabularQ, TabularSARSA
 
 # exploration_fraction=0 makes epsilon the constant final one; with a float learning rate, no
 # hyperparameter depends on the progress of a learn call.
@@ -213,3 +213,17 @@ def test_loading_leaves_the_global_generators_alone(tmp_path):
     before = global_generators()
     TabularQ.load(tmp_path / "model")
     assert global_generators() == before
+
+
+@pytest.mark.parametrize("algo", [TabularSARSA, NStepSARSA])
+def test_waiting_transitions_survive_a_save_on_another_number_of_envs(algo, tmp_path):
+    # Loaded on three envs and saved before it learns, the model still holds the one env's waiting
+    # transitions: the file must load, and the next learn learns them.
+    algo("CliffWalking-v1", seed=0).learn(57).save(tmp_path / "one.zip")
+    three = make_vec_env("CliffWalking-v1", n_envs=3, seed=0)
+    algo.load(tmp_path / "one.zip", env=three).save(tmp_path / "three.zip")
+    again = algo.load(tmp_path / "three.zip", env=make_vec_env("CliffWalking-v1", n_envs=3, seed=0))
+    before = again.q_table.copy()
+    again.learn(30)
+    assert again.n_envs == 3
+    assert not np.array_equal(again.q_table, before)

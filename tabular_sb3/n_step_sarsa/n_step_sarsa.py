@@ -57,9 +57,8 @@ class NStepSARSARule(TDRule):
         """Go on with the windows a previous call left if this one continues its episodes; else
         flush them with the expectation (their episodes will not go on)."""
         model: NStepSARSA = self.model  # type: ignore[assignment]
-        saved, ended = model._windows, model._windows_ended
-        model._windows_ended = False
-        if model._continues_episode and not ended and len(saved) == model.n_envs:
+        saved = model._windows
+        if model._continues_episode and len(saved) == model.n_envs:
             self.windows = saved
             return
         self.windows = model._windows = [[] for _ in range(model.n_envs)]
@@ -188,14 +187,6 @@ class NStepSARSA(TabularAlgorithm):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._windows = [[] for _ in range(self.n_envs)]
-        self._windows_ended = False
-
-    def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
-        # A call that resets the env ends the windows' episodes, even if it stops before its first
-        # step (a callback raising at the start): the next call flushes them, continuing or not.
-        if not self._continues_episode:
-            self._windows_ended = True
-        return super()._setup_learn(*args, **kwargs)
 
     @property
     def _windows(self) -> list[list[Transition]]:

@@ -136,6 +136,7 @@ class TabularAlgorithm(BaseAlgorithm):
         self._traces: np.ndarray | None = None
         self._pending_updates: list[Any] | None = None  # SARSA's transitions awaiting their next action
         self._continues_episode = False
+        self._reset_unlearned = False  # a call reset the env, and stopped before its loop began
         self.exploration_rate = self.exploration_initial_eps
         self.discretizer = find_discretizer(self.env) if self.env is not None else None
         self.tile_coder = find_tile_coder(self.env) if self.env is not None else None
@@ -265,16 +266,19 @@ class TabularAlgorithm(BaseAlgorithm):
         if on_vector_env:
             vector_path.check_supported(self)
         # Every argument is checked: from here on, learning changes the model.
-        # The env is reset unless this call continues the last one: no episode goes on then.
-        self._continues_episode = not (reset_num_timesteps or self._last_obs is None)
+        # The env is reset unless this call continues the last one's episodes: no episode goes on
+        # then, nor after a call that reset the env and stopped before its loop (a callback raising).
+        self._continues_episode = not (reset_num_timesteps or self._last_obs is None or self._reset_unlearned)
         if not self._continues_episode:
             self._traces = None
+            self._reset_unlearned = True
         total_timesteps, callback = self._setup_learn(
             int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
         self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
         callback.on_training_start(locals(), globals())
+        self._reset_unlearned = False
         if on_vector_env:
             vector_path.learn_vector(self, callback, total_timesteps, log_interval)
         else:

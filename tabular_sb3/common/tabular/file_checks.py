@@ -196,11 +196,13 @@ def episode_list(name: str, value: Any, stored: Stored) -> list[dict[str, Any]] 
 
 
 def waiting_field(name: str, value: Any, stored: Stored) -> list[Any] | None:
-    """Transitions waiting for their next action (SARSA's): one entry per env, null or a transition."""
+    """Transitions waiting for their next action (SARSA's): one entry, null or a transition, per env
+    of the run that left them; their number may differ from ``n_envs`` (a model loaded on another
+    number of envs and saved before it learned: its next ``learn`` learns them at once)."""
     if value is None:
         return None
-    if not isinstance(value, list) or len(value) != stored.n_envs:
-        raise InvalidModelFile(f"{name} must be a list of {stored.n_envs} entries, got {shown(value)}")
+    if not isinstance(value, list) or not value:
+        raise InvalidModelFile(f"{name} must be a non-empty list of entries, one per env, got {shown(value)}")
     return [
         None if entry is None else _waiting(f"{name}[{env}]", entry, stored)
         for env, entry in enumerate(value)
