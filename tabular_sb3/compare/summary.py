@@ -13,8 +13,8 @@ from tabular_sb3.compare.config import CompareConfig, RunSpec
 from tabular_sb3.compare.results import RunOutcome
 from tabular_sb3.compare.settings import DQN, algorithm_label, is_tabular
 from tabular_sb3.compare.texts import (
+    installed_versions,
     machine_info,
-    package_versions,
     protocol_text,
     quick_notice,
     statistics_text,
@@ -170,7 +170,7 @@ def build_summary(
         "command": command,
         "machine": machine_info(),
         "runs_load_average": [round(min(loads), 2), round(max(loads), 2)] if loads else None,
-        "versions": package_versions(),
+        "versions": installed_versions(),
         "jobs": config.jobs,
         "backend": config.backend,
         "quick": config.quick,

@@ -16,8 +16,8 @@ from tabular_sb3.compare.figures import BAND
 
 __all__ = [
     "QUICK_NOTICE",
+    "installed_versions",
     "machine_info",
-    "package_versions",
     "protocol_text",
     "quick_notice",
     "statistics_text",
@@ -123,7 +123,7 @@ def machine_info() -> dict[str, Any]:
     return info
 
 
-def package_versions() -> dict[str, str | None]:
+def installed_versions() -> dict[str, str | None]:
     """Installed versions of the packages the comparison uses (None: not installed)."""
     versions: dict[str, str | None] = {}
     for name in _VERSIONED:
