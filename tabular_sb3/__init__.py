@@ -4,6 +4,7 @@ from tabular_sb3.common.discretizer import Discretizer
 from tabular_sb3.common.tabular.policies import TabularPolicy
 from tabular_sb3.common.wrappers import DiscretizeObservation, EarlyTerminationPenalty
 from tabular_sb3.double_q import DoubleQ
+from tabular_sb3.dyna_q import DynaQ
 from tabular_sb3.envs import register_envs
 from tabular_sb3.expected_sarsa import ExpectedSARSA
 from tabular_sb3.sarsa import TabularSARSA
@@ -14,6 +15,7 @@ __all__ = [
     "DiscretizeObservation",
     "Discretizer",
     "DoubleQ",
+    "DynaQ",
     "EarlyTerminationPenalty",
     "ExpectedSARSA",
     "TabularPolicy",

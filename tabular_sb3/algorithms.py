@@ -13,12 +13,14 @@ from typing import Any
 from tabular_sb3.common.archive import InvalidModelFile, read_archive
 from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.double_q import DoubleQ
+from tabular_sb3.dyna_q import DynaQ
 from tabular_sb3.expected_sarsa import ExpectedSARSA
 from tabular_sb3.sarsa import TabularSARSA
 from tabular_sb3.tabular_q import TabularQ
 
 TABULAR_ALGORITHMS: dict[str, type[TabularAlgorithm]] = {
-    algorithm.algorithm_name: algorithm for algorithm in (TabularQ, TabularSARSA, ExpectedSARSA, DoubleQ)
+    algorithm.algorithm_name: algorithm
+    for algorithm in (TabularQ, TabularSARSA, ExpectedSARSA, DoubleQ, DynaQ)
 }
 
 

@@ -72,7 +72,10 @@ def test_common_imports_only_common(name):
     assert not outside, f"common/{name}.py imports {sorted(outside)}"
 
 
-ALGORITHMS = ("tabular_q", "sarsa", "expected_sarsa", "double_q")
+ALGORITHMS = ("tabular_q", "sarsa", "expected_sarsa", "double_q", "dyna_q")
+# An algorithm that is another plus something builds on it, as SB3's DDPG on TD3 (CONTRIBUTING's
+# layer table): Dyna-Q is Q-learning plus planning. Only these pairs; the base stays below both.
+BUILDS_ON = {"dyna_q": "tabular_q"}
 APPLICATIONS = ("bench", "cli", "compare", "grade", "plotting", "tune", "vector", "zoo")
 BASE_MODULES = sorted(path.stem for path in (PACKAGE / "common" / "tabular").glob("*.py"))
 
@@ -96,9 +99,19 @@ def test_an_algorithm_is_one_module_that_imports_no_other_algorithm(algorithm):
     modules = sorted(path.name for path in (PACKAGE / algorithm).glob("*.py"))
     assert modules == ["__init__.py", f"{algorithm}.py"]
     imported = _imported_modules(PACKAGE / algorithm / f"{algorithm}.py")
-    others = {f"tabular_sb3.{other}" for other in (*ALGORITHMS, *APPLICATIONS) if other != algorithm}
+    allowed = {algorithm, BUILDS_ON.get(algorithm)}
+    others = {f"tabular_sb3.{other}" for other in (*ALGORITHMS, *APPLICATIONS) if other not in allowed}
     found = {module for module in imported if ".".join(module.split(".")[:2]) in others}
     assert not found, f"{algorithm}/{algorithm}.py imports {sorted(found)}"
+
+
+def test_an_algorithm_builds_only_on_one_that_builds_on_none():
+    # No chains: the algorithm built on imports no algorithm itself.
+    assert set(BUILDS_ON) <= set(ALGORITHMS)
+    assert not set(BUILDS_ON.values()) & set(BUILDS_ON)
+    for algorithm, base in BUILDS_ON.items():
+        imported = _imported_modules(PACKAGE / algorithm / f"{algorithm}.py")
+        assert f"tabular_sb3.{base}.{base}" in imported, f"{algorithm} no longer builds on {base}"
 
 
 @pytest.mark.parametrize("name", BASE_MODULES)

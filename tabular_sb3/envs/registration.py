@@ -10,6 +10,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from tabular_sb3.envs.dyna_maze import DYNA_MAZE_ID
 from tabular_sb3.envs.maximization_bias import MAXIMIZATION_BIAS_ID
 
 __all__ = ["ENV_SPECS", "MOUNTAIN_CAR_ID", "VECTOR_IDS", "register_envs"]
@@ -33,6 +34,8 @@ ENV_SPECS: tuple[dict[str, Any], ...] = (
     },
     # Sutton & Barto's Example 6.7 (examples/maximization_bias.py).
     {"id": MAXIMIZATION_BIAS_ID, "entry_point": "tabular_sb3.envs.maximization_bias:MaximizationBiasEnv"},
+    # Sutton & Barto's Example 8.1 (examples/dyna_maze.py); no time limit, as in the book.
+    {"id": DYNA_MAZE_ID, "entry_point": "tabular_sb3.envs.dyna_maze:DynaMazeEnv"},
 )
 
 
