@@ -1,4 +1,5 @@
-"""The tabular family beside TabularQ: SARSA, Expected SARSA and Double Q-learning.
+"""The tabular family beside TabularQ: SARSA, Expected SARSA, Double Q-learning, Dyna-Q (every
+algorithm of the registry runs the shared tests).
 
 Each rule is pinned by a table written out by hand; the algorithms are then run through SB3's
 own tools, like TabularQ.
@@ -18,14 +19,14 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, DynaQ, ExpectedSARSA, TabularQ, TabularSARSA
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS, get_algorithm
 from tabular_sb3.common.tabular.explorer import expected_value
 from tabular_sb3.common.tabular.td_write import StepWrite, TDStats
 from tabular_sb3.double_q.double_q import DoubleQLearning
 from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
 
-FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
+FAMILY = [algo for algo in TABULAR_ALGORITHMS.values() if algo is not TabularQ]
 LR, GAMMA = 0.5, 0.9
 INITIAL = np.array([[0.2, 0.1], [0.0, 0.3], [0.0, 0.0]])
 
@@ -123,10 +124,12 @@ def test_double_q_acts_on_the_mean_and_picks_both_tables():
     assert changed_b > 0
 
 
-@pytest.mark.parametrize("algo", [ExpectedSARSA, DoubleQ])
+@pytest.mark.parametrize("algo", [algo for algo in FAMILY if not algo.supports_traces])
 def test_algorithms_without_traces_refuse_a_lambda_and_drop_the_presets(algo):
     with pytest.raises(ValueError, match=f"{algo.__name__} has no eligibility traces"):
         algo("FrozenLake-v1", trace_lambda=0.9)
+    if algo is DynaQ:  # MountainCar's preset is tile-coded, which Dyna-Q refuses (test_dyna_q.py)
+        return
     assert algo("MountainCar-v0").trace_lambda == 0.0  # the default preset's Q(lambda) is dropped
 
 
@@ -144,6 +147,7 @@ def test_the_registry_names_every_algorithm():
         "sarsa": "TabularSARSA",
         "expected_sarsa": "ExpectedSARSA",
         "double_q": "DoubleQ",
+        "dyna_q": "DynaQ",
     }
     with pytest.raises(ValueError, match="unknown tabular algorithm 'sarsa_lambda'; known: tabular_q"):
         get_algorithm("sarsa_lambda")
@@ -184,10 +188,17 @@ def test_learning_runs_are_reproducible(algo):
 
 
 @pytest.mark.parametrize(
-    ("algo", "kwargs"), [(TabularSARSA, {}), (TabularSARSA, {"trace_lambda": 0.5}), (DoubleQ, {})]
+    ("algo", "kwargs"),
+    [
+        (TabularSARSA, {}),
+        (TabularSARSA, {"trace_lambda": 0.5}),
+        (DoubleQ, {}),
+        (DynaQ, {"planning_steps": 3}),
+        (DynaQ, {"planning_steps": 2, "kappa": 0.01}),
+    ],
 )
 def test_a_saved_and_loaded_run_resumes_exactly(algo, kwargs, tmp_path):
-    """SARSA's waiting transitions and Double Q's two tables are part of the file."""
+    """SARSA's waiting transitions, Double Q's two tables and Dyna-Q's model are part of the file."""
     uninterrupted = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
     saved = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
     saved.save(tmp_path / "model.zip")
@@ -197,6 +208,10 @@ def test_a_saved_and_loaded_run_resumes_exactly(algo, kwargs, tmp_path):
     np.testing.assert_array_equal(loaded.q_table, uninterrupted.q_table)
     for name in algo.extra_tables:
         np.testing.assert_array_equal(getattr(loaded, name), getattr(uninterrupted, name))
+    for field in algo.extra_fields.values():  # the algorithm's own state, as the file stores it
+        assert field.attribute is not None
+        stored = field.to_json(getattr(loaded, field.attribute))
+        assert stored == field.to_json(getattr(uninterrupted, field.attribute))
 
 
 def test_sarsa_saves_its_waiting_transition_unless_excluded(tmp_path):

@@ -1,4 +1,5 @@
-"""The vector path (a Gymnasium VectorEnv) for SARSA, Expected SARSA and Double Q-learning.
+"""The vector path (a Gymnasium VectorEnv) for SARSA, Expected SARSA and Double Q-learning (every
+algorithm of the registry with a batched rule; the others are refused there).
 
 Each batched rule is pinned by a table computed by hand; the algorithms then learn on Gymnasium's
 vector envs and are run through SB3's own tools.
@@ -21,6 +22,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularPolicy, TabularQ, TabularSARSA
+from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.common.tabular import batched_write
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
@@ -30,7 +32,9 @@ from tabular_sb3.double_q.double_q import BatchedDoubleQLearning
 from tabular_sb3.expected_sarsa.expected_sarsa import ExpectedSARSARule
 from tabular_sb3.sarsa.sarsa import BatchedSARSA
 
-FAMILY = [TabularSARSA, ExpectedSARSA, DoubleQ]
+FAMILY = [algo for algo in TABULAR_ALGORITHMS.values() if algo is not TabularQ and algo.batched_rule]
+#: The registry's algorithms without a batched rule (Dyna-Q: its planning is one update at a time).
+ONE_ENV_ONLY = [algo for algo in TABULAR_ALGORITHMS.values() if not algo.batched_rule]
 GAMMA, LR, EPS = 0.5, 0.1, 0.4
 
 # A batch of six envs on a 3-state, 2-action table: envs 0 and 1 take the same entry (0, 1), env 3
@@ -271,6 +275,12 @@ def test_double_q_draws_one_pick_per_env_after_the_actions(seed):
 def test_traces_stay_refused_on_the_vector_path(algo):
     with pytest.raises(ValueError, match=rf"trace_lambda=0.5 \({algo.__name__}'s eligibility traces\)"):
         algo(chains([None, None]), trace_lambda=0.5)
+
+
+@pytest.mark.parametrize("algo", ONE_ENV_ONLY)
+def test_a_registered_algorithm_without_a_batched_rule_is_refused_naming_the_way_out(algo):
+    with pytest.raises(ValueError, match=f"{algo.__name__} has no batched update rule.*use an SB3 VecEnv"):
+        algo(chains([None, None]))
 
 
 def test_an_algorithm_without_a_batched_rule_is_refused():

@@ -11,7 +11,18 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["DYNA_MAZE_ID", "GOAL", "SHORTEST_PATH", "START", "WALLS", "DynaMazeEnv"]
+__all__ = [
+    "COLUMNS",
+    "DYNA_MAZE_ID",
+    "GOAL",
+    "MOVES",
+    "ROWS",
+    "SHORTEST_PATH",
+    "START",
+    "WALLS",
+    "DynaMazeEnv",
+    "moved",
+]
 
 #: The id the env is registered under (by ``import tabular_sb3``).
 DYNA_MAZE_ID = "tabular_sb3/DynaMaze-v0"
