@@ -151,7 +151,7 @@ def plot_maze(results: dict[str, Any], path: pathlib.Path) -> None:
 def table(results: dict[str, Any]) -> str:
     """The mean steps at the reported episodes, one row per n, as Markdown."""
     episodes = [e for e in REPORTED if e <= results["settings"]["episodes"]]
-    lines = ["| n | " + " | ".join(f"ep. {e}" for e in episodes) + " | first <= 16 |"]
+    lines = ["| n | " + " | ".join(f"ep. {e}" for e in episodes) + f" | first <= {NEAR_OPTIMAL} |"]
     lines.append("|" + " --- |" * (len(episodes) + 2))
     for n, found in results["planning_steps"].items():
         curve = found["steps_per_episode"]
