@@ -84,7 +84,7 @@ def _format_family(results: list[dict[str, Any]]) -> list[str]:
         if base is None or result is base:
             continue
         lines.append(
-            f"| {result['name']} | {result['algorithm']} | {result['ratio']:.3f} | {base['ratio']:.3f} "
+            f"| {result['name']} | {_algorithm(result)} | {result['ratio']:.3f} | {base['ratio']:.3f} "
             f"| {result['ratio'] - base['ratio']:+.3f} | {result['table_bytes'] / 2**10:,.1f} KiB "
             f"(TabularQ: {base['table_bytes'] / 2**10:,.1f} KiB) |"
         )
@@ -106,7 +106,13 @@ def _row_label(result: dict[str, Any]) -> str:
     preset = result.get("preset", "default")
     label = result["env_id"] if preset == "default" else f"{result['env_id']} ({preset})"
     algorithm = result.get("algorithm", "tabular_q")
-    return label if algorithm == "tabular_q" else f"{label}, {algorithm}"
+    return label if algorithm == "tabular_q" else f"{label}, {_algorithm(result)}"
+
+
+def _algorithm(result: dict[str, Any]) -> str:
+    """The row's algorithm, with its variant's arguments (``dyna_q planning_steps=5``)."""
+    arguments = " ".join(f"{key}={value}" for key, value in result.get("arguments", {}).items())
+    return f"{result['algorithm']} {arguments}" if arguments else result["algorithm"]
 
 
 def _format_vector(results: list[dict[str, Any]]) -> list[str]:

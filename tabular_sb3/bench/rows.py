@@ -11,7 +11,7 @@ import pathlib
 import platform
 import resource
 import statistics
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, cast
 
 import gymnasium as gym
 import stable_baselines3 as sb3
@@ -102,11 +102,12 @@ def bench_rows(
     :return: one row per algorithm, in the order given, JSON-ready
     """
     preset = bench_preset(name)
-    classes = tuple(get_algorithm(algorithm) for algorithm in algorithms)
+    variants = [(algorithm, arguments) for algorithm in algorithms for arguments in _variants(algorithm)]
+    classes = tuple(_builder(algorithm, arguments) for algorithm, arguments in variants)
     runs = [interleaved_seconds(name, steps, classes, seed) for _ in range(repeats)]
     discretizer = discretizer_costs(preset.env_id)
     rows = []
-    for index, (algorithm, cls) in enumerate(zip(algorithms, classes, strict=True)):
+    for index, ((algorithm, arguments), cls) in enumerate(zip(variants, classes, strict=True)):
         pairs_of = [run[index] for run in runs]
         ratios = [statistics.median(bare / learn for bare, learn in pairs) for pairs in pairs_of]
         row = {
@@ -114,6 +115,7 @@ def bench_rows(
             "preset": preset.name,
             "name": name,
             "algorithm": algorithm,
+            **({"arguments": arguments} if arguments else {}),
             "steps": steps,
             "repeats": repeats,
             "bare_steps_per_second": statistics.median(steps / sum(b for b, _ in p) for p in pairs_of),
@@ -127,6 +129,18 @@ def bench_rows(
         rows.append(row)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return [{**row, "peak_rss_bytes": peak} for row in rows]
+
+
+def _variants(algorithm: str) -> tuple[dict[str, Any], ...]:
+    """The constructor arguments of an algorithm's rows: its ``bench_variants`` (Dyna-Q's
+    planning steps), else one row with none."""
+    return tuple(getattr(get_algorithm(algorithm), "bench_variants", ())) or ({},)
+
+
+def _builder(algorithm: str, arguments: dict[str, Any]) -> type[TabularAlgorithm]:
+    """The class of a row, its variant's arguments bound (the harness calls it as the class)."""
+    cls = get_algorithm(algorithm)
+    return cast("type[TabularAlgorithm]", functools.partial(cls, **arguments)) if arguments else cls
 
 
 def _table_bytes(model: TabularAlgorithm) -> int:

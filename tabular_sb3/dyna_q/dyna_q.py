@@ -248,6 +248,8 @@ class DynaQ(TabularQ):
             "_planning_rng", _planning_rng_field, lambda rng: rng.bit_generator.state
         ),
     }
+    #: ``tabular-sb3 bench --algos dyna_q``'s rows: one per number of planning steps.
+    bench_variants: ClassVar[tuple[dict[str, Any], ...]] = tuple({"planning_steps": n} for n in (0, 5, 50))
     dyna_model: DynaModel
 
     def __init__(self, *args: Any, planning_steps: int = 5, kappa: float = 0.0, **kwargs: Any) -> None:
