@@ -250,7 +250,17 @@ def test_each_registry_algorithm_has_its_yml_of_tabular_qs_entries(algo):
         }
     with zoo.hyperparams_path(algo) as path:
         assert path.name == f"{algo}.yml"
-        assert yaml.safe_load(path.read_text()) == expected
+        found = yaml.safe_load(path.read_text())
+    # An algorithm's own constructor arguments (DynaQ's planning_steps) come on top of the entries;
+    # one that needs discrete states (DynaQ) leaves out the tile-coded ones, and may add envs.
+    own = {field.argument for field in TABULAR_ALGORITHMS[algo].extra_fields.values() if field.argument}
+    tiled = {env for env, entry in expected.items() if "TileCoding" in str(entry.get("env_wrapper"))}
+    kept = set(expected) - tiled if set(expected) - set(found) else set(expected)
+    assert set(expected) - set(found) <= tiled
+    assert {env: {k: v for k, v in found[env].items() if k not in own} for env in kept} == {
+        env: expected[env] for env in kept
+    }
+    assert set(found) == set(expected) or own, "only an algorithm with arguments of its own adds envs"
 
 
 def test_a_newly_registered_algorithm_goes_to_the_zoo_under_its_name(throwaway, zoo_table, tmp_path):
