@@ -334,3 +334,22 @@ def test_custom_objects_reach_the_planning_steps_checked():
     assert DynaQ.load(io.BytesIO(buffer.getvalue()), custom_objects={"planning_steps": 7}).planning_steps == 7
     with pytest.raises(ValueError, match=r"custom_objects\['planning_steps'\] must be >= 0"):
         DynaQ.load(io.BytesIO(buffer.getvalue()), custom_objects={"planning_steps": -1})
+
+
+# ------------------------------------------------------------------------------ the bench
+def test_the_bench_gives_a_row_per_planning_steps(monkeypatch):
+    from tabular_sb3.bench import bench_rows, format_report
+
+    assert [variant["planning_steps"] for variant in DynaQ.bench_variants] == [0, 5, 50]
+
+    monkeypatch.setattr(DynaQ, "bench_variants", ({"planning_steps": 0}, {"planning_steps": 2}))
+    rows = bench_rows("CliffWalking-v1", steps=400, repeats=1, algorithms=("tabular_q", "dyna_q"))
+    assert [(row["algorithm"], row.get("arguments")) for row in rows] == [
+        ("tabular_q", None),
+        ("dyna_q", {"planning_steps": 0}),
+        ("dyna_q", {"planning_steps": 2}),
+    ]
+    report = {"date": "now", "machine": {"platform": "test", "cpus": 2}, "envs": rows, "vector": []}
+    text = format_report(report)
+    assert "| CliffWalking-v1, dyna_q planning_steps=2 |" in text
+    assert "| CliffWalking-v1 | dyna_q planning_steps=0 |" in text
