@@ -115,6 +115,15 @@ def test_dyna_q_plus_adds_kappa_sqrt_tau_to_planned_rewards():
     assert bonus.q_table.sum() - plain.q_table.sum() == pytest.approx(LR * kappa * math.sqrt(tau), abs=1e-12)
 
 
+def test_a_non_finite_planning_update_is_refused_naming_it():
+    model = chain_model(1, kappa=1.5e308)  # finite, but not times sqrt(2)
+    with pytest.raises(
+        ValueError, match=r"non-finite TD update .*planning update 1 of 1 \(row \d, action \d"
+    ):
+        model.learn(10)
+    assert np.isfinite(model.q_table).all()
+
+
 # ---------------------------------------------------------------------- n = 0 is Q-learning
 NO_PLANNING_CASES = {
     "FrozenLake": lambda cls, **kw: cls("FrozenLake-v1", seed=1, **kw).learn(5_000),

@@ -202,14 +202,20 @@ class DynaQLearning(QLearning):
             dyna.rewards,
             dyna.next_states,
         )
-        for draw in self.rng.random(self.planning_steps).tolist():
+        for k, draw in enumerate(self.rng.random(self.planning_steps).tolist()):
             pair = int(draw * seen)  # uniform in [0, 1) times the count floors to a uniform pair
             reward = rewards[pair]
             if kappa:
                 reward += kappa * math.sqrt(dyna.time - dyna.last_seen[pair])
             next_rows = following[pair]
             value = reward if next_rows is None else target(reward, next_rows)
-            write(env, [states[pair]], actions[pair], value, lr, next_rows)
+            try:
+                write(env, [states[pair]], actions[pair], value, lr, next_rows)
+            except FloatingPointError as error:  # the real update and the planned ones before stay
+                raise FloatingPointError(
+                    f"planning update {k + 1} of {self.planning_steps} (row {states[pair]}, action "
+                    f"{actions[pair]}, planned reward {reward}): {error}"
+                ) from None
         self.model._n_updates += self.planning_steps
 
 
