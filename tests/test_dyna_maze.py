@@ -72,7 +72,7 @@ def test_the_shortest_path_is_fourteen_steps():
 def test_the_env_refuses_bad_actions_and_steps_after_the_goal():
     env = DynaMazeEnv()
     env.reset()
-    with pytest.raises(ValueError, match="action must be one of 0..3, got 4"):
+    with pytest.raises(ValueError, match=r"action must be one of 0\.\.3, got 4"):
         env.step(4)
     env._cell = (1, 8)
     assert env.step(UP)[2]

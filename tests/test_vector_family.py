@@ -21,7 +21,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularPolicy, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, TabularPolicy, TabularQ, TabularSARSA
 from tabular_sb3.algorithms import TABULAR_ALGORITHMS
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.common.tabular import batched_write
