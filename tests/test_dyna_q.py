@@ -23,6 +23,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from tabular_sb3 import DynaQ, TabularQ
 from tabular_sb3.common.archive import InvalidModelFile
+from tabular_sb3.common.optimum import value_iteration
 from tabular_sb3.common.tile_coding import TileCoding
 from tabular_sb3.dyna_q.dyna_q import planning_generator
 
@@ -161,6 +162,33 @@ def test_planning_leaves_the_explorers_stream_alone():
     fresh = planning_generator(0)
     assert planned._planning_rng.bit_generator.state != fresh.bit_generator.state
     assert planned._rng.bit_generator.state != planned._planning_rng.bit_generator.state
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs", "steps"),
+    [("CliffWalking-v1", {}, 20_000), ("FrozenLake-v1", {"is_slippery": False}, 10_000)],
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_greedy_actions_are_optimal_on_deterministic_envs(env_id, kwargs, steps, seed):
+    # The oracle: Q* by value iteration. Exact ties count as optimal. (On the slippery lake the
+    # last-outcome model replays single samples, and some greedy actions miss: docs/modules/dyna_q.md.)
+    env = gym.make(env_id, **kwargs)
+    model = DynaQ(
+        env,
+        planning_steps=10,
+        learning_rate=0.5,
+        gamma=0.99,
+        exploration_initial_eps=1.0,
+        exploration_final_eps=0.1,
+        exploration_fraction=0.5,
+        seed=seed,
+    ).learn(steps)
+    optimum = value_iteration(env, gamma=0.99)
+    states = np.arange(env.observation_space.n)
+    visited = (model.policy.visits > 0).any(axis=1) & ~optimum.terminal
+    greedy, _ = model.predict(states, deterministic=True)
+    assert np.count_nonzero(visited) > 10
+    assert optimum.optimal[states, greedy][visited].all()
 
 
 # ------------------------------------------------------------------------------ resume

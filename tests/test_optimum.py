@@ -291,13 +291,17 @@ def test_q_learning_with_step_size_one_reaches_q_star_on_deterministic_envs(
 # ones learn Q* itself.
 ON_POLICY = {"sarsa": 0.1, "expected_sarsa": 0.1}
 OFF_POLICY = {"tabular_q": 0.0, "double_q": 0.0}
+# Dyna-Q's model keeps each pair's last outcome, as the book's tabular Dyna-Q does (it assumes a
+# deterministic env): on the slippery lake its planning replays single samples, so its oracle is
+# checked on deterministic envs (tests/test_dyna_q.py).
+DETERMINISTIC_MODEL = {"dyna_q"}
 
 
 def test_every_registered_algorithm_has_its_frozen_lake_oracle() -> None:
-    assert set(TABULAR_ALGORITHMS) == set(ON_POLICY) | set(OFF_POLICY)
+    assert set(TABULAR_ALGORITHMS) == set(ON_POLICY) | set(OFF_POLICY) | DETERMINISTIC_MODEL
 
 
-@pytest.mark.parametrize("name", sorted(TABULAR_ALGORITHMS))
+@pytest.mark.parametrize("name", sorted(set(TABULAR_ALGORITHMS) - DETERMINISTIC_MODEL))
 def test_greedy_action_is_optimal_on_slippery_frozen_lake(name: str) -> None:
     # Budget: 200k steps, epsilon from 1 to 0.1 over the first half then held, and a per-entry
     # step size 0.5 * (100 / (99 + n)) ** 0.8 after the n-th update. Exact ties count as optimal.
