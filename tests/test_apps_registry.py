@@ -93,6 +93,10 @@ def test_compare_builds_each_algorithm_from_the_traced_preset(algo, tmp_path):
     assert {key: value for key, value in settings["hyperparameters"].items() if key != "trace_lambda"} == {
         key: value for key, value in preset["hyperparameters"].items() if key != "trace_lambda"
     }
+    if algo == "dyna_q":  # the preset also tile-codes, which Dyna-Q refuses: its model needs states
+        with pytest.raises(ValueError, match="DynaQ needs discrete states"):
+            build_model(config.run_specs()[0])
+        return
     model = build_model(config.run_specs()[0])
     assert type(model) is TABULAR_ALGORITHMS[algo]
     assert model.trace_lambda == (0.95 if takes_traces else 0.0)
