@@ -321,7 +321,7 @@ FILE_DEFECTS = {
     ),
     "next row out of range": (
         lambda d: d["dyna_model"]["next_rows"].__setitem__(d["dyna_model"]["terminated"].index(False), -1),
-        r"dyna_model.next_rows\[\d+\]\[0\] must be an int in \[0, 15\]",
+        r"dyna_model.next_rows\[\d+\] must be an int in \[0, 15\]",
     ),
     "lengths differ": (
         lambda d: d["dyna_model"]["rewards"].pop(),

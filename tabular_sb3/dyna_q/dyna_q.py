@@ -111,8 +111,12 @@ _MODEL_KEYS = frozenset({"rows", "actions", "rewards", "next_rows", "terminated"
 
 def _ints(name: str, values: list[Any], low: int, high: int) -> None:
     for i, value in enumerate(values):
-        if type(value) is not int or not low <= value <= high:
-            raise InvalidModelFile(f"{name}[{i}] must be an int in [{low}, {high}], got {shown(value)}")
+        _int(f"{name}[{i}]", value, low, high)
+
+
+def _int(name: str, value: Any, low: int, high: int) -> None:
+    if type(value) is not int or not low <= value <= high:
+        raise InvalidModelFile(f"{name} must be an int in [{low}, {high}], got {shown(value)}")
 
 
 def dyna_model_field(name: str, value: Any, stored: Stored) -> DynaModel:
@@ -143,7 +147,7 @@ def dyna_model_field(name: str, value: Any, stored: Stored) -> DynaModel:
                 f"got {shown(following)} and {shown(ended)}"
             )
         if following is not None:
-            _ints(f"{name}.next_rows[{i}]", [following], 0, stored.rows - 1)
+            _int(f"{name}.next_rows[{i}]", following, 0, stored.rows - 1)
     model.rows, model.actions, model.rewards = list(lists["rows"]), list(lists["actions"]), rewards
     model.next_states = [None if row is None else [row] for row in lists["next_rows"]]
     model.last_seen, model.time = list(lists["last_seen"]), time
