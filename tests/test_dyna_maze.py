@@ -148,6 +148,48 @@ def test_the_package_learns_what_a_hand_implementation_learns(planning_steps, se
     np.testing.assert_array_equal(model.q_table, q)
 
 
+def book_sampling_dyna_q(planning_steps: int, seed: int, episodes: int) -> np.ndarray:
+    """Dyna-Q as the book's pseudocode samples: a random previously observed state, then a random
+    action previously taken in it; with a random stream and tie-breaking of its own (numpy's
+    ``choice``), so it shares nothing with the package but the maze. Returns the episode lengths."""
+    rng = np.random.default_rng(10_000 + seed)
+    q, model, tried, lengths = np.zeros((54, 4)), {}, {}, []
+    for _ in range(episodes):
+        cell, steps, arrived = (2, 0), 0, False
+        while not arrived:
+            state = cell[0] * 9 + cell[1]
+            best = np.flatnonzero(q[state] == q[state].max())
+            action = int(rng.integers(4)) if rng.random() < 0.1 else int(rng.choice(best))
+            cell, steps = book_step(cell, action), steps + 1
+            arrived = BOOK_MAZE[cell[0]][cell[1]] == "G"
+            following = cell[0] * 9 + cell[1]
+            target = 1.0 if arrived else 0.95 * q[following].max()
+            q[state, action] += 0.1 * (target - q[state, action])
+            model[(state, action)] = (float(arrived), following, arrived)
+            actions = tried.setdefault(state, [])
+            if action not in actions:
+                actions.append(action)
+            observed = list(tried)
+            for _ in range(planning_steps):
+                planned = observed[int(rng.integers(len(observed)))]
+                taken = tried[planned][int(rng.integers(len(tried[planned])))]
+                reward, reached, ended = model[(planned, taken)]
+                target = reward if ended else reward + 0.95 * q[reached].max()
+                q[planned, taken] += 0.1 * (target - q[planned, taken])
+        lengths.append(steps)
+    return np.array(lengths)
+
+
+def test_the_books_sampling_rule_learns_as_fast_as_the_packages():
+    # Uniform pairs (the package) against state-then-action (the book's pseudocode), n = 5, the
+    # mean of episodes 2 to 10 over 20 runs each: 39.4 and 38.9 steps, standard errors 1.4 and
+    # 1.9 (Q-learning: 355). The test asks for 10 steps, about four standard errors of the gap.
+    ours = [dyna_maze.run_maze(5, seed, 10)[1:].mean() for seed in range(20)]
+    book = [book_sampling_dyna_q(5, seed, 10)[1:].mean() for seed in range(20)]
+    assert abs(np.mean(ours) - np.mean(book)) < 10.0
+    assert max(np.mean(ours), np.mean(book)) < 100.0
+
+
 # ----------------------------------------------------------------------- the book's result
 def test_planning_finds_a_short_path_in_a_few_episodes():
     # Over seeds 0-3, episodes 3 to 5 take 16 to 18 steps on average with n = 50 and 280 to 690
