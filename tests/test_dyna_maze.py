@@ -69,6 +69,23 @@ def test_the_shortest_path_is_fourteen_steps():
     assert 14.0 < dyna_maze.epsilon_greedy_optimum() < 17.0
 
 
+def test_the_first_episode_is_a_random_walk_of_869_steps_on_average():
+    # With Q = 0 and ties at random every action is uniform: the walk's mean hitting time of G,
+    # from the book's maze drawn above, against the example's solver at epsilon 1.
+    cells = [(r, c) for r in range(6) for c in range(9) if BOOK_MAZE[r][c] != "X"]
+    index = {cell: i for i, cell in enumerate(cells)}
+    system, steps = np.eye(len(cells)), np.ones(len(cells))
+    for cell in cells:
+        if BOOK_MAZE[cell[0]][cell[1]] == "G":
+            steps[index[cell]] = 0.0
+            continue
+        for action in range(4):
+            system[index[cell], index[book_step(cell, action)]] -= 0.25
+    walk = np.linalg.solve(system, steps)[index[(2, 0)]]
+    assert walk == pytest.approx(dyna_maze.epsilon_greedy_optimum(1.0))
+    assert 860 < walk < 880  # the book reports about 1,700 (docs/guide/which_algorithm.md)
+
+
 def test_the_env_refuses_bad_actions_and_steps_after_the_goal():
     env = DynaMazeEnv()
     env.reset()
