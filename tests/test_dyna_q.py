@@ -266,6 +266,17 @@ def test_bad_arguments_are_refused(kwargs, error, match):
         DynaQ("FrozenLake-v1", **kwargs)
 
 
+@pytest.mark.parametrize("budget", [0, -3, 2**62 + 1, 1.5])
+def test_a_refused_step_budget_leaves_the_model_and_its_stream(budget):
+    model = DynaQ("FrozenLake-v1", planning_steps=3, seed=0).learn(200)
+    before = (model.dyna_model.to_json(), model._planning_rng.bit_generator.state, model.q_table.copy())
+    with pytest.raises((TypeError, ValueError), match="total_timesteps"):
+        model.learn(budget, reset_num_timesteps=False)
+    assert model.dyna_model.to_json() == before[0]
+    assert model._planning_rng.bit_generator.state == before[1]
+    np.testing.assert_array_equal(model.q_table, before[2])
+
+
 @pytest.mark.parametrize(
     "make", [lambda: "MountainCar-v0", lambda: TileCoding(gym.make("MountainCar-v0"), tiles=4, n_tilings=4)]
 )
