@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from tabular_sb3.common import masks
 from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
@@ -42,15 +43,24 @@ class DoubleQLearning(TDRule):
         shape = self.q_rows.shape
         self.a, self.b = write.on(model.q_table_a.reshape(shape)), write.on(model.q_table_b.reshape(shape))
         self.draw = explorer.draw
+        #: How each table's values of a next state are read for its argmax (masked: valid only).
+        self.a_values, self.b_values = self.a.values, self.b.values
+
+    def use_masks(self) -> None:
+        super().use_masks()
+        self.a_values, self.b_values = masks.masked_out(self.a.values), masks.masked_out(self.b.values)
 
     def update(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
-        own, other = (self.a, self.b) if self.draw() < 0.5 else (self.b, self.a)
+        if self.draw() < 0.5:
+            own, other, own_values = self.a, self.b, self.a_values
+        else:
+            own, other, own_values = self.b, self.a, self.b_values
         if next_rows is None:
             target = reward
         else:
-            next_values = own.values(next_rows)
+            next_values = own_values(next_rows)
             target = reward + self.gamma * other.value(next_rows, next_values.index(max(next_values)))
         own.write(env, rows, action, target, lr, next_rows)
         for row in rows:  # the acting table holds the mean
@@ -90,7 +100,10 @@ class BatchedDoubleQLearning(TDRule):
         lr: float,
     ) -> None:
         picked = np.greater_equal(self._rng.random(len(cells)), 0.5).astype(np.intp)  # 0: A, 1: B
-        best = self.tables[picked, next_rows].argmax(axis=1)  # the lowest index among ties
+        next_values = self.tables[picked, next_rows]
+        if self.next_masks is not None:  # the argmax over the valid actions
+            next_values = np.where(self.next_masks, next_values, -np.inf)
+        best = next_values.argmax(axis=1)  # the lowest index among ties
         targets = rewards + self.gamma * self.tables[1 - picked, next_rows, best].astype(np.float64)
         self.batch.write(cells + picked * self._pair_cells, targets, rewards, terminated, lr, real, n_real)
         written = cells if real is None else cells[real]

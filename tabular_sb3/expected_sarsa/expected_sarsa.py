@@ -13,6 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from tabular_sb3.common.masks import masked_expected_values
 from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import (
@@ -30,9 +31,12 @@ class ExpectedSARSARule(TDRule):
     """Expected SARSA's TD target: the reward plus the discounted epsilon-greedy expectation."""
 
     def target(self, reward: float, next_rows: list[int]) -> float:
-        return reward + self.gamma * expected_value(self.values(next_rows), self.epsilon())
+        return reward + self.gamma * expected_value(self.bootstrap_values(next_rows), self.epsilon())
 
     def batched_target(self, rewards: np.ndarray, next_rows: np.ndarray) -> np.ndarray:
+        if self.next_masks is not None:
+            values = self.q_rows.take(next_rows, axis=0)
+            return rewards + self.gamma * masked_expected_values(values, self.epsilon(), self.next_masks)
         return rewards + self.gamma * expected_values(self.q_rows.take(next_rows, axis=0), self.epsilon())
 
 

@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from tabular_sb3.common.masks import masked_expected_values
 from tabular_sb3.common.tabular.base import TabularAlgorithm
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import (
@@ -45,10 +46,9 @@ class SARSA(TDRule):
         self.waiting: list[Waiting | None] = [None] * model.n_envs
 
     def target(self, reward: float, next_rows: list[int]) -> float:
-        next_values = self.values(next_rows)
         if self._next_action is None:  # no next action of this episode: the expectation
-            return reward + self.gamma * expected_value(next_values, self.epsilon())
-        return reward + self.gamma * next_values[self._next_action]
+            return reward + self.gamma * expected_value(self.bootstrap_values(next_rows), self.epsilon())
+        return reward + self.gamma * self.values(next_rows)[self._next_action]
 
     def start(self) -> None:
         """Keep waiting what a previous call left if this one continues its episodes; else learn
@@ -95,6 +95,7 @@ class _Batch:
         self.next_values = np.zeros(len(cells), dtype=np.float64)  # known ones: episode ends
         self.real: np.ndarray | None = None
         self.waits = np.zeros(len(cells), dtype=np.bool_)  # the ones bootstrapping from Q(s', a')
+        self.masks: np.ndarray | None = None  # the next states' valid actions, when masked
 
 
 class BatchedSARSA(TDRule):
@@ -139,12 +140,13 @@ class BatchedSARSA(TDRule):
         batch.terminated[...] = terminated
         batch.real = None if real is None else real.copy()
         batch.waits = ~dones if real is None else real & ~dones
+        batch.masks = None if self.next_masks is None else self.next_masks.copy()
         truncated = dones & ~terminated
         if real is not None:
             truncated &= real
         if truncated.any():
             rows = batch.next_rows[truncated]
-            batch.next_values[truncated] = expected_values(self.q_rows.take(rows, axis=0), self.epsilon())
+            batch.next_values[truncated] = self._expected(rows, batch.masks, truncated)
         self._batch = batch
 
     def after_actions(self, chosen: Any, greedy: list[bool] | None) -> None:
@@ -159,13 +161,20 @@ class BatchedSARSA(TDRule):
         if waits.any():
             following = batch.next_rows[waits]
             if chosen is None:
-                next_values[waits] = expected_values(self.q_rows.take(following, axis=0), self.epsilon())
+                next_values[waits] = self._expected(following, batch.masks, waits)
             else:
                 next_values[waits] = self.q_rows.reshape(-1).take(following * self._n_actions + chosen[waits])
         n_real = len(batch.cells) if real is None else int(np.count_nonzero(real))
         if n_real:
             targets = batch.rewards + self.gamma * next_values
             self.batch.write(batch.cells, targets, batch.rewards, batch.terminated, batch.lr, real, n_real)
+
+    def _expected(self, rows: np.ndarray, masks: np.ndarray | None, which: np.ndarray) -> np.ndarray:
+        """The epsilon-greedy expectation at ``rows`` (over the valid actions of ``masks[which]``)."""
+        values = self.q_rows.take(rows, axis=0)
+        if masks is None:
+            return expected_values(values, self.epsilon())
+        return masked_expected_values(values, self.epsilon(), masks[which])
 
     def finish(self) -> None:
         """``learn`` returns: learn the waiting episodes' last transitions, keep the others waiting."""

@@ -30,9 +30,12 @@ class QLearning(TDRule):
     """Q-learning's TD target: the reward plus the discounted greedy value of the next state."""
 
     def target(self, reward: float, next_rows: list[int]) -> float:
-        return reward + self.gamma * max(self.values(next_rows))
+        return reward + self.gamma * max(self.bootstrap_values(next_rows))
 
     def batched_target(self, rewards: np.ndarray, next_rows: np.ndarray) -> np.ndarray:
+        if self.next_masks is not None:  # the valid actions' max (masks.masked_out's -inf elsewhere)
+            values = np.where(self.next_masks, self.q_rows.take(next_rows, axis=0), -np.inf)
+            return rewards + self.gamma * values.max(axis=1).astype(np.float64, copy=False)
         if not self.batch.compiled:
             next_best = row_max(self.q_rows.take(next_rows, axis=0))
             return rewards + self.gamma * next_best.astype(np.float64, copy=False)

@@ -28,7 +28,8 @@ from tabular_sb3.common.archive import write_archive
 from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.common.env_spec import SuccessCriterion
 from tabular_sb3.common.tabular import arguments as args
-from tabular_sb3.common.tabular import logs, model_file, model_load, sb3_path, vector_path
+from tabular_sb3.common import masks
+from tabular_sb3.common.tabular import logs, masked_loop, model_file, model_load, sb3_path, vector_path
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
 from tabular_sb3.common.tabular.policies import TabularPolicy
@@ -143,6 +144,8 @@ class TabularAlgorithm(BaseAlgorithm):
         self._applied_rate: float | None = None  # the last mean per-visit step size logged
         self._rng = np.random.default_rng(seed)
         self._pending_draws: list[float] = []
+        self._use_masking: bool | str = True  # learn's choice of masks (common/masks.py)
+        self._last_masks: np.ndarray | None = None  # the masks of _last_obs, when learn read them
 
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -194,19 +197,25 @@ class TabularAlgorithm(BaseAlgorithm):
         state: tuple[np.ndarray, ...] | None = None,
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
+        action_masks: np.ndarray | None = None,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Epsilon-greedy actions with the current ``exploration_rate`` (drawn as ``learn`` draws
-        them), or greedy ones (ties to the lowest action, as ``numpy.argmax``).
+        them), or greedy ones (ties to the lowest action, as ``numpy.argmax``); with
+        ``action_masks``, among each observation's valid actions only, as ``MaskablePPO.predict``.
 
         :param observation: one observation or a batch: encoded (table rows, tile indices), or raw
             observations of the env before the model's discretizer or tile coder
         :param state: unused (no recurrent state), returned as given
         :param episode_start: unused
         :param deterministic: greedy actions if True
+        :param action_masks: one flag per action (True: valid) for each observation, shaped
+            ``(n_actions,)`` or ``(batch, n_actions)``; None: every action is valid
         :return: the actions (an array of shape ``()`` for one observation, as DQN's) and ``state``
         """
         rows, vectorized = self.policy.obs_to_index(observation)
-        if deterministic:
+        if action_masks is not None:
+            actions = masked_loop.predict_masked(self, rows, deterministic, action_masks)
+        elif deterministic:
             actions = self.policy.greedy_actions(rows)
         else:
             actions = self._explore(rows.reshape(len(rows), -1).tolist())
@@ -242,6 +251,7 @@ class TabularAlgorithm(BaseAlgorithm):
         tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
+        use_masking: bool | str = True,
     ) -> SelfTabular:
         """Learn for ``total_timesteps`` env steps (summed over the VecEnv's envs).
 
@@ -252,6 +262,9 @@ class TabularAlgorithm(BaseAlgorithm):
         :param tb_log_name: the TensorBoard run name (default: the class name, as ``TabularQ_1``)
         :param reset_num_timesteps: restart the counters and the TensorBoard run (the table is kept)
         :param progress_bar: display a progress bar (tqdm and rich)
+        :param use_masking: True: mask actions with the env's ``action_masks()`` when it has one
+            (sb3-contrib's convention); ``"info"``: with ``info["action_mask"]`` (Gymnasium's,
+            Taxi-v4); False: no masks
         :return: the model itself
         """
         name = type(self).__name__
@@ -259,6 +272,7 @@ class TabularAlgorithm(BaseAlgorithm):
         args.check_learn_arguments(
             self, total_timesteps, log_interval, callback, tb_log_name, reset_num_timesteps, progress_bar
         )
+        self._use_masking = masks.check_use_masking(use_masking)
         on_vector_env = isinstance(self.env, VectorEnvAdapter)
         if on_vector_env:
             vector_path.check_supported(self)

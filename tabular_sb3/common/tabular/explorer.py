@@ -98,6 +98,38 @@ class EpsilonGreedy:
         self._position = position + 2
         return ties[int(draws[position + 1] * len(ties))]
 
+    def choose_valid(
+        self, state: Any, epsilon: float, values_of: Callable[[Any], list[float]], valid: list[int]
+    ) -> int:
+        """:meth:`choose` among the valid actions only: a random action is uniform over ``valid``,
+        the greedy one (ties at random) the best of them. The same draws as :meth:`choose`, so
+        with every action valid it chooses as :meth:`choose` does.
+
+        :param state: the state's active rows of the table
+        :param epsilon: the probability of a random action
+        :param values_of: ``values_of(state) -> list[float]``, the state's action values
+        :param valid: the valid action indices, in order (not empty)
+        :return: the action index
+        """
+        draws, position = self._draws, self._position
+        if position >= len(draws) - 1:
+            draws = self._draws = draws[position:] + self._rng.random(DRAW_BLOCK).tolist()
+            position = 0
+        values = values_of(state)
+        best = max([values[action] for action in valid])
+        if draws[position] < epsilon:
+            action = valid[int(draws[position + 1] * len(valid))]
+            self._position = position + 2
+            self.was_greedy = values[action] == best
+            return action
+        self.was_greedy = True
+        ties = [action for action in valid if values[action] == best]
+        if len(ties) == 1:
+            self._position = position + 1
+            return ties[0]
+        self._position = position + 2
+        return ties[int(draws[position + 1] * len(ties))]
+
     def choose_all(
         self, states: list[Any], epsilon: float, values_of: Callable[[Any], list[float]]
     ) -> tuple[list[int], list[bool]]:
@@ -200,6 +232,39 @@ class BatchedEpsilonGreedy:
         if self.compiled:
             return self._select_compiled(rows, draws, scale)
         chosen = self._select_numpy(rows, draws * scale)
+        return chosen, rows * self._n_actions + chosen
+
+    def select_cells_masked(
+        self, rows: np.ndarray, epsilon: float, masks: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`select_cells` among each row's valid actions (numpy, with or without numba).
+
+        One uniform ``u`` per env, as unmasked: it explores when ``u < epsilon`` and takes the
+        ``floor(u / epsilon * n_valid)``-th valid action; greedy ties among the valid actions take
+        one random key per (env, action) of the batch, as the unmasked numpy code above 2 actions.
+
+        :param rows: the rows of the table, one per env
+        :param epsilon: the probability of a random action
+        :param masks: the ``(n_envs, n_actions)`` valid actions (each row with at least one)
+        :return: the action indices and the flat table entries
+        """
+        values = np.where(masks, self._q_rows.take(rows, axis=0), -np.inf)
+        greedy = values.argmax(axis=1)
+        ties = values == values.max(axis=1, keepdims=True)
+        tied = ties.sum(axis=1) > 1
+        explore = None
+        if epsilon > 0.0:
+            draws = self._rng.random(len(rows))
+            explore = draws < epsilon
+            tied &= ~explore
+        if tied.any():
+            greedy = np.where(ties, self._rng.random(values.shape), -1.0).argmax(axis=1)
+        if explore is not None and explore.any():
+            n_valid = masks.sum(axis=1)
+            rank = np.minimum((draws / epsilon * n_valid).astype(np.intp), n_valid - 1)
+            picked = (np.cumsum(masks, axis=1) > rank[:, None]).argmax(axis=1)
+            greedy = np.where(explore, picked, greedy)
+        chosen = greedy.astype(np.intp, copy=False)
         return chosen, rows * self._n_actions + chosen
 
     def _select_numpy(self, rows: np.ndarray, scaled: np.ndarray) -> np.ndarray:

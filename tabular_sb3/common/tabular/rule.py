@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from tabular_sb3.common import masks
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
 from tabular_sb3.common.tabular.td_write import StepWrite
@@ -69,6 +70,21 @@ class TDRule:
         else:
             self.table = write
             self.values = write.values
+            #: A state's values as a bootstrap reads them (a max, an expectation): every action's,
+            #: or only the valid actions' once :meth:`use_masks` switched the rule to masks.
+            self.bootstrap_values = write.values
+        #: The vector path's masks of the batch's next states while the rule is masked (else None).
+        self.next_masks: np.ndarray | None = None
+        self.masked = False
+
+    def use_masks(self) -> None:
+        """Bootstrap over valid actions only, for this ``learn`` call: on the SB3 path a state's
+        rows carry their valid actions (:class:`~tabular_sb3.common.masks.MaskedRows`), on the
+        vector path :attr:`next_masks` holds the batch's. A rule that reads values another way
+        (Double Q's tables) extends it."""
+        self.masked = True
+        if hasattr(self, "table"):
+            self.bootstrap_values = masks.valid_values(self.values)
 
     def epsilon(self) -> float:
         """The explorer's epsilon now (the targets of the on-policy algorithms read it)."""

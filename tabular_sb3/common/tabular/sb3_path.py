@@ -14,8 +14,9 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from tabular_sb3.common import masks
 from tabular_sb3.common.schedules import step_size_parts
-from tabular_sb3.common.tabular import learn_run
+from tabular_sb3.common.tabular import learn_run, masked_loop
 from tabular_sb3.common.tabular.explorer import EpsilonGreedy
 from tabular_sb3.common.tabular.rule import ScalarWrite, TDRule
 from tabular_sb3.common.tabular.td_write import StepWrite
@@ -44,6 +45,12 @@ def learn_vec_env(
     write = make_write(model, env.num_envs, policy.q_rows, policy.visits.reshape(policy.q_rows.shape))
     rule = model._make_rule(explorer, write)
     explorer.track_greedy = rule.reads_greedy
+    # Masks are chosen once per call: the unmasked loop below stays as it was without them.
+    source = masks.mask_source(env, model._use_masking)
+    if source is not None:
+        rule.use_masks()
+    else:
+        model._last_masks = None
     # The write's row caches must see every write: refuse writes from elsewhere meanwhile.
     policy.q_table.flags.writeable = policy.visits.flags.writeable = False
     run = learn_run.LearnRun(model, env, callback, total_timesteps, log_interval, constant_lr)
@@ -52,7 +59,11 @@ def learn_vec_env(
             rule.start()
         except FloatingPointError as error:
             raise run.non_finite(error, 0) from None
-        _steps(model, env, run, rule, explorer)
+        if source is None:
+            _steps(model, env, run, rule, explorer)
+        else:
+            reader = masks.VecEnvMasks(env, source, policy.n_actions)
+            masked_loop.masked_steps(model, env, run, rule, explorer, reader)
     finally:
         policy.q_table.flags.writeable = policy.visits.flags.writeable = True
         model._active_explorer = None
