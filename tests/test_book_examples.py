@@ -32,9 +32,13 @@ book_common: Any = importlib.import_module("book_common")
 def test_the_env_is_registered_and_follows_the_book() -> None:
     env = gym.make(MAXIMIZATION_BIAS_ID)
     assert env.reset(seed=0) == (0, {})
-    assert env.step(7) == (2, 0.0, True, False, {"left": False})  # right from A ends at once
+    masks = env.get_wrapper_attr("action_masks")
+    assert masks().tolist() == [True, True] + [False] * 8  # A: left and right only
+    assert env.step(1) == (2, 0.0, True, False, {"left": False})  # right from A ends at once
+    assert not masks().any()
     env.reset()
-    assert env.step(4) == (1, 0.0, False, False, {"left": True})  # left from A leads to B
+    assert env.step(0) == (1, 0.0, False, False, {"left": True})  # left from A leads to B
+    assert masks().all()  # B: ten actions
     state, reward, terminated, truncated, _ = env.step(9)
     assert (state, terminated, truncated) == (2, True, False)
     assert reward != 0.0
@@ -60,18 +64,28 @@ def test_reset_seeds_the_reward_draws_of_b() -> None:
 
 
 def test_the_optimal_epsilon_greedy_agent_goes_left_five_percent_of_the_time() -> None:
-    # Greedy "right" in A, epsilon 0.1: a random action is "left" for 5 of the 10 actions.
-    model = TabularQ(MaximizationBiasEnv(), exploration_initial_eps=0.1, exploration_final_eps=0.1, seed=0)
-    model.policy.q_table[0, 5:] = 1.0
-    actions, _ = model.predict(np.zeros(40_000, dtype=np.int64), deterministic=False)
-    share = np.mean(np.asarray(actions) < 5)
+    # Greedy "right" in A, epsilon 0.1: a random action is "left" for one of A's two actions.
+    env = MaximizationBiasEnv()
+    env.reset(seed=0)
+    model = TabularQ(env, exploration_initial_eps=0.1, exploration_final_eps=0.1, seed=0)
+    model.policy.q_table[0, 1] = 1.0
+    model.policy.q_table[0, 2:] = 5.0  # invalid in A: never chosen under A's mask
+    masks = np.tile(env.action_masks(), (40_000, 1))
+    actions, _ = model.predict(np.zeros(40_000, dtype=np.int64), deterministic=False, action_masks=masks)
+    assert set(np.asarray(actions).tolist()) == {0, 1}
+    share = np.mean(np.asarray(actions) == 0)
     assert optimal_left_share(0.1) == pytest.approx(0.05)
     assert share == pytest.approx(0.05, abs=0.005)  # standard error 0.0011
 
 
 @pytest.mark.parametrize(
     ("action", "match"),
-    [(10, r"action must be one of 0\.\.9, got 10"), (-1, "action must be one of"), ("0", "action")],
+    [
+        (10, r"action must be one of 0\.\.9, got 10"),
+        (-1, "action must be one of"),
+        ("0", "action"),
+        (2, r"action 2 is not valid in A, whose actions are 0 \(left\) and 1 \(right\)"),
+    ],
 )
 def test_the_env_refuses_bad_actions(action: Any, match: str) -> None:
     env = MaximizationBiasEnv()
@@ -83,7 +97,7 @@ def test_the_env_refuses_bad_actions(action: Any, match: str) -> None:
 def test_the_env_refuses_a_step_after_the_end_and_bad_parameters() -> None:
     env = MaximizationBiasEnv()
     env.reset(seed=0)
-    env.step(9)
+    env.step(1)
     with pytest.raises(ValueError, match="the episode has ended"):
         env.step(0)
     with pytest.raises(ValueError, match="std must lie in"):
@@ -150,12 +164,30 @@ def test_sarsa_settles_above_q_learning_on_cliff_walking() -> None:
 
 
 def test_double_q_goes_left_less_than_q_learning_early() -> None:
-    # 200 runs of the first 100 episodes: Q-learning goes left 82% of the time there, Double Q
-    # 32% (both above the book's: A holds five "left" estimates, see the docs page). The test asks
-    # for a gap of 10 points and three standard errors (6 points).
+    # 200 runs of the first 100 episodes: Q-learning goes left about 75% of the time there, Double
+    # Q about 21% (the book's figures). The test asks for a gap of 10 points and three standard
+    # errors (about 6 points).
     results = maximization_bias.bias_experiment(["tabular_q", "double_q"], runs=200, episodes=100)[
         "algorithms"
     ]
     q_learning, double_q = results["tabular_q"]["early_left_share"], results["double_q"]["early_left_share"]
     gap = q_learning["mean"] - double_q["mean"]
     assert gap > max(0.1, 3 * combined_sem(q_learning, double_q))
+
+
+def test_the_package_matches_a_hand_reproduction_of_the_books_mdp() -> None:
+    # 100 runs of the first 100 episodes, the package's classes on the registered env against
+    # plain numpy on the book's two-action A. One run's share has a std near 19 points (Q) and 16
+    # (Double Q): three standard errors of the difference are about 8 and 7 points.
+    results = maximization_bias.bias_experiment(["tabular_q", "double_q"], runs=100, episodes=100, hand=True)
+    hand = results["hand_reproduction"]
+    for package, by_hand, book in (
+        ("tabular_q", "q_learning", 0.75),
+        ("double_q", "double_q_learning", 0.21),
+    ):
+        found, expected = (
+            results["algorithms"][package]["early_left_share"],
+            hand[by_hand]["early_left_share"],
+        )
+        assert abs(found["mean"] - expected["mean"]) < 3 * combined_sem(found, expected)
+        assert expected["mean"] == pytest.approx(book, abs=3 * expected["sem"] + 0.02)  # the book's figure

@@ -237,7 +237,9 @@ class VecEnvMasks:
         refuse_empty(masks, None, where)
         return masks
 
-    def terminal(self, info: dict[str, Any], rows: list[int], known: dict[tuple[int, ...], list[int]]) -> MaskedRows:
+    def terminal(
+        self, info: dict[str, Any], rows: list[int], known: dict[tuple[int, ...], list[int] | None]
+    ) -> MaskedRows:
         """The truncated state an episode bootstraps from, with its valid actions: the step's
         ``info["action_mask"]`` if it has one, else the mask last read for that state in this
         ``learn`` call, else every action (the VecEnv has reset the env: ``action_masks()``

@@ -211,6 +211,11 @@ class VectorEnvAdapter(VecEnv):
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             terminal_obs = _final_observations(info, done_index)
             for i in done_index.tolist():
+                # The next episode's first info (its action mask), as DISABLED and SB3 keep it.
+                reset_part = env_infos.get(i, {})
+                self.reset_infos[i] = {
+                    k: v for k, v in reset_part.items() if k not in ("final_obs", "final_info")
+                }
                 env_infos.get(i, {}).pop("final_obs", None)
                 final_info = env_infos.get(i, {}).pop("final_info", None)
                 if final_info:  # the episode's last step's info, as SB3 reports it

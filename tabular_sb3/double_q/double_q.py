@@ -12,6 +12,7 @@ on, holds the tables' mean. Both tables share the visit counts (a pair's, whiche
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -44,7 +45,8 @@ class DoubleQLearning(TDRule):
         self.a, self.b = write.on(model.q_table_a.reshape(shape)), write.on(model.q_table_b.reshape(shape))
         self.draw = explorer.draw
         #: How each table's values of a next state are read for its argmax (masked: valid only).
-        self.a_values, self.b_values = self.a.values, self.b.values
+        self.a_values: Callable[[list[int]], list[float]] = self.a.values
+        self.b_values: Callable[[list[int]], list[float]] = self.b.values
 
     def use_masks(self) -> None:
         super().use_masks()

@@ -24,11 +24,11 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 
+from tabular_sb3.common import masks
 from tabular_sb3.common.archive import write_archive
 from tabular_sb3.common.env_ids import LoadedEnvSpec
 from tabular_sb3.common.env_spec import SuccessCriterion
 from tabular_sb3.common.tabular import arguments as args
-from tabular_sb3.common import masks
 from tabular_sb3.common.tabular import logs, masked_loop, model_file, model_load, sb3_path, vector_path
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy

@@ -94,7 +94,9 @@ def masked_steps(
             # Read and checked before anything is learned: a refused mask leaves the table as it was.
             current = reader.after_step(infos, dones)
             next_rows = mask_tools.masked_rows(to_rows(new_obs), current)
-            n_done = _learn_step(model, run, rule, reader, rows, chosen, rewards, next_rows, dones, infos, lr, known)
+            n_done = _learn_step(
+                model, run, rule, reader, rows, chosen, rewards, next_rows, dones, infos, lr, known
+            )
         except (ValueError, TypeError, AttributeError, IndexError):
             learn_run.check_step(env.num_envs, rewards, dones, infos)
             raise
@@ -122,7 +124,9 @@ def _learn_step(
     n_done = done_list.count(True)
     if n_done:
         model._update_info_buffer(infos, dones)
-    for i, (state, action, reward, done) in enumerate(zip(rows, chosen, rewards.tolist(), done_list, strict=True)):
+    for i, (state, action, reward, done) in enumerate(
+        zip(rows, chosen, rewards.tolist(), done_list, strict=True)
+    ):
         try:
             if done:
                 rule.learn_final(i, state, action, reward, _terminal_rows(model, reader, infos[i], known), lr)
@@ -135,7 +139,10 @@ def _learn_step(
 
 
 def _terminal_rows(
-    model: TabularAlgorithm, reader: VecEnvMasks, info: dict[str, Any], known: dict[tuple[int, ...], list[int] | None]
+    model: TabularAlgorithm,
+    reader: VecEnvMasks,
+    info: dict[str, Any],
+    known: dict[tuple[int, ...], list[int] | None],
 ) -> MaskedRows | None:
     """The truncated state to bootstrap from, with its valid actions (None: it terminated)."""
     if info.get("TimeLimit.truncated", False) and "terminal_observation" in info:
@@ -144,7 +151,9 @@ def _terminal_rows(
     return None
 
 
-def predict_masked(model: TabularAlgorithm, rows: np.ndarray, deterministic: bool, action_masks: Any) -> np.ndarray:
+def predict_masked(
+    model: TabularAlgorithm, rows: np.ndarray, deterministic: bool, action_masks: Any
+) -> np.ndarray:
     """``predict``'s actions among the valid ones: greedy (ties to the lowest valid action), or
     epsilon-greedy from the model's draws; the masks are checked before any draw is taken.
 

@@ -72,7 +72,7 @@ class TDRule:
             self.values = write.values
             #: A state's values as a bootstrap reads them (a max, an expectation): every action's,
             #: or only the valid actions' once :meth:`use_masks` switched the rule to masks.
-            self.bootstrap_values = write.values
+            self.bootstrap_values: Callable[[list[int]], list[float]] = write.values
         #: The vector path's masks of the batch's next states while the rule is masked (else None).
         self.next_masks: np.ndarray | None = None
         self.masked = False

@@ -32,6 +32,7 @@ from stable_baselines3.common.callbacks import (
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from tabular_sb3.common.schedules import step_size_parts
+from tabular_sb3.common.tabular import masked_vector
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy
 from tabular_sb3.common.tabular.learn_run import LearnRun
@@ -179,12 +180,22 @@ def learn_vector(
         policy.q_rows, policy.visits.reshape(policy.q_rows.shape), model._td_stats, step_size, env.num_envs
     )
     rule = model._make_rule(explorer, write)
+    # Masks are chosen once per call: the unmasked loop stays as it was without them.
+    source = masked_vector.vector_mask_source(env, model._use_masking)
+    if source is not None:
+        rule.use_masks()
+    else:
+        model._last_masks = None
     run = LearnRun(model, env, callback, total_timesteps, log_interval, constant_lr)
     every = None if log_interval is None else log_interval * LOG_EVERY_VECTOR_STEPS * env.num_envs
     dumped_at = -1
     try:
         _at_timestep(model, rule.start)
-        dumped_at = _steps(model, env, run, rule, explorer, every)
+        if source is None:
+            dumped_at = _steps(model, env, run, rule, explorer, every)
+        else:
+            reader = masked_vector.VectorMasks(env, source, policy.n_actions)
+            dumped_at = _masked_steps(model, env, run, rule, explorer, every, reader)
     finally:
         try:
             if rule.hooks_choice:
@@ -221,6 +232,44 @@ def _steps(
         infos = step.infos(env.num_envs) if build_infos else None
         lr = run.stepped(step.n_real, actions, step.obs, step.rewards, step.dones, infos)
         rows = _learn_batch(model, rule, rows_of, cells, step, infos, lr)
+        run.learned(len(step.done_index), dump_per_episode=False)
+        if every is not None and model.num_timesteps >= next_dump:
+            rule.batch.flush_losses()
+            model.dump_logs()
+            dumped_at, next_dump = model.num_timesteps, (model.num_timesteps // every + 1) * every
+    return dumped_at
+
+
+def _masked_steps(
+    model: TabularAlgorithm,
+    env: VectorEnvAdapter,
+    run: LearnRun,
+    rule: TDRule,
+    explorer: BatchedEpsilonGreedy,
+    every: int | None,
+    reader: masked_vector.VectorMasks,
+) -> int:
+    """:func:`_steps` under action masks (:mod:`~tabular_sb3.common.tabular.masked_vector`)."""
+    rows_of = _rows_function(model, env)
+    build_infos = reads_infos(run.callback)
+    next_dump = 0 if every is None else (model.num_timesteps // every + 1) * every
+    dumped_at, rows = -1, rows_of(model._last_obs)
+    action_start = model.policy.action_start
+    masks = (
+        reader.current() if not model._continues_episode or model._last_masks is None else model._last_masks
+    )
+    while run.going():
+        chosen, cells = explorer.select_cells_masked(rows, model.exploration_rate, masks)
+        if rule.hooks_choice:
+            _at_timestep(model, rule.after_actions, chosen, None)
+        actions = chosen + action_start if action_start else chosen
+        step = env.step_batch(actions)
+        run.step_locals["real"] = step.real
+        infos = step.infos(env.num_envs) if build_infos else None
+        lr = run.stepped(step.n_real, actions, step.obs, step.rewards, step.dones, infos)
+        masks, rule.next_masks = reader.after_step(step)  # checked before anything is learned
+        rows = _learn_batch(model, rule, rows_of, cells, step, infos, lr)
+        model._last_masks = masks
         run.learned(len(step.done_index), dump_per_episode=False)
         if every is not None and model.num_timesteps >= next_dump:
             rule.batch.flush_losses()
