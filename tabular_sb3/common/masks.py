@@ -36,6 +36,11 @@ __all__ = [
     "masked_expected_values",
     "masked_out",
     "masked_rows",
+    "random_share",
+    "refuse_empty",
+    "refuse_invalid_actions",
+    "row_best_and_mean",
+    "state_masks",
     "valid_values",
 ]
 
@@ -182,6 +187,56 @@ def masked_expected_values(values: np.ndarray, epsilon: float, masks: np.ndarray
     return np.where(count > 0, (1.0 - epsilon) * best + epsilon * mean, 0.0)
 
 
+def state_masks(env: Any, given: Any, n_states: int, n_actions: int) -> np.ndarray | None:
+    """Every state's valid actions for value iteration: ``given`` checked as a ``(n_states,
+    n_actions)`` array, or with True read from the toy-text env's ``action_mask(s)`` (Taxi-v4's).
+
+    :param env: the env (for True)
+    :param given: None, True, or the masks
+    :param n_states: the number of states
+    :param n_actions: the number of actions
+    """
+    if given is None or given is False:
+        return None
+    if given is True:
+        method = getattr(getattr(env, "unwrapped", env), "action_mask", None)
+        if not callable(method):
+            raise TypeError(
+                "action_masks=True needs an env with action_mask(state), as Taxi-v4; pass the masks"
+            )
+        given = np.stack([np.asarray(method(state)) for state in range(n_states)])
+    return check_masks(given, n_states, n_actions, "action_masks")
+
+
+def row_best_and_mean(q: np.ndarray, masks: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's best and mean value (over its valid actions; 0 for a row with none)."""
+    if masks is None:
+        return q.max(axis=1), q.mean(axis=1)
+    count = masks.sum(axis=1)
+    best = np.where(count > 0, np.where(masks, q, -np.inf).max(axis=1), 0.0)
+    return best, np.where(masks, q, 0.0).sum(axis=1) / np.maximum(count, 1)
+
+
+def random_share(masks: np.ndarray | None, transitions: Any, epsilon: float) -> Any:
+    """The probability ``epsilon`` gives each transition's action: uniform over its state's
+    valid actions (all of them without masks)."""
+    if masks is None:
+        return epsilon / transitions.n_actions
+    state, action = transitions.pair // transitions.n_actions, transitions.pair % transitions.n_actions
+    count = np.maximum(masks.sum(axis=1), 1)
+    return np.where(masks[state, action], epsilon / count[state], 0.0)
+
+
+def refuse_invalid_actions(masks: np.ndarray | None, actions: np.ndarray) -> None:
+    """Refuse (``ValueError``) a policy that takes an invalid action where a valid one exists."""
+    if masks is None:
+        return
+    bad = ~masks[np.arange(len(actions)), actions] & masks.any(axis=1)
+    if bad.any():
+        state = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"actions[{state}] = {int(actions[state])} is not a valid action of state {state}")
+
+
 class VecEnvMasks:
     """The masks of an SB3 VecEnv's states as the SB3 path's loop reads them, once per state.
 
@@ -262,7 +317,7 @@ class ActionMasker(gym.Wrapper):
     >>> env = ActionMasker(gym.make("Taxi-v4"))
     >>> _ = env.reset(seed=0)
     >>> env.action_masks().tolist()
-    [1, 0, 1, 0, 0, 0]
+    [1, 1, 0, 0, 0, 0]
     """
 
     def __init__(self, env: gym.Env, mask_fn: Callable[[gym.Env], Any] | None = None) -> None:

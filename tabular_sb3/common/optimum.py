@@ -12,7 +12,7 @@ compared with the truth rather than with another run.
 >>> float(optimum.v[36])  # the start: 13 steps along the cliff's edge
 -13.0
 
-This module depends on numpy, Gymnasium's spaces and the standard library only.
+This module depends on numpy, Gymnasium and the standard library only.
 """
 
 from __future__ import annotations
@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from tabular_sb3.common import masks
 from tabular_sb3.common.checks import check_int, check_range, is_int, is_real, shown
+from tabular_sb3.common.undiscounted import undiscounted_values
 
 __all__ = ["MAX_EVALUATED_STATES", "Optimum", "Transitions", "initial_state_distribution", "value_iteration"]
 
@@ -197,6 +199,7 @@ class Optimum:
     :param terminal: a mask of the terminal states (entered only by episode-ending transitions)
     :param epsilon: the exploration the values include: 0 for Q*, else the best epsilon-greedy
         policy's (see :func:`value_iteration`)
+    :param masks: the valid actions of each state, when the optimum was restricted to them
     """
 
     q: np.ndarray
@@ -208,6 +211,7 @@ class Optimum:
     initial: np.ndarray | None
     terminal: np.ndarray
     epsilon: float = 0.0
+    masks: np.ndarray | None = None
 
     def policy_values(self, actions: Any) -> np.ndarray:
         """The exact value of each state under the policy ``actions[s]`` (epsilon-greedy around
@@ -230,14 +234,14 @@ class Optimum:
         source = t.pair // t.n_actions
         chosen = actions[source] == t.pair % t.n_actions
         # Each transition weighs by the probability that the policy takes its action.
-        weight = np.where(chosen, 1.0 - self.epsilon, 0.0) + self.epsilon / t.n_actions
+        weight = np.where(chosen, 1.0 - self.epsilon, 0.0) + masks.random_share(self.masks, t, self.epsilon)
         prob, nxt, going_on = t.prob * weight, t.next_state, ~t.terminated
         reward = np.bincount(source, prob * t.reward, t.n_states)
         matrix = np.zeros((t.n_states, t.n_states))
         np.add.at(matrix, (source[going_on], nxt[going_on]), prob[going_on])
         if self.gamma < 1.0:
             return np.linalg.solve(np.eye(t.n_states) - self.gamma * matrix, reward)
-        return _undiscounted_values(matrix, reward, source[~going_on & (prob > 0)], t.n_states)
+        return undiscounted_values(matrix, reward, source[~going_on & (prob > 0)], t.n_states)
 
     def _checked_actions(self, actions: Any) -> np.ndarray:
         t = self.transitions
@@ -248,6 +252,7 @@ class Optimum:
             )
         if np.any(actions < 0) or np.any(actions >= t.n_actions):
             raise ValueError(f"actions must lie in 0..{t.n_actions - 1}")
+        masks.refuse_invalid_actions(self.masks, actions)
         return actions
 
     def decision_states(self) -> np.ndarray:
@@ -312,33 +317,6 @@ class Optimum:
         return float(np.dot(weights[used], self.v[used] - values[used]))
 
 
-def _reaching(matrix: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """A mask of the states from which ``targets`` are reached with positive probability."""
-    reached = targets.copy()
-    while True:
-        grown = reached | (matrix[:, reached] > 0).any(axis=1)
-        if np.array_equal(grown, reached):
-            return reached
-        reached = grown
-
-
-def _undiscounted_values(matrix: np.ndarray, reward: np.ndarray, ending: np.ndarray, n: int) -> np.ndarray:
-    """Policy values with gamma 1: solved on the states that end the episode surely or collect nothing."""
-    ends = np.zeros(n, dtype=bool)
-    ends[ending] = True
-    ends = _reaching(matrix, ends)
-    # A state that may never end keeps a finite value only if no reward is reachable from it.
-    endless_reward = ~ends & _reaching(matrix, ~ends & (reward != 0))
-    unbounded = _reaching(matrix, endless_reward)
-    values = np.full(n, np.nan)
-    values[~ends & ~unbounded] = 0.0
-    solved = ends & ~unbounded
-    # From these states the policy leaves the set surely (an end, or the zero-value states): nonsingular.
-    inner = matrix[np.ix_(solved, solved)]
-    values[solved] = np.linalg.solve(np.eye(int(solved.sum())) - inner, reward[solved])
-    return values
-
-
 def value_iteration(
     env: Any,
     gamma: float,
@@ -346,6 +324,7 @@ def value_iteration(
     max_iterations: int = 100_000,
     action_tolerance: float = 1e-6,
     epsilon: float = 0.0,
+    action_masks: Any = None,
 ) -> Optimum:
     """Q*, V* and the optimal actions of an env exposing ``P``, by value iteration.
 
@@ -361,6 +340,9 @@ def value_iteration(
     :param epsilon: 0 (the default) for Q*; above 0, the action values of the best epsilon-greedy
         policy, ``V(s) = (1 - epsilon) * max_a Q(s, a) + epsilon * mean_a Q(s, a)``: what SARSA and
         Expected SARSA learn at a constant epsilon
+    :param action_masks: restrict every max, mean and optimal action to the valid actions: a
+        ``(n_states, n_actions)`` array of flags, or True for the toy-text env's own
+        ``env.unwrapped.action_mask(s)`` (Taxi-v4); None: every action is valid
     :return: the :class:`Optimum`
     :raises TypeError: for an env without ``P`` or without Discrete spaces
     :raises ValueError: for bad arguments, a malformed ``P``, or values that do not converge (e.g.
@@ -378,19 +360,21 @@ def value_iteration(
     action_tolerance = check_range("action_tolerance", action_tolerance, 0.0)
     transitions = Transitions.from_env(env)
     initial = initial_state_distribution(env)
+    valid = masks.state_masks(env, action_masks, transitions.n_states, transitions.n_actions)
     v = np.zeros(transitions.n_states)
     for iteration in range(1, max_iterations + 1):
         q = transitions.backup(v, gamma)
-        best = q.max(axis=1)
-        new_v = best if epsilon == 0.0 else (1.0 - epsilon) * best + epsilon * q.mean(axis=1)
+        best, mean = masks.row_best_and_mean(q, valid)
+        new_v = best if epsilon == 0.0 else (1.0 - epsilon) * best + epsilon * mean
         change = float(np.max(np.abs(new_v - v)))
         v = new_v
         if not np.isfinite(change):
             break
         if change <= tolerance:
-            optimal = q >= q.max(axis=1, keepdims=True) - action_tolerance
+            optimal = q >= best[:, None] - action_tolerance
+            optimal = optimal if valid is None else optimal & valid
             terminal = transitions.terminal_states()
-            return Optimum(q, v, optimal, gamma, iteration, transitions, initial, terminal, epsilon)
+            return Optimum(q, v, optimal, gamma, iteration, transitions, initial, terminal, epsilon, valid)
     raise ValueError(
         f"value iteration did not converge in {max_iterations} sweeps (last change {change:.3g} > "
         f"tolerance {tolerance:g}); with gamma={gamma}, a cycle that never ends the episode may "
