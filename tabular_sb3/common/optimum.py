@@ -340,9 +340,8 @@ def value_iteration(
     :param epsilon: 0 (the default) for Q*; above 0, the action values of the best epsilon-greedy
         policy, ``V(s) = (1 - epsilon) * max_a Q(s, a) + epsilon * mean_a Q(s, a)``: what SARSA and
         Expected SARSA learn at a constant epsilon
-    :param action_masks: restrict every max, mean and optimal action to the valid actions: a
-        ``(n_states, n_actions)`` array of flags, or True for the toy-text env's own
-        ``env.unwrapped.action_mask(s)`` (Taxi-v4); None: every action is valid
+    :param action_masks: the valid actions every max, mean and optimal action is restricted to, as
+        ``(n_states, n_actions)`` flags, or True: Taxi-v4's ``action_mask(s)``; None: all
     :return: the :class:`Optimum`
     :raises TypeError: for an env without ``P`` or without Discrete spaces
     :raises ValueError: for bad arguments, a malformed ``P``, or values that do not converge (e.g.
@@ -359,9 +358,8 @@ def value_iteration(
     max_iterations = check_int("max_iterations", max_iterations, low=1)
     action_tolerance = check_range("action_tolerance", action_tolerance, 0.0)
     transitions = Transitions.from_env(env)
-    initial = initial_state_distribution(env)
+    initial, v = initial_state_distribution(env), np.zeros(transitions.n_states)
     valid = masks.state_masks(env, action_masks, transitions.n_states, transitions.n_actions)
-    v = np.zeros(transitions.n_states)
     for iteration in range(1, max_iterations + 1):
         q = transitions.backup(v, gamma)
         best, mean = masks.row_best_and_mean(q, valid)
@@ -371,10 +369,9 @@ def value_iteration(
         if not np.isfinite(change):
             break
         if change <= tolerance:
-            optimal = q >= best[:, None] - action_tolerance
-            optimal = optimal if valid is None else optimal & valid
-            terminal = transitions.terminal_states()
-            return Optimum(q, v, optimal, gamma, iteration, transitions, initial, terminal, epsilon, valid)
+            optimal = (q >= best[:, None] - action_tolerance) & (True if valid is None else valid)
+            ending = transitions.terminal_states()
+            return Optimum(q, v, optimal, gamma, iteration, transitions, initial, ending, epsilon, valid)
     raise ValueError(
         f"value iteration did not converge in {max_iterations} sweeps (last change {change:.3g} > "
         f"tolerance {tolerance:g}); with gamma={gamma}, a cycle that never ends the episode may "
