@@ -29,7 +29,7 @@ from tabular_sb3.common.tabular.rule import TDRule
 if TYPE_CHECKING:
     from tabular_sb3.common.tabular.base import TabularAlgorithm
 
-__all__ = ["first_masks", "masked_steps"]
+__all__ = ["first_masks", "masked_steps", "predict_masked"]
 
 
 def first_masks(model: TabularAlgorithm, reader: VecEnvMasks) -> np.ndarray:
