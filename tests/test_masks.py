@@ -259,3 +259,20 @@ def test_check_masks_and_the_masked_expectation() -> None:
     np.testing.assert_allclose(masked_expected_values(values, 0.5, masks), [1.75, 0.0])
     with pytest.raises(ValueError, match=r"shape \(2, 3\)"):
         check_masks(np.ones((3, 3), bool), 2, 3, "m")
+
+
+def test_a_rule_that_does_not_read_masks_is_refused_on_a_masked_env() -> None:
+    from tabular_sb3.tabular_q.tabular_q import QLearning
+
+    class Unmasked(QLearning):
+        supports_masks = False
+
+    class NewAlgorithm(TabularQ):
+        def _make_rule(self, explorer: Any, write: Any) -> Any:
+            return Unmasked(self, explorer, write)
+
+    model = NewAlgorithm(ChainEnv(), seed=0)
+    with pytest.raises(ValueError, match=r"does not learn under action masks yet.*use_masking=False"):
+        model.learn(5)
+    assert model._active_explorer is None
+    assert model.q_table.sum() == 0.0
