@@ -78,7 +78,6 @@ class TDRule:
             self.bootstrap_values: Callable[[list[int]], list[float]] = write.values
         #: The vector path's masks of the batch's next states while the rule is masked (else None).
         self.next_masks: np.ndarray | None = None
-        self.masked = False
 
     def use_masks(self) -> None:
         """Bootstrap over valid actions only, for this ``learn`` call: on the SB3 path a state's
@@ -91,7 +90,6 @@ class TDRule:
                 f"{name} does not learn under action masks yet, and the env has them: "
                 "call learn(..., use_masking=False) to ignore them"
             )
-        self.masked = True
         if hasattr(self, "table"):
             self.bootstrap_values = masks.valid_values(self.values)
 
