@@ -276,3 +276,25 @@ def test_a_rule_that_does_not_read_masks_is_refused_on_a_masked_env() -> None:
         model.learn(5)
     assert model._active_explorer is None
     assert model.q_table.sum() == 0.0
+
+
+def test_maskable_ppo_style_user_code_runs_as_written() -> None:
+    # sb3-contrib's documented loop, with TabularQ in MaskablePPO's place.
+    wrappers = pytest.importorskip("sb3_contrib.common.wrappers")
+    utils = pytest.importorskip("sb3_contrib.common.maskable.utils")
+
+    def mask_fn(env: gym.Env) -> np.ndarray:
+        return env.unwrapped.action_mask(env.unwrapped.s)  # type: ignore[attr-defined]
+
+    env = wrappers.ActionMasker(gym.make("Taxi-v4"), mask_fn)
+    model = TabularQ(env, learning_rate=0.5, seed=0)
+    assert utils.is_masking_supported(model.get_env())
+    model.learn(20_000, use_masking=True)
+    vec_env = model.get_env()
+    obs = vec_env.reset()
+    valid = taxi_masks()
+    for _ in range(50):
+        action_masks = utils.get_action_masks(vec_env)
+        action, _ = model.predict(obs, action_masks=action_masks)
+        assert valid[int(obs[0]), int(action[0])]
+        obs, _, _, _ = vec_env.step(action)

@@ -129,6 +129,10 @@ class MaskedRows(list):
 
     :param rows: the state's active rows
     :param valid: the valid action indices, in order; None: every action
+
+    >>> state = MaskedRows([4], [0, 2])
+    >>> state, state.valid, valid_values(lambda rows: [1.0, 5.0, 2.0])(state)
+    ([4], [0, 2], [1.0, 2.0])
     """
 
     __slots__ = ("valid",)
@@ -244,6 +248,12 @@ class VecEnvMasks:
     :param source: ``"method"`` (``env_method("action_masks")``) or ``"info"``
         (``info["action_mask"]``, ``reset_infos`` for an episode's first state)
     :param n_actions: the number of actions
+
+    >>> from stable_baselines3.common.env_util import make_vec_env
+    >>> env = make_vec_env("Taxi-v4", n_envs=2, seed=0)
+    >>> _ = env.reset()
+    >>> VecEnvMasks(env, "info", 6).current().shape
+    (2, 6)
     """
 
     def __init__(self, env: Any, source: str, n_actions: int) -> None:

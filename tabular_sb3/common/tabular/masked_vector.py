@@ -56,6 +56,13 @@ class VectorMasks:
     :param env: the adapter
     :param source: :func:`vector_mask_source`'s answer
     :param n_actions: the number of actions
+
+    >>> import gymnasium as gym
+    >>> from tabular_sb3.common.vector_adapter import VectorEnvAdapter
+    >>> env = VectorEnvAdapter(gym.make_vec("Taxi-v4", num_envs=2, vectorization_mode="sync"))
+    >>> _ = env.reset()
+    >>> VectorMasks(env, vector_mask_source(env, "info"), 6).current().shape
+    (2, 6)
     """
 
     def __init__(self, env: VectorEnvAdapter, source: str, n_actions: int) -> None:
