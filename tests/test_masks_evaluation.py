@@ -125,3 +125,14 @@ def test_taxis_own_masks_are_read_with_true() -> None:
         value_iteration(gym.make("FrozenLake-v1"), 0.99, action_masks=True)
     with pytest.raises(ValueError, match=r"shape \(500, 6\)"):
         value_iteration(env, 0.99, action_masks=np.ones((500, 5), bool))
+
+
+def test_a_reward_threshold_is_sb3s_check() -> None:
+    env = gym.make(MAXIMIZATION_BIAS_ID)
+    model = TabularQ(env, seed=0)
+    model.policy.q_table[0] = [0.0, 1.0] + [5.0] * 8
+    assert evaluate_policy(model, env, n_eval_episodes=2, reward_threshold=-1.0) == (0.0, 0.0)
+    with pytest.raises(AssertionError, match="Mean reward below threshold"):
+        evaluate_policy(model, env, n_eval_episodes=2, reward_threshold=0.5)
+    with pytest.raises(ValueError, match="use_masking must be"):
+        evaluate_policy(model, env, use_masking="yes")

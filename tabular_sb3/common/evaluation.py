@@ -79,8 +79,8 @@ def evaluate_policy(
         if render:
             env.render()
     mean, std = float(np.mean(episodes.rewards)), float(np.std(episodes.rewards))
-    if reward_threshold is not None:
-        assert mean > reward_threshold, f"Mean reward below threshold: {mean:.2f} < {reward_threshold:.2f}"
+    if reward_threshold is not None and not mean > reward_threshold:  # SB3's check, SB3's error
+        raise AssertionError(f"Mean reward below threshold: {mean:.2f} < {reward_threshold:.2f}")
     return (episodes.rewards, episodes.lengths) if return_episode_rewards else (mean, std)
 
 
