@@ -96,6 +96,18 @@ def test_a_truncated_state_bootstraps_under_its_info_mask() -> None:
     assert model.q_table[0, 0] == pytest.approx(0.5 * (1.0 + 0.9 * 2.0))  # s1 truncated, masked max
 
 
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_a_truncated_state_without_an_info_mask(wrapped: bool) -> None:
+    # Truncated at s1 before s1 was ever acted from: the VecEnv has reset the env, so without
+    # info["action_mask"] the bootstrap reads every action (the documented fallback: 1 + 0.9 * 5);
+    # the package's ActionMasker reports the truncated state's mask in info (1 + 0.9 * 2).
+    env: Any = gym.wrappers.TimeLimit(ChainEnv(), max_episode_steps=1)
+    if wrapped:
+        env = ActionMasker(env, lambda e: e.get_wrapper_attr("action_masks")())
+    model = chain_model(TabularQ, env).learn(1)
+    assert model.q_table[0, 0] == pytest.approx(0.5 * (1.0 + 0.9 * (2.0 if wrapped else 5.0)))
+
+
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_info_masks_give_the_same_targets(algorithm: type) -> None:
     epsilon = 0.5 if algorithm is ExpectedSARSA else 0.0
@@ -126,6 +138,18 @@ def test_all_valid_masks_learn_exactly_what_no_masks_learn(
 def taxi_masks() -> np.ndarray:
     base = gym.make("Taxi-v4").unwrapped
     return np.array([base.action_mask(s) for s in range(500)]).astype(bool)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep", "Disabled"])
+@pytest.mark.parametrize("use", [True, "info"])
+def test_every_autoreset_mode_masks_the_vector_path(mode: str, use: Any) -> None:
+    kwargs = {"autoreset_mode": gym.vector.AutoresetMode(mode)}
+    envs = gym.make_vec(
+        "Taxi-v4", 3, vectorization_mode="sync", vector_kwargs=kwargs, wrappers=[ActionMasker]
+    )
+    envs.reset(seed=0)
+    model = TabularSARSA(envs, seed=0).learn(2_000, use_masking=use)
+    assert model.policy.visits[~taxi_masks()].sum() == 0
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)

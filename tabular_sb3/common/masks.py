@@ -319,7 +319,8 @@ class VecEnvMasks:
 class ActionMasker(gym.Wrapper):
     """Give an env an ``action_masks()`` method from a function of the env, as sb3-contrib's
     ``ActionMasker`` does (this one needs no sb3-contrib); with ``mask_fn=None``, the mask the env
-    last reported in ``info["action_mask"]`` (Gymnasium's Taxi-v4).
+    last reported in ``info["action_mask"]`` (Gymnasium's Taxi-v4). At a truncated step it also
+    reports the state's mask in ``info["action_mask"]``, which the truncated bootstrap reads.
 
     :param env: the env
     :param mask_fn: ``mask_fn(env) -> mask``, or None for the last ``info["action_mask"]``
@@ -345,6 +346,9 @@ class ActionMasker(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._last = info.get(INFO_KEY)
+        if truncated and self._last is None and self._mask_fn is not None:
+            # A VecEnv resets the env at once: the truncated state's mask, to bootstrap under, goes in info.
+            info = {**info, INFO_KEY: self._mask_fn(self.env)}
         return obs, reward, terminated, truncated, info
 
     def action_masks(self) -> Any:
