@@ -254,10 +254,17 @@ def test_learn_refuses_bad_masks_and_leaves_the_table(mask: Any, error: type, ma
     np.testing.assert_array_equal(model.q_table, before)
 
 
-def test_a_mask_that_changes_inside_a_waiting_transition_is_refused() -> None:
+@pytest.mark.parametrize("path", ["sb3", "vector"])
+def test_a_mask_that_changes_inside_a_waiting_transition_is_refused(path: str) -> None:
     flip = {"on": False}
     mask = lambda s: np.array([True, False, False]) if flip["on"] and s == 1 else np.array(MASKS[s])  # noqa: E731
-    model = TabularSARSA(ChainEnv(mask=mask), seed=0).learn(1)  # s0 -> s1, waiting for a' at s1
+    env: Any = ChainEnv(mask=mask)
+    if path == "vector":
+        env = gym.vector.SyncVectorEnv([lambda: ChainEnv(mask=mask)])
+        env.reset(seed=0)
+    model = TabularSARSA(env, seed=0).learn(1)  # s0 -> s1, waiting for a' at s1
+    model.learn(1, reset_num_timesteps=False)  # s1 -> the end: an unchanged mask goes on
+    model.learn(1, reset_num_timesteps=True)  # a new episode: s0 -> s1 again
     flip["on"] = True
     before = model.q_table.copy()
     with pytest.raises(ValueError, match="changed between learn calls, inside a transition already taken"):

@@ -32,11 +32,13 @@ __all__ = [
     "VecEnvMasks",
     "check_masks",
     "check_use_masking",
+    "kept_info_masks",
     "mask_source",
     "masked_expected_values",
     "masked_out",
     "masked_rows",
     "random_share",
+    "refuse_changed",
     "refuse_empty",
     "refuse_invalid_actions",
     "row_best_and_mean",
@@ -97,6 +99,39 @@ def refuse_empty(masks: np.ndarray, acting: np.ndarray | None, where: str) -> No
             f"{where} has no valid action for env {int(np.flatnonzero(empty)[0])}'s state, which "
             "is acted from: a mask must allow at least one action where an action is chosen"
         )
+
+
+def refuse_changed(kept: np.ndarray, current: np.ndarray, ignored: np.ndarray | None = None) -> None:
+    """Refuse (``ValueError``) masks of the current states that differ from those read when the
+    last step reached them (``kept``): a transition already taken bootstrapped under those.
+
+    :param kept: the masks read after the last step
+    :param current: the masks read now
+    :param ignored: envs not compared (their next step only resets them)
+    """
+    changed = (kept != current).any(axis=1)
+    if ignored is not None:
+        changed &= ~ignored
+    if changed.any():
+        env = int(np.flatnonzero(changed)[0])
+        raise ValueError(
+            f"env {env}'s action mask changed between learn calls, inside a transition already "
+            f"taken: {kept[env].astype(int).tolist()} when the last step reached the state, "
+            f"{current[env].astype(int).tolist()} now; a state's mask must stay as it was read "
+            "until an action is taken from it (or reset the episodes: reset_num_timesteps=True)"
+        )
+
+
+def kept_info_masks(kept: np.ndarray | None, n_envs: int, n_actions: int) -> np.ndarray:
+    """The masks an ``info`` source continues from (read after the last step), or a ``ValueError``
+    when they are not known (a loaded model): infos are not read again."""
+    if kept is None or kept.shape != (n_envs, n_actions):
+        raise ValueError(
+            "use_masking='info' cannot continue the last episodes (reset_num_timesteps=False): "
+            "the masks of their current states are not known; start new ones with "
+            "reset_num_timesteps=True, or give the env an action_masks() method"
+        )
+    return kept
 
 
 def check_use_masking(use_masking: Any) -> bool | str:

@@ -41,6 +41,7 @@ from tabular_sb3.common.vector_step import VectorStep
 __all__ = ["VectorEnvAdapter"]
 
 _NO_ENVS = np.zeros(0, dtype=np.intp)
+_FINAL = ("final_obs", "final_info")  # a SAME_STEP info's keys about the episode that ended
 _NO_ENVS.flags.writeable = False
 
 
@@ -123,6 +124,12 @@ class VectorEnvAdapter(VecEnv):
         self._returns[:] = 0.0
         self._starts[:] = self._steps
         return obs
+
+    @property
+    def resetting(self) -> np.ndarray:
+        """Which envs the next step only resets (``NEXT_STEP``: their episode ended), a copy."""
+        next_step = self.autoreset_mode is AutoresetMode.NEXT_STEP
+        return self._pending_reset.copy() if next_step else np.zeros(self.num_envs, dtype=np.bool_)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -211,11 +218,8 @@ class VectorEnvAdapter(VecEnv):
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             terminal_obs = _final_observations(info, done_index)
             for i in done_index.tolist():
-                # The next episode's first info (its action mask), as DISABLED and SB3 keep it.
-                reset_part = env_infos.get(i, {})
-                self.reset_infos[i] = {
-                    k: v for k, v in reset_part.items() if k not in ("final_obs", "final_info")
-                }
+                # The next episode's first info (its action mask), kept as DISABLED and SB3 keep it.
+                self.reset_infos[i] = {k: v for k, v in env_infos.get(i, {}).items() if k not in _FINAL}
                 env_infos.get(i, {}).pop("final_obs", None)
                 final_info = env_infos.get(i, {}).pop("final_info", None)
                 if final_info:  # the episode's last step's info, as SB3 reports it

@@ -39,26 +39,12 @@ def first_masks(model: TabularAlgorithm, reader: VecEnvMasks) -> np.ndarray:
     another mask than its target was meant for)."""
     kept = model._last_masks
     if model._continues_episode and reader.source == "info":
-        if kept is None or kept.shape != (reader.n_envs, reader.n_actions):
-            raise ValueError(
-                "use_masking='info' cannot continue the last episodes (reset_num_timesteps=False): "
-                "the masks of their current states are not known; start new ones with "
-                "reset_num_timesteps=True, or give the env an action_masks() method"
-            )
-        current = kept
+        current = mask_tools.kept_info_masks(kept, reader.n_envs, reader.n_actions)
     else:
         current = reader.current()
     mask_tools.refuse_empty(current, None, "the masks of the states learn starts from")
     if model._continues_episode and kept is not None and kept.shape == current.shape:
-        changed = np.flatnonzero((kept != current).any(axis=1))
-        if len(changed):
-            env = int(changed[0])
-            raise ValueError(
-                f"env {env}'s action mask changed between learn calls, inside a transition already "
-                f"taken: {kept[env].astype(int).tolist()} when the last step reached the state, "
-                f"{current[env].astype(int).tolist()} now; a state's mask must stay as it was read "
-                "until an action is taken from it (or reset the episodes: reset_num_timesteps=True)"
-            )
+        mask_tools.refuse_changed(kept, current)
     return current
 
 

@@ -95,6 +95,22 @@ class VectorMasks:
         mask_tools.refuse_empty(masks, None, "the masks of the states learn starts from")
         return masks
 
+    def start(self, continues: bool, kept: np.ndarray | None) -> np.ndarray:
+        """The masks ``learn`` starts acting under: after a reset, :meth:`current`; when the call
+        continues the last one's episodes, read again and refused if they changed since the last
+        step read them (as on the SB3 path), or those kept for ``info`` masks."""
+        if not continues:
+            return self.current()
+        if self.source == "info":
+            return mask_tools.kept_info_masks(kept, self.n_envs, self.n_actions)
+        masks = self._read({}, None)
+        resetting = self.env.resetting
+        masks[resetting] = True  # their next step only resets them
+        if kept is not None and kept.shape == masks.shape:
+            mask_tools.refuse_changed(kept, masks, resetting)
+        mask_tools.refuse_empty(masks, ~resetting, "the masks of the states learn goes on from")
+        return masks
+
     def after_step(self, step: Any) -> tuple[np.ndarray, np.ndarray]:
         """The masks to act under next (all-true where the next step only resets the env) and
         the masks to bootstrap under (the last state's where an episode was truncated)."""

@@ -255,9 +255,7 @@ def _masked_steps(
     next_dump = 0 if every is None else (model.num_timesteps // every + 1) * every
     dumped_at, rows = -1, rows_of(model._last_obs)
     action_start = model.policy.action_start
-    masks = (
-        reader.current() if not model._continues_episode or model._last_masks is None else model._last_masks
-    )
+    masks = reader.start(model._continues_episode, model._last_masks)
     while run.going():
         chosen, cells = explorer.select_cells_masked(rows, model.exploration_rate, masks)
         if rule.hooks_choice:
