@@ -61,10 +61,11 @@ def steps_to_optimal(algo: type, masked: bool, seed: int, optimum: Optimum, vali
 def summary(found: list[int | None]) -> str:
     reached = [steps for steps in found if steps is not None]
     if not reached:
-        return f"not within {BUDGET:,}"
+        return f"no seed within {BUDGET // 1000}k"
     missing = len(found) - len(reached)
-    text = f"{np.median(reached) / 1000:.0f}k ({min(reached) / 1000:.0f}k to {max(reached) / 1000:.0f}k)"
-    return text + (f", {missing} not within {BUDGET // 1000}k" if missing else "")
+    text = f"{np.median(reached) / 1000:.0f}k ({min(reached) / 1000:.0f}k to {max(reached) / 1000:.0f}k"
+    plural = "s" if missing > 1 else ""
+    return text + (f"; {missing} seed{plural} not within {BUDGET // 1000}k)" if missing else ")")
 
 
 def main() -> None:
@@ -74,16 +75,16 @@ def main() -> None:
     env = gym.make("Taxi-v4")
     valid = np.array([env.unwrapped.action_mask(s) for s in range(500)]).astype(bool)  # type: ignore[attr-defined]
     optimum = value_iteration(env, gamma=1.0)  # the return itself, undiscounted
-    print("| Taxi-v4 | " + " | ".join(a.__name__ for a in TABULAR_ALGORITHMS.values()) + " |")
-    print("| --- |" + " --- |" * len(TABULAR_ALGORITHMS))
-    for masked in (False, True):
+    print("| Taxi-v4 | without masks | with masks |")
+    print("| --- | --- | --- |")
+    for algo in TABULAR_ALGORITHMS.values():
         cells = []
-        for algo in TABULAR_ALGORITHMS.values():
+        for masked in (False, True):
             found = [
                 steps_to_optimal(algo, masked, seed, optimum, valid) for seed in range(1, args.seeds + 1)
             ]
             cells.append(summary(found))
-        print(f"| {'with masks' if masked else 'without masks'} | " + " | ".join(cells) + " |", flush=True)
+        print(f"| {algo.__name__} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":
