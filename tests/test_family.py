@@ -206,7 +206,8 @@ def test_learning_runs_are_reproducible(algo):
     ],
 )
 def test_a_saved_and_loaded_run_resumes_exactly(algo, kwargs, tmp_path):
-    """SARSA's waiting transitions, Double Q's two tables, n-step SARSA's windows and Dyna-Q's model are part of the file."""
+    """SARSA's waiting transitions, Double Q's two tables, n-step SARSA's windows and Dyna-Q's model
+    are part of the file."""
     uninterrupted = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
     saved = algo("CliffWalking-v1", seed=0, **kwargs).learn(3_000)
     saved.save(tmp_path / "model.zip")

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from tabular_sb3.common import masks
 from tabular_sb3.common.tabular.batched_write import BatchedWrite
 from tabular_sb3.common.tabular.explorer import BatchedEpsilonGreedy, EpsilonGreedy
 from tabular_sb3.common.tabular.td_write import StepWrite
@@ -48,6 +49,9 @@ class TDRule:
     #: Whether :meth:`after_actions` reads whether each action was greedy (the explorer then
     #: looks at a state's values after a random action too).
     reads_greedy: ClassVar[bool] = False
+    #: Whether the rule's bootstraps read :attr:`bootstrap_values` (and, batched,
+    #: :attr:`next_masks`), so that it learns under action masks; others are refused there.
+    supports_masks: ClassVar[bool] = False
 
     table: ScalarWrite
     batch: BatchedWrite
@@ -69,6 +73,25 @@ class TDRule:
         else:
             self.table = write
             self.values = write.values
+            #: A state's values as a bootstrap reads them (a max, an expectation): every action's,
+            #: or only the valid actions' once :meth:`use_masks` switched the rule to masks.
+            self.bootstrap_values: Callable[[list[int]], list[float]] = write.values
+        #: The vector path's masks of the batch's next states while the rule is masked (else None).
+        self.next_masks: np.ndarray | None = None
+
+    def use_masks(self) -> None:
+        """Bootstrap over valid actions only, for this ``learn`` call: on the SB3 path a state's
+        rows carry their valid actions (:class:`~tabular_sb3.common.masks.MaskedRows`), on the
+        vector path :attr:`next_masks` holds the batch's. A rule that reads values another way
+        (Double Q's tables) extends it."""
+        if not self.supports_masks:
+            name = type(self.model).__name__
+            raise ValueError(
+                f"{name} does not learn under action masks yet, and the env has them: "
+                "call learn(..., use_masking=False) to ignore them"
+            )
+        if hasattr(self, "table"):
+            self.bootstrap_values = masks.valid_values(self.values)
 
     def epsilon(self) -> float:
         """The explorer's epsilon now (the targets of the on-policy algorithms read it)."""
