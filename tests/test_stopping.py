@@ -54,8 +54,9 @@ def test_one_episode_per_learn_call_learns_every_terminal_step(algo, vector):
         model.learn(10_000, callback=StopTrainingOnMaxEpisodes(max_episodes=1), reset_num_timesteps=False)
     assert model._episode_num == 20
     assert model.q_table[1, 1] > 0.0  # the terminal move's value: its reward +1 was learned
-    # Every step of every episode was written once (SARSA's last wait is learned at the episode end).
-    assert model.policy.visits.sum() == model.num_timesteps
+    # Every step of every episode was written once (SARSA's last wait is learned at the episode end),
+    # and Dyna-Q's planning updates write planning_steps more after each.
+    assert model.policy.visits.sum() == model.num_timesteps * (1 + getattr(model, "planning_steps", 0))
 
 
 # Epsilon at its final value from the start, so that calls of different lengths draw alike.

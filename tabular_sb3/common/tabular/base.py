@@ -232,13 +232,18 @@ class TabularAlgorithm(BaseAlgorithm):
             actions = self._explore(rows.reshape(len(rows), -1).tolist())
         return (actions if vectorized else actions.reshape(())), state
 
-    def _explore(self, states: list[list[int]]) -> np.ndarray:
-        """Epsilon-greedy actions for states given as their active rows, from the running
-        ``learn``'s explorer or one that resumes the model's pending draws."""
+    def _explore(self, states: list[list[int]], valid: list[list[int]] | None = None) -> np.ndarray:
+        """Epsilon-greedy actions for states given as their active rows (among the ``valid`` ones),
+        from the running ``learn``'s explorer or one that resumes the model's pending draws."""
         explorer = self._active_explorer or EpsilonGreedy(
             self.policy.n_actions, self._rng, self._pending_draws
         )
-        chosen = [explorer.choose(rows, self.exploration_rate, self.policy.state_values) for rows in states]
+        epsilon, values_of = self.exploration_rate, self.policy.state_values
+        if valid is None:
+            chosen = [explorer.choose(rows, epsilon, values_of) for rows in states]
+        else:
+            pairs = zip(states, valid, strict=True)
+            chosen = [explorer.choose_valid(rows, epsilon, values_of, actions) for rows, actions in pairs]
         if explorer is not self._active_explorer:
             self._pending_draws = explorer.pending()
         return np.array(chosen, dtype=np.int64) + self.policy.action_start
@@ -283,10 +288,11 @@ class TabularAlgorithm(BaseAlgorithm):
         args.check_learn_arguments(
             self, total_timesteps, log_interval, callback, tb_log_name, reset_num_timesteps, progress_bar
         )
-        self._use_masking = masks.check_use_masking(use_masking)
+        masking = masks.check_use_masking(use_masking)
         on_vector_env = isinstance(self.env, VectorEnvAdapter)
         if on_vector_env:
             vector_path.check_supported(self)
+        self._use_masking = masking
         # Every argument is checked: from here on, learning changes the model.
         # The env is reset unless this call continues the last one's episodes: no episode goes on
         # then, nor after a call that reset the env and stopped before its loop (a callback raising).

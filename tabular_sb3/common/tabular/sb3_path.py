@@ -8,6 +8,7 @@ count the episodes that ended, as DQN's ``collect_rollouts`` does. A callback th
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -67,7 +68,7 @@ def learn_vec_env(
             _steps(model, env, run, rule, explorer)
         else:
             reader = masks.VecEnvMasks(env, source, policy.n_actions)
-            masked_loop.masked_steps(model, env, run, rule, explorer, reader)
+            _masked_steps(model, env, run, rule, explorer, reader)
     finally:
         policy.q_table.flags.writeable = policy.visits.flags.writeable = True
         model._active_explorer = None
@@ -101,6 +102,10 @@ def _steps(
     to_rows = policy.rows.one_env if n_envs == 1 else policy.rows.rows
     action_start = policy.action_start
     rows = to_rows(model._last_obs)
+
+    def final_rows(info: dict[str, Any]) -> list[int] | None:
+        return bootstrap_rows(model, info)
+
     while run.going():
         if n_envs == 1:  # SB3's usual single env: no per-env lists
             chosen = [choose(rows[0], model.exploration_rate, values)]
@@ -126,10 +131,60 @@ def _steps(
                 model._n_updates += 1
                 n_done = 0
             else:
-                n_done = _learn_step(model, run, rule, rows, chosen, rewards, next_rows, dones, infos, lr)
+                n_done = _learn_step(
+                    model, run, rule, rows, chosen, rewards, next_rows, dones, infos, lr, final_rows
+                )
         except (ValueError, TypeError, AttributeError, IndexError):
             learn_run.check_step(n_envs, rewards, dones, infos)  # names a malformed step's array
             raise
+        rows = next_rows
+        run.learned(n_done)
+
+
+def _masked_steps(
+    model: TabularAlgorithm,
+    env: VecEnv,
+    run: learn_run.LearnRun,
+    rule: TDRule,
+    explorer: EpsilonGreedy,
+    reader: masks.VecEnvMasks,
+) -> None:
+    """:func:`_steps` under action masks: each state's valid actions, read once after the step that
+    reached it, serve its bootstrap and the next choice (:mod:`~tabular_sb3.common.tabular.masked_loop`)."""
+    choose, values, policy = explorer.choose_valid, rule.values, model.policy
+    to_rows, action_start = policy.rows.rows, policy.action_start
+    current = masked_loop.first_masks(model, reader)
+    rows = masks.masked_rows(to_rows(model._last_obs), current)
+    known: dict[tuple[int, ...], list[int] | None] = {}
+
+    def final_rows(info: dict[str, Any]) -> list[int] | None:
+        return masked_loop.terminal_rows(model, reader, info, known)
+
+    while run.going():
+        chosen, greedy = [], []
+        for state in rows:
+            chosen.append(choose(state, model.exploration_rate, values, state.valid))  # type: ignore[arg-type]
+            greedy.append(explorer.was_greedy)
+            known[tuple(state)] = state.valid
+        if rule.hooks_choice:
+            try:
+                rule.after_actions(chosen, greedy)
+            except FloatingPointError as error:
+                raise run.non_finite(error, 0) from None
+        actions = np.array(chosen) + action_start
+        new_obs, rewards, dones, infos = env.step(actions)
+        lr = run.stepped(env.num_envs, actions, new_obs, rewards, dones, infos)
+        try:
+            # Read and checked before anything is learned: a refused mask leaves the table as it was.
+            current = reader.after_step(infos, dones)
+            next_rows = masks.masked_rows(to_rows(new_obs), current)
+            n_done = _learn_step(
+                model, run, rule, rows, chosen, rewards, next_rows, dones, infos, lr, final_rows
+            )
+        except (ValueError, TypeError, AttributeError, IndexError):
+            learn_run.check_step(env.num_envs, rewards, dones, infos)
+            raise
+        model._last_masks = current
         rows = next_rows
         run.learned(n_done)
 
@@ -138,15 +193,19 @@ def _learn_step(
     model: TabularAlgorithm,
     run: learn_run.LearnRun,
     rule: TDRule,
-    rows: list[list[int]],
+    rows: Sequence[list[int]],
     chosen: list[int],
     rewards: np.ndarray,
-    next_rows: list[list[int]],
+    next_rows: Sequence[list[int]],
     dones: np.ndarray,
     infos: list[dict[str, Any]],
     lr: float,
+    final_rows: Callable[[dict[str, Any]], list[int] | None],
 ) -> int:
-    """Learn one VecEnv step's transitions; returns how many episodes ended in it."""
+    """Learn one VecEnv step's transitions; returns how many episodes ended in it.
+
+    :param final_rows: the state an episode's last transition bootstraps from, given its info
+    """
     done_list = dones.tolist()
     n_done = done_list.count(True)
     if n_done:
@@ -156,7 +215,7 @@ def _learn_step(
     ):
         try:
             if done:
-                rule.learn_final(i, state, action, reward, bootstrap_rows(model, infos[i]), lr)
+                rule.learn_final(i, state, action, reward, final_rows(infos[i]), lr)
             else:
                 rule.learn(i, state, action, reward, next_rows[i], lr)
         except FloatingPointError as error:

@@ -180,8 +180,9 @@ def learn_vector(
         policy.q_rows, policy.visits.reshape(policy.q_rows.shape), model._td_stats, step_size, env.num_envs
     )
     rule = model._make_rule(explorer, write)
-    # Masks are chosen once per call: the unmasked loop stays as it was without them.
+    # Masks are chosen once per call.
     source = masked_vector.vector_mask_source(env, model._use_masking)
+    reader = None if source is None else masked_vector.VectorMasks(env, source, policy.n_actions)
     if source is not None:
         rule.use_masks()
     else:
@@ -191,11 +192,7 @@ def learn_vector(
     dumped_at = -1
     try:
         _at_timestep(model, rule.start)
-        if source is None:
-            dumped_at = _steps(model, env, run, rule, explorer, every)
-        else:
-            reader = masked_vector.VectorMasks(env, source, policy.n_actions)
-            dumped_at = _masked_steps(model, env, run, rule, explorer, every, reader)
+        dumped_at = _steps(model, env, run, rule, explorer, every, reader)
     finally:
         try:
             if rule.hooks_choice:
@@ -215,15 +212,25 @@ def _steps(
     rule: TDRule,
     explorer: BatchedEpsilonGreedy,
     every: int | None,
+    reader: masked_vector.VectorMasks | None,
 ) -> int:
-    """Step until ``total_timesteps`` or a callback stops; returns the timestep of the last dump."""
+    """Step until ``total_timesteps`` or a callback stops; returns the timestep of the last dump.
+
+    With a mask ``reader``, each batch's actions are chosen among the valid ones, and its next
+    states' masks, read after the step, serve the bootstraps
+    (:mod:`~tabular_sb3.common.tabular.masked_vector`).
+    """
     rows_of = _rows_function(model, env)
     build_infos = reads_infos(run.callback)
     next_dump = 0 if every is None else (model.num_timesteps // every + 1) * every
     dumped_at, rows = -1, rows_of(model._last_obs)
     action_start = model.policy.action_start
+    masks = None if reader is None else reader.start(model._continues_episode, model._last_masks)
     while run.going():
-        chosen, cells = explorer.select_cells(rows, model.exploration_rate)
+        if masks is None:
+            chosen, cells = explorer.select_cells(rows, model.exploration_rate)
+        else:
+            chosen, cells = explorer.select_cells_masked(rows, model.exploration_rate, masks)
         if rule.hooks_choice:
             _at_timestep(model, rule.after_actions, chosen, None)
         actions = chosen + action_start if action_start else chosen
@@ -231,43 +238,11 @@ def _steps(
         run.step_locals["real"] = step.real
         infos = step.infos(env.num_envs) if build_infos else None
         lr = run.stepped(step.n_real, actions, step.obs, step.rewards, step.dones, infos)
+        if reader is not None:
+            masks, rule.next_masks = reader.after_step(step)  # checked before anything is learned
         rows = _learn_batch(model, rule, rows_of, cells, step, infos, lr)
-        run.learned(len(step.done_index), dump_per_episode=False)
-        if every is not None and model.num_timesteps >= next_dump:
-            rule.batch.flush_losses()
-            model.dump_logs()
-            dumped_at, next_dump = model.num_timesteps, (model.num_timesteps // every + 1) * every
-    return dumped_at
-
-
-def _masked_steps(
-    model: TabularAlgorithm,
-    env: VectorEnvAdapter,
-    run: LearnRun,
-    rule: TDRule,
-    explorer: BatchedEpsilonGreedy,
-    every: int | None,
-    reader: masked_vector.VectorMasks,
-) -> int:
-    """:func:`_steps` under action masks (:mod:`~tabular_sb3.common.tabular.masked_vector`)."""
-    rows_of = _rows_function(model, env)
-    build_infos = reads_infos(run.callback)
-    next_dump = 0 if every is None else (model.num_timesteps // every + 1) * every
-    dumped_at, rows = -1, rows_of(model._last_obs)
-    action_start = model.policy.action_start
-    masks = reader.start(model._continues_episode, model._last_masks)
-    while run.going():
-        chosen, cells = explorer.select_cells_masked(rows, model.exploration_rate, masks)
-        if rule.hooks_choice:
-            _at_timestep(model, rule.after_actions, chosen, None)
-        actions = chosen + action_start if action_start else chosen
-        step = env.step_batch(actions)
-        run.step_locals["real"] = step.real
-        infos = step.infos(env.num_envs) if build_infos else None
-        lr = run.stepped(step.n_real, actions, step.obs, step.rewards, step.dones, infos)
-        masks, rule.next_masks = reader.after_step(step)  # checked before anything is learned
-        rows = _learn_batch(model, rule, rows_of, cells, step, infos, lr)
-        model._last_masks = masks
+        if reader is not None:
+            model._last_masks = masks
         run.learned(len(step.done_index), dump_per_episode=False)
         if every is not None and model.num_timesteps >= next_dump:
             rule.batch.flush_losses()
