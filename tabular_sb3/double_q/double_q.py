@@ -70,8 +70,6 @@ class DoubleQLearning(TDRule):
         for row in rows:  # the acting table holds the mean
             self.table.put(row, action, mean(own.rows[row][action], other.rows[row][action]))
 
-    learn = update  # a transition teaches A or B at once
-
 
 class BatchedDoubleQLearning(TDRule):
     """Double Q-learning's rule on the vector path, on the stacked tables A and B.

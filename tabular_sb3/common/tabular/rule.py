@@ -133,9 +133,9 @@ class TDRule:
     def learn(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int], lr: float
     ) -> None:
-        """Learn a transition that did not end its episode: at once, unless the rule overrides this
-        (SARSA waits for the next action; a rule that overrides :meth:`update` learns with it)."""
-        self.table.write(env, rows, action, self.target(reward, next_rows), lr, next_rows)
+        """Learn a transition that did not end its episode: at once (:meth:`update`), unless the
+        rule overrides this (SARSA waits for the next action)."""
+        self.update(env, rows, action, reward, next_rows, lr)
 
     def learn_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
