@@ -26,7 +26,7 @@ from tabular_sb3.bench import (
     make_bench_env,
     run_bench,
 )
-from tabular_sb3.bench.breakdown import ENV_EXTRA, WHOLE
+from tabular_sb3.bench.breakdown import ENV_EXTRA, WHOLE, step_breakdown
 from tabular_sb3.cli import main
 from tabular_sb3.common import kernels
 
@@ -271,3 +271,12 @@ def test_bench_runs_only_the_envs_asked_for_also_on_the_vector_path(envs, vector
     ((rows, kwargs),) = no_run
     assert rows == (tuple(envs.split(",")) if envs else BENCH_ENVS)
     assert kwargs["vector_envs"] == vector
+
+
+@pytest.mark.parametrize("algorithm", list(TABULAR_ALGORITHMS.values()), ids=list(TABULAR_ALGORITHMS))
+def test_the_breakdown_times_every_registered_algorithms_own_calls(algorithm):
+    # The parts call what the loop calls (learn, learn_final, after_actions): a rule whose
+    # transitions wait (SARSA, n-step SARSA's windows) has its writes timed under "TD update".
+    parts = step_breakdown("CliffWalking-v1", steps=300, algorithm=algorithm)
+    assert parts["TD update"] > 0.0
+    assert math.isfinite(parts[WHOLE])

@@ -98,12 +98,19 @@ def _rule_parts(
             np.array(picked) + start if start else np.array(picked)
 
     def td_update() -> None:
+        # The loop's calls: a transition waiting for the next action (SARSA's, n-step SARSA's
+        # windows) is learned once that action is known, so it is handed over here too.
         for k in range(n):
             step, done = steps[k], bool(steps[k]["dones"][0])
-            ahead = bootstrap_rows(model, step["infos"][0]) if done else rows[(k + 1) % n][0]
-            rule.update(0, rows[k][0], chosen[k][0], float(step["rewards"][0]), ahead, lr)
+            reward = float(step["rewards"][0])
             if done:
-                rule.table.end_episode(0)
+                rule.learn_final(
+                    0, rows[k][0], chosen[k][0], reward, bootstrap_rows(model, step["infos"][0]), lr
+                )
+            else:
+                rule.learn(0, rows[k][0], chosen[k][0], reward, rows[(k + 1) % n][0], lr)
+            if rule.hooks_choice:
+                rule.after_actions([chosen[(k + 1) % n][0]], None)
 
     def loop_statements() -> None:  # what _steps and _learn_step do besides calling the parts
         for k in range(n):
