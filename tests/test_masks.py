@@ -11,7 +11,7 @@ import pytest
 from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
 
-from tabular_sb3 import DoubleQ, ExpectedSARSA, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, DynaQ, ExpectedSARSA, NStepSARSA, TabularQ, TabularSARSA
 from tabular_sb3.common.masks import ActionMasker, check_masks, masked_expected_values
 from tabular_sb3.common.tabular.explorer import EpsilonGreedy
 
@@ -329,3 +329,16 @@ def test_maskable_ppo_style_user_code_runs_as_written() -> None:
         action, _ = model.predict(obs, action_masks=action_masks)
         assert valid[int(obs[0]), int(action[0])]
         obs, _, _, _ = vec_env.step(action)
+
+
+@pytest.mark.parametrize("algorithm", [DynaQ, NStepSARSA])
+def test_an_algorithm_without_masks_refuses_a_masked_env_and_learns_with_masking_off(algorithm: type) -> None:
+    # Dyna-Q's model keeps next rows, not their valid actions; n-step SARSA's windows likewise.
+    model = algorithm(make_vec_env("Taxi-v4", n_envs=1, seed=0, wrapper_class=ActionMasker), seed=0)
+    before = model.q_table.copy()
+    with pytest.raises(ValueError, match=r"does not learn under action masks yet.*use_masking=False"):
+        model.learn(100)
+    assert model.num_timesteps == 0
+    np.testing.assert_array_equal(model.q_table, before)
+    model.learn(100, use_masking=False)
+    assert model.num_timesteps == 100

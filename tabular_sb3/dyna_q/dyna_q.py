@@ -181,6 +181,10 @@ class DynaQLearning(QLearning):
     updates, real and simulated (a per-visit step size decays with both).
     """
 
+    #: Not under action masks yet: the model keeps a next state's row, not its valid actions, so a
+    #: planned bootstrap could not keep to them (a masked env is refused, naming use_masking=False).
+    supports_masks = False
+
     def __init__(self, model: DynaQ, explorer: EpsilonGreedy, write: ScalarWrite) -> None:
         super().__init__(model, explorer, write)
         self.dyna = model.dyna_model
