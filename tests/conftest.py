@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import pathlib
+import zipfile
 from typing import Any
 
 import gymnasium as gym
@@ -136,3 +139,22 @@ __all__ = [
     "np",
     "run_under_python_O",
 ]
+
+
+def model_members(model: Any) -> dict[str, bytes]:
+    """The members of the model file ``model.save`` writes, by name (to damage one and reload)."""
+    buffer = io.BytesIO()
+    model.save(buffer)
+    with zipfile.ZipFile(io.BytesIO(buffer.getvalue())) as archive:
+        return {name: archive.read(name) for name in archive.namelist()}
+
+
+def rezip(stored: dict[str, bytes], data: dict[str, Any] | None = None) -> io.BytesIO:
+    """A model file of ``stored``'s members, its ``data`` member replaced by ``data`` if given."""
+    members = stored if data is None else {**stored, "data": json.dumps(data).encode()}
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name, content in members.items():
+            archive.writestr(name, content)
+    buffer.seek(0)
+    return buffer

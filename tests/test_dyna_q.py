@@ -11,13 +11,12 @@ from __future__ import annotations
 import io
 import json
 import math
-import zipfile
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TinyChain
+from conftest import TinyChain, model_members, rezip
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -292,25 +291,9 @@ def test_a_preset_with_traces_runs_without_them():
 
 
 # ------------------------------------------------------------------------------ the file
-def stored_members(model: DynaQ) -> dict[str, bytes]:
-    buffer = io.BytesIO()
-    model.save(buffer)
-    with zipfile.ZipFile(io.BytesIO(buffer.getvalue())) as archive:
-        return {name: archive.read(name) for name in archive.namelist()}
-
-
-def rezip(stored: dict[str, bytes]) -> io.BytesIO:
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as archive:
-        for name, content in stored.items():
-            archive.writestr(name, content)
-    buffer.seek(0)
-    return buffer
-
-
 def test_the_file_holds_the_model_as_json():
     model = DynaQ("FrozenLake-v1", planning_steps=2, kappa=0.5, seed=0).learn(300)
-    data = json.loads(stored_members(model)["data"])
+    data = json.loads(model_members(model)["data"])
     assert data["algorithm"] == "dyna_q"
     assert (data["planning_steps"], data["kappa"]) == (2, 0.5)
     assert data["dyna_model"] == model.dyna_model.to_json()
@@ -368,7 +351,7 @@ def test_a_damaged_model_field_is_refused_naming_it(defect):
     edit, match = FILE_DEFECTS[defect]
     model = DynaQ(gym.make("FrozenLake-v1", is_slippery=False), planning_steps=2, seed=0).learn(400)
     assert True in model.dyna_model.to_json()["terminated"]  # the holes and the goal end episodes
-    stored = stored_members(model)
+    stored = model_members(model)
     data = json.loads(stored["data"])
     edit(data)
     stored["data"] = json.dumps(data).encode()

@@ -7,12 +7,12 @@ from __future__ import annotations
 import io
 import itertools
 import json
-import zipfile
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import model_members, rezip
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
@@ -303,22 +303,6 @@ def test_a_model_loaded_on_more_envs_saves_its_windows_for_its_next_learn(tmp_pa
     assert len(reloaded._windows) == 3
 
 
-def _stored(model: NStepSARSA) -> dict[str, bytes]:
-    buffer = io.BytesIO()
-    model.save(buffer)
-    with zipfile.ZipFile(io.BytesIO(buffer.getvalue())) as archive:
-        return {name: archive.read(name) for name in archive.namelist()}
-
-
-def _rezip(stored: dict[str, bytes], data: dict[str, Any]) -> io.BytesIO:
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as archive:
-        for name, content in {**stored, "data": json.dumps(data).encode()}.items():
-            archive.writestr(name, content)
-    buffer.seek(0)
-    return buffer
-
-
 def _window_edit(edit: Any) -> Any:
     def change(data: dict[str, Any]) -> None:
         edit(data["n_step_windows"][0])
@@ -362,22 +346,22 @@ FILE_DEFECTS = {
 def test_a_damaged_window_is_refused_naming_it(defect):
     model = NStepSARSA("CliffWalking-v1", n_steps=3, seed=0).learn(500)
     assert len(model._windows[0]) == 3
-    stored = _stored(model)
+    stored = model_members(model)
     data = json.loads(stored["data"])
     edit, message = FILE_DEFECTS[defect]
     edit(data)
     with pytest.raises(InvalidModelFile, match=message):
-        NStepSARSA.load(_rezip(stored, data))
+        NStepSARSA.load(rezip(stored, data))
 
 
 def test_the_file_holds_n_steps_and_the_windows_as_json():
     model = NStepSARSA("CliffWalking-v1", n_steps=3, seed=0).learn(500)
-    data = json.loads(_stored(model)["data"])
+    data = json.loads(model_members(model)["data"])
     assert data["n_steps"] == 3
     assert data["pending_updates"] is None  # SARSA's one-transition form is not used
     assert [len(window) for window in data["n_step_windows"]] == [3]
     assert set(data["n_step_windows"][0][0]) == {"rows", "action", "reward", "next_rows", "lr"}
-    assert NStepSARSA.load(io.BytesIO(_rezip(_stored(model), data).getvalue())).n_steps == 3
+    assert NStepSARSA.load(io.BytesIO(rezip(model_members(model), data).getvalue())).n_steps == 3
 
 
 # ------------------------------------------------------------------ refusals

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 import pytest
-from conftest import frozen_lake
+from conftest import frozen_lake, rezip
 
 from tabular_sb3 import TabularQ
 from tabular_sb3.common.archive import InvalidModelFile
@@ -46,15 +46,6 @@ def saved(model: TabularQ) -> bytes:
     buffer = io.BytesIO()
     model.save(buffer)
     return buffer.getvalue()
-
-
-def rezip(stored: dict[str, bytes]) -> io.BytesIO:
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as archive:
-        for name, content in stored.items():
-            archive.writestr(name, content)
-    buffer.seek(0)
-    return buffer
 
 
 def npy(array: np.ndarray) -> bytes:
