@@ -86,10 +86,10 @@ def test_expected_sarsa_rule_by_hand():
     q_rows = INITIAL.copy()
     write = StepWrite(q_rows, np.zeros((3, 2), dtype=np.int64), TDStats())
     rule = ExpectedSARSARule(_rule_model(q_rows, epsilon=0.4), None, write)
-    rule.update(0, [0], 1, 0.0, [1], LR)
+    rule.learn(0, [0], 1, 0.0, [1], LR)
     expected_next = 0.6 * 0.3 + 0.4 * (0.0 + 0.3) / 2  # greedy share, and the uniform share
     assert q_rows[0, 1] == 0.1 + LR * (0.0 + GAMMA * expected_next - 0.1)
-    rule.update(0, [1], 1, 1.0, None, LR)  # terminal: no bootstrap
+    rule.learn_final(0, [1], 1, 1.0, None, LR)  # terminal: no bootstrap
     assert q_rows[1, 1] == 0.3 + LR * (1.0 - 0.3)
 
 
@@ -105,9 +105,9 @@ def test_double_q_rule_by_hand():
     write = StepWrite(q_rows, np.zeros((3, 2), dtype=np.int64), TDStats())
     model = _rule_model(q_rows, q_table_a=tables[0], q_table_b=tables[1])
     rule = DoubleQLearning(model, SimpleNamespace(draw=lambda: next(picks)), write)
-    rule.update(0, [0], 1, 1.0, [1], LR)
-    rule.update(0, [1], 0, 2.0, [0], LR)  # B's best at 0 is action 0 (a tie: the lowest); A's value 0
-    rule.update(0, [0], 1, 1.0, [1], LR)  # A's best at 1 is action 0; B's value of it is 1
+    rule.learn(0, [0], 1, 1.0, [1], LR)
+    rule.learn(0, [1], 0, 2.0, [0], LR)  # B's best at 0 is action 0 (a tie: the lowest); A's value 0
+    rule.learn(0, [0], 1, 1.0, [1], LR)  # A's best at 1 is action 0; B's value of it is 1
     a01 = LR * (1.0 + GAMMA * 0.0)  # B's value of A's best action at 1: 0
     b10 = LR * (2.0 + GAMMA * 0.0)  # A's value of B's best action at 0: 0
     a01 = a01 + LR * (1.0 + GAMMA * b10 - a01)

@@ -11,12 +11,14 @@ from conftest import TinyChain
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import safe_mean
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from tabular_sb3 import DoubleQ, TabularQ, TabularSARSA
+from tabular_sb3 import DoubleQ, DynaQ, TabularQ, TabularSARSA
 from tabular_sb3.common.schedules import PerVisitStepSize
 from tabular_sb3.common.tabular.logs import buffer_mean
+from tabular_sb3.common.tabular.td_write import LOSS_BLOCK
 
 TENSORBOARD_KEYS = {
     "rollout/ep_rew_mean",
@@ -106,6 +108,33 @@ def test_per_visit_learning_rate_logs_the_mean_step_size_applied(algo):
     assert rates.rates[-1] >= step_size.at(int(visits.max()))
     if algo is TabularQ:  # by hand: three first visits, then two second visits (see test_tabular_q)
         assert rates.rates[:2] == [step_size.at(1), step_size.at(2)]
+
+
+class _WaitingErrors(BaseCallback):
+    """The most TD errors seen waiting for the loss log, at any step."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.most = 0
+
+    def _on_step(self) -> bool:
+        self.most = max(self.most, len(self.model._td_stats.pending))
+        return True
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+@pytest.mark.parametrize("algo", [TabularQ, TabularSARSA, DoubleQ, DynaQ])
+def test_the_td_errors_wait_a_block_at_most_and_each_counts_once(algo, n_envs):
+    """The SB3 path sums the errors' losses a block at a time: the waiting list stays bounded, and
+    every TD error of a (real or planned) update is counted once in train/loss."""
+    kwargs = {"planning_steps": 2} if algo is DynaQ else {}
+    env = make_vec_env(lambda: TimeLimit(TinyChain(), max_episode_steps=50_000), n_envs=n_envs)
+    model, waiting = algo(env, seed=0, **kwargs), _WaitingErrors()
+    model.learn(3 * LOSS_BLOCK, callback=waiting, log_interval=None)
+    assert LOSS_BLOCK // 2 <= waiting.most < LOSS_BLOCK + n_envs * (1 + kwargs.get("planning_steps", 0))
+    stats = model._td_stats
+    waiting_for_sarsa = sum(t is not None for t in model._pending_updates or [])
+    assert stats.count + len(stats.pending) + waiting_for_sarsa == model._n_updates
 
 
 def test_a_constant_learning_rate_is_logged_as_it_is():

@@ -67,7 +67,10 @@ def test_the_compiled_trace_update_is_the_numpy_code_bit_for_bit(monkeypatch, st
     assert slow[0].table._floats is None
     for k, (env, rows, action, reward, ahead, lr) in enumerate(_transitions(n_rows, n_tilings, 300)):
         for rule, *_ in (fast, slow):
-            rule.update(env, rows, action, reward, ahead, lr)
+            if ahead is None:  # a terminal transition: no bootstrap, and the episode's traces end
+                rule.learn_final(env, rows, action, reward, ahead, lr)
+            else:
+                rule.learn(env, rows, action, reward, ahead, lr)
             if k % 23 == 22:
                 rule.table.end_episode(env)
             if k % 11 == 10:
@@ -89,12 +92,12 @@ def test_the_compiled_trace_update_is_the_numpy_code_bit_for_bit(monkeypatch, st
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # the numpy code's own check
 def test_a_refused_trace_update_changes_nothing(monkeypatch, compiled, reward, message):
     rule, q_rows, visits, stats = _rule(monkeypatch, compiled, 20, "float64", STEP_SIZES["per-visit power 1"])
-    rule.update(0, [1, 4], 2, 0.5, [3, 6], 0.1)  # traces on two entries
+    rule.learn(0, [1, 4], 2, 0.5, [3, 6], 0.1)  # traces on two entries
     q_rows[1, 2] = 1.7e308  # finite, but a traced entry that a huge TD error pushes past the largest float
     before = [array.copy() for array in (q_rows, visits, rule.table.state(), rule.table._rates)]
     pending = list(stats.pending)
     with pytest.raises(FloatingPointError, match=message):
-        rule.update(0, [2, 5], 1, reward, [7, 8], 0.1)
+        rule.learn(0, [2, 5], 1, reward, [7, 8], 0.1)
     after = (q_rows, visits, rule.table.state(), rule.table._rates)
     for old, new in zip(before, after, strict=True):
         assert old.tobytes() == new.tobytes()

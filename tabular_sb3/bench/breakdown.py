@@ -162,7 +162,7 @@ def _sb3_parts(model: TabularAlgorithm, steps: list[dict[str, Any]]) -> dict[str
 
     def episode_ends() -> None:
         for _ in ends:
-            run.going()  # opens the rollout
+            run.start_rollout()
             run.learned(1)  # the count, the train/* record, the rollout's end
 
     return {

@@ -54,7 +54,7 @@ class DoubleQLearning(TDRule):
         super().use_masks()
         self.a_values, self.b_values = masks.masked_out(self.a.values), masks.masked_out(self.b.values)
 
-    def update(
+    def learn(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
         if self.draw() < 0.5:
@@ -65,10 +65,15 @@ class DoubleQLearning(TDRule):
             target = reward
         else:
             next_values = own_values(next_rows)
-            target = reward + self.gamma * other.value(next_rows, next_values.index(max(next_values)))
+            target = reward + self.gamma * other.values(next_rows)[next_values.index(max(next_values))]
         own.write(env, rows, action, target, lr, next_rows)
         for row in rows:  # the acting table holds the mean
             self.table.put(row, action, mean(own.rows[row][action], other.rows[row][action]))
+
+    def learn_final(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        self.learn(env, rows, action, reward, next_rows, lr)  # None: no bootstrap; no traces to end
 
 
 class BatchedDoubleQLearning(TDRule):

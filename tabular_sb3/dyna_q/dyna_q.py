@@ -192,10 +192,22 @@ class DynaQLearning(QLearning):
         self.kappa = model.kappa
         self.rng = model._planning_rng
 
-    def update(
+    def learn(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int], lr: float
+    ) -> None:
+        super().learn(env, rows, action, reward, next_rows, lr)
+        self.observe_and_plan(env, rows, action, reward, next_rows, lr)
+
+    def learn_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
-        super().update(env, rows, action, reward, next_rows, lr)
+        super().learn_final(env, rows, action, reward, next_rows, lr)
+        self.observe_and_plan(env, rows, action, reward, next_rows, lr)
+
+    def observe_and_plan(
+        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
+    ) -> None:
+        """After each real update: the model learns the transition, then ``planning_steps`` follow."""
         self.dyna.observe(rows[0], action, reward, None if next_rows is None else next_rows[0])
         if self.planning_steps:
             self.plan(env, lr)

@@ -15,6 +15,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from tabular_sb3.common.tabular.td_write import LOSS_BLOCK
+
 if TYPE_CHECKING:
     from tabular_sb3.common.tabular.base import TabularAlgorithm
 
@@ -76,18 +78,17 @@ class LearnRun:
         self.in_rollout = False
         #: Whether a callback asked to stop (the step it saw is still learned).
         self.stopped = False
+        #: Whether to take another step: no callback stopped ``learn`` and timesteps are left.
+        self.going = model.num_timesteps < total_timesteps
         # An exception out of a callback, raised again once its step is learned: as a stop.
         self._raised: BaseException | None = None
         self._progress = model._current_progress_remaining
+        self._td_errors = model._td_stats.pending
 
-    def going(self) -> bool:
-        """Whether to take another step (a rollout is opened if none is)."""
-        if self.stopped or self.model.num_timesteps >= self.total_timesteps:
-            return False
-        if not self.in_rollout:
-            self.callback.on_rollout_start()
-            self.in_rollout = True
-        return True
+    def start_rollout(self) -> None:
+        """Open a rollout: the loops call it before a step when none is open."""
+        self.callback.on_rollout_start()
+        self.in_rollout = True
 
     def stepped(
         self, n_steps: int, actions: Any, new_obs: Any, rewards: Any, dones: Any, infos: Any
@@ -104,13 +105,15 @@ class LearnRun:
                 self.stopped = not self._call_back(actions, new_obs, rewards, dones, infos)
             except BaseException as error:  # Ctrl-C included: the step is learned first, as a stop
                 self.stopped, self._raised = True, error
+        self.going = not self.stopped and model.num_timesteps < self.total_timesteps
         self._progress = model._current_progress_remaining = 1.0 - model.num_timesteps / self.total_timesteps
         if self._constant_lr is not None:
             return self._constant_lr
         return float(model.lr_schedule(self._progress))
 
     def learned(self, n_done: int, dump_per_episode: bool = True) -> None:
-        """A step's transitions are learned: epsilon moves on, and its ended episodes are counted.
+        """A step's transitions are learned: epsilon moves on, a full block of TD errors is summed
+        for the loss log, and the step's ended episodes are counted.
 
         :param n_done: how many episodes ended in the step
         :param dump_per_episode: dump the logs every ``log_interval`` episodes and record DQN's
@@ -118,6 +121,8 @@ class LearnRun:
         """
         model = self.model
         model.exploration_rate = model.exploration_schedule(self._progress)
+        if len(self._td_errors) >= LOSS_BLOCK:  # their Huber losses are summed a block at a time
+            model._td_stats.flush()
         if n_done:
             self._episodes_ended(n_done, dump_per_episode)
         if self._raised is not None:

@@ -6,8 +6,8 @@ table write, which knows no algorithm (:class:`~tabular_sb3.common.tabular.td_wr
 :class:`~tabular_sb3.common.tabular.traces.TraceWrite`,
 :class:`~tabular_sb3.common.tabular.batched_write.BatchedWrite`). An algorithm whose transitions
 wait for the next action (SARSA) or that writes another table than the acting one (Double Q)
-overrides :meth:`TDRule.learn` and :meth:`TDRule.learn_batch` in its own module, with the hooks
-below.
+overrides :meth:`TDRule.learn`, :meth:`TDRule.learn_final` and :meth:`TDRule.learn_batch` in its
+own module, with the hooks below.
 """
 
 from __future__ import annotations
@@ -120,28 +120,23 @@ class TDRule:
         raise NotImplementedError(f"{type(self).__name__} gives no batched TD target")
 
     # ------------------------------------------------------------------ the SB3 path
-    def update(
-        self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
-    ) -> None:
-        """Write one transition of env ``env`` now; ``next_rows`` None: it terminated (no bootstrap).
-
-        :raises FloatingPointError: if the write would make the table non-finite (nothing written)
-        """
-        target = reward if next_rows is None else self.target(reward, next_rows)
-        self.table.write(env, rows, action, target, lr, next_rows)
-
     def learn(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int], lr: float
     ) -> None:
-        """Learn a transition that did not end its episode: at once (:meth:`update`), unless the
-        rule overrides this (SARSA waits for the next action)."""
-        self.update(env, rows, action, reward, next_rows, lr)
+        """Learn a transition of env ``env`` that did not end its episode, at once (SARSA
+        overrides this to wait for the next action).
+
+        :raises FloatingPointError: if the write would make the table non-finite (nothing written)
+        """
+        self.table.write(env, rows, action, self.target(reward, next_rows), lr, next_rows)
 
     def learn_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
-        """Learn an episode's last transition (``next_rows``: the truncated state, or None), at once."""
-        self.update(env, rows, action, reward, next_rows, lr)
+        """Learn an episode's last transition at once: ``next_rows`` is the truncated state to
+        bootstrap from, or None where it terminated (no bootstrap)."""
+        target = reward if next_rows is None else self.target(reward, next_rows)
+        self.table.write(env, rows, action, target, lr, next_rows)
         self.table.end_episode(env)
 
     def after_actions(self, chosen: list[int] | None, greedy: list[bool] | None) -> None:

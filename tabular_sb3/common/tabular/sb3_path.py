@@ -90,7 +90,7 @@ def make_write(model: TabularAlgorithm, n_envs: int, q_rows: np.ndarray, visits:
     if model.trace_lambda > 0.0:
         arguments = (model.gamma, model.trace_lambda, n_envs, model._traces, step_size)
         return TraceWrite(q_rows, visits, model._td_stats, *arguments)
-    return StepWrite(q_rows, visits, model._td_stats, step_size)
+    return StepWrite(q_rows, visits, model._td_stats, step_size, one_row=not model.policy.tiled)
 
 
 def _steps(
@@ -106,7 +106,9 @@ def _steps(
     def final_rows(info: dict[str, Any]) -> list[int] | None:
         return bootstrap_rows(model, info)
 
-    while run.going():
+    while run.going:
+        if not run.in_rollout:
+            run.start_rollout()
         if n_envs == 1:  # SB3's usual single env: no per-env lists
             chosen = [choose(rows[0], model.exploration_rate, values)]
             greedy = [explorer.was_greedy] if explorer.track_greedy else None
@@ -160,7 +162,9 @@ def _masked_steps(
     def final_rows(info: dict[str, Any]) -> list[int] | None:
         return masked_loop.terminal_rows(model, reader, info, known)
 
-    while run.going():
+    while run.going:
+        if not run.in_rollout:
+            run.start_rollout()
         chosen, greedy = [], []
         for state in rows:
             chosen.append(choose(state, model.exploration_rate, values, state.valid))  # type: ignore[arg-type]

@@ -11,6 +11,7 @@ of the rows it reads from (:class:`RowCache`) live for one ``learn`` call.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -51,7 +52,8 @@ def round_to_float32(value: float) -> float:
 class TDStats:
     """The Huber loss of the TD errors since the last log dump (DQN's ``train/loss``).
 
-    ``pending`` takes single TD errors; :meth:`add_array` takes a batch.
+    The SB3 path's writes append single TD errors to :attr:`pending`, and the learn loop sums
+    them a block of ``LOSS_BLOCK`` at a time (:meth:`flush`); :meth:`add_array` takes a batch.
     """
 
     __slots__ = ("count", "loss_sum", "pending", "rate_sum")
@@ -62,12 +64,6 @@ class TDStats:
         self.pending: list[float] = []
         #: The per-visit step sizes applied since the model last logged them (one entry each).
         self.rate_sum = 0.0
-
-    def add(self, delta: float) -> None:
-        """Record one TD error."""
-        self.pending.append(delta)
-        if len(self.pending) >= LOSS_BLOCK:
-            self.flush()
 
     def add_array(self, delta: np.ndarray, count: int) -> None:
         """Record ``count`` TD errors given as ``delta`` (zeros in it count as no loss)."""
@@ -126,6 +122,7 @@ class StepWrite:
     :param stats: where the TD errors are recorded for the loss log
     :param step_size: per-visit step sizes, or None to use the ``lr`` given to :meth:`write`
     :param counts: the visits' cache of another write on the same visits (tables sharing counts)
+    :param one_row: whether every state is one row (no tile coding): its values are that row
 
     >>> table, visits = np.zeros((3, 2)), np.zeros((3, 2), dtype=np.int64)
     >>> StepWrite(table, visits, TDStats()).write(0, [1], 0, 1.0, 0.5, None)
@@ -140,6 +137,7 @@ class StepWrite:
         stats: TDStats,
         step_size: PerVisitStepSize | None = None,
         counts: RowCache | None = None,
+        one_row: bool = False,
     ) -> None:
         self.q_rows = q_rows
         self.visits = visits
@@ -152,20 +150,23 @@ class StepWrite:
         self._n_actions = q_rows.shape[1]
         self._rates = None if step_size is None else step_size.rates()
         self._rounding = None if q_rows.dtype == np.float64 else round_to_float32
+        self._one_row = one_row
+        #: ``values(rows)``: the action values of a state, as the explorer and the targets read them.
+        self.values: Callable[[list[int]], list[float]] = self._row_values if one_row else self._summed_values
 
     def on(self, q_rows: np.ndarray) -> StepWrite:
         """A write of the same kind into another table of this shape, sharing the visit counts."""
-        return StepWrite(q_rows, self.visits, self.stats, self.step_size, self.counts)
+        return StepWrite(q_rows, self.visits, self.stats, self.step_size, self.counts, self._one_row)
 
-    def values(self, rows: list[int]) -> list[float]:
-        """The action values of a state: its row, or the sum of its active rows."""
+    def _row_values(self, rows: list[int]) -> list[float]:
+        """A state's values when every state is one row: that row."""
+        return self.rows[rows[0]]
+
+    def _summed_values(self, rows: list[int]) -> list[float]:
+        """A state's values: its row, or the sum of its active rows."""
         if len(rows) == 1:
             return self.rows[rows[0]]
         return [sum(column) for column in zip(*[self.rows[row] for row in rows], strict=True)]
-
-    def value(self, rows: list[int], action: int) -> float:
-        """The value of one action of a state."""
-        return self.rows[rows[0]][action] if len(rows) == 1 else sum(self.rows[row][action] for row in rows)
 
     def put(self, row: int, action: int, value: float) -> None:
         """Set one entry, rounded to the table's dtype (a table derived from others, as Double Q's mean)."""
@@ -205,7 +206,7 @@ class StepWrite:
         cell = row * self._n_actions + action
         entry[action] = self._flat[cell] = value
         counts[action] = self._flat_visits[cell] = count
-        self.stats.add(delta)
+        self.stats.pending.append(delta)
 
     def _write_tilings(self, rows: list[int], action: int, target: float, lr: float) -> None:
         """The step split across the active rows (tilings), checked before any of them is written."""
@@ -231,7 +232,7 @@ class StepWrite:
             cell = row * self._n_actions + action
             cache[row][action] = self._flat[cell] = value
             counts_of[row][action] = self._flat_visits[cell] = count
-        self.stats.add(delta)
+        self.stats.pending.append(delta)
 
     def end_episode(self, env: int) -> None:
         """An episode of ``env`` ended (traces clear; nothing to do here)."""

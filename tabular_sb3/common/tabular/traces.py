@@ -74,22 +74,33 @@ class TraceWrite:
         # The last state whose values were read, and those values, until the table next changes:
         # the explorer and the next target ask for the same state.
         self._known: tuple[list[int] | None, list[float]] = (None, [])
+        # The last two states given to the kernels, older first, with their rows as arrays: a
+        # state is bootstrapped to (the target, the write), then written from, so each list is
+        # converted once.
+        self._arrays: tuple[list[int] | None, np.ndarray, list[int] | None, np.ndarray] = (None, _NO_ROWS) * 2
+
+    def _array(self, rows: list[int]) -> np.ndarray:
+        """``rows`` as the kernels take them: an int64 array, made once per state."""
+        older, older_array, newer, newer_array = self._arrays
+        if rows is newer:
+            return newer_array
+        if rows is older:
+            return older_array
+        array = np.array(rows, dtype=np.int64)
+        self._arrays = (newer, newer_array, rows, array)
+        return array
 
     def values(self, rows: list[int]) -> list[float]:
         """The action values of a state (the sum of its active rows), read from the table itself."""
         known_rows, known_values = self._known
         if rows is not known_rows:
             if self._floats is not None and len(rows) <= _KERNEL_ROWS:
-                trace_kernels.row_values(self.q_rows, np.array(rows), self._change)
+                trace_kernels.row_values(self.q_rows, self._array(rows), self._change)
                 known_values = self._change[: self._n_actions].tolist()
             else:
                 known_values = self.q_rows[rows].sum(axis=0).tolist()
             self._known = (rows, known_values)
         return known_values
-
-    def value(self, rows: list[int], action: int) -> float:
-        """The value of one action of a state."""
-        return self.values(rows)[action]
 
     def write(
         self, env: int, rows: list[int], action: int, target: float, lr: float, next_rows: list[int] | None
@@ -108,11 +119,11 @@ class TraceWrite:
         floats = self._floats
         if floats is not None and len(rows) <= _KERNEL_ROWS:
             floats[0], floats[2] = target, lr
-            following = _NO_ROWS if next_rows is None else np.array(next_rows)
-            args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, np.array(rows), action)
+            following = _NO_ROWS if next_rows is None else self._array(next_rows)
+            args = (self._trace_rows[env], self._kernel_rates, self._flat_visits, self._array(rows), action)
             if trace_kernels.trace_update(self.q_rows, *args, following, floats, self._change):
                 raise FloatingPointError(f"TD target={target}, TD error={float(floats[9])}")
-            self.stats.add(float(floats[9]))
+            self.stats.pending.append(float(floats[9]))
             self.stats.rate_sum += floats[10]
             if next_rows is not None:  # the kernel summed the next state's rows after the write
                 self._known = (next_rows, self._change[: self._n_actions].tolist())
@@ -150,7 +161,7 @@ class TraceWrite:
             rates = self._step_size.rates()
             self._rates[cells] = [rates[count + 1] for count in counts.tolist()]  # for the next write
         trace *= self._decay
-        self.stats.add(delta)
+        self.stats.pending.append(delta)
 
     def cut(self, env: int) -> None:
         """Clear ``env``'s traces: its backup ends here (Watkins's rule after an exploratory action)."""

@@ -226,7 +226,9 @@ def _steps(
     dumped_at, rows = -1, rows_of(model._last_obs)
     action_start = model.policy.action_start
     masks = None if reader is None else reader.start(model._continues_episode, model._last_masks)
-    while run.going():
+    while run.going:
+        if not run.in_rollout:
+            run.start_rollout()
         if masks is None:
             chosen, cells = explorer.select_cells(rows, model.exploration_rate)
         else:
