@@ -57,6 +57,8 @@ class DoubleQLearning(TDRule):
     def learn(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float
     ) -> None:
+        """Teach the picked table the transition (``next_rows`` None: it terminated), then set the
+        acting table's entries to the two tables' mean."""
         if self.draw() < 0.5:
             own, other, own_values = self.a, self.b, self.a_values
         else:

@@ -83,7 +83,6 @@ class LearnRun:
         # An exception out of a callback, raised again once its step is learned: as a stop.
         self._raised: BaseException | None = None
         self._progress = model._current_progress_remaining
-        self._td_errors = model._td_stats.pending
 
     def start_rollout(self) -> None:
         """Open a rollout: the loops call it before a step when none is open."""
@@ -121,7 +120,7 @@ class LearnRun:
         """
         model = self.model
         model.exploration_rate = model.exploration_schedule(self._progress)
-        if len(self._td_errors) >= LOSS_BLOCK:  # their Huber losses are summed a block at a time
+        if len(model._td_stats.pending) >= LOSS_BLOCK:  # their Huber losses are summed a block at a time
             model._td_stats.flush()
         if n_done:
             self._episodes_ended(n_done, dump_per_episode)

@@ -63,6 +63,7 @@ class TraceWrite:
         # Per-visit step sizes of every entry, kept up to date for the entries that are visited.
         self._rates = None if step_size is None else step_size.at_array(self._flat_visits + 1)
         self._change = np.empty(self._flat.size)  # reused every step: no allocation per write
+        self._values_out = self._change[: self._n_actions]  # where the kernels leave a state's values
         self._float64 = q_rows.dtype == np.float64
         # The kernel's floats (trace_kernels.trace_update says which), or None: the numpy code runs.
         self._floats: np.ndarray | None = None
@@ -96,7 +97,7 @@ class TraceWrite:
         if rows is not known_rows:
             if self._floats is not None and len(rows) <= _KERNEL_ROWS:
                 trace_kernels.row_values(self.q_rows, self._array(rows), self._change)
-                known_values = self._change[: self._n_actions].tolist()
+                known_values = self._values_out.tolist()
             else:
                 known_values = self.q_rows[rows].sum(axis=0).tolist()
             self._known = (rows, known_values)
@@ -126,7 +127,7 @@ class TraceWrite:
             self.stats.pending.append(float(floats[9]))
             self.stats.rate_sum += floats[10]
             if next_rows is not None:  # the kernel summed the next state's rows after the write
-                self._known = (next_rows, self._change[: self._n_actions].tolist())
+                self._known = (next_rows, self._values_out.tolist())
             return
         self._write_numpy(env, rows, action, target, lr)
 
