@@ -292,21 +292,17 @@ def test_check_masks_and_the_masked_expectation() -> None:
         check_masks(np.ones((3, 3), bool), 2, 3, "m")
 
 
-def test_a_rule_that_does_not_read_masks_is_refused_on_a_masked_env() -> None:
-    from tabular_sb3.tabular_q.tabular_q import QLearning
-
-    class Unmasked(QLearning):
+def test_an_algorithm_that_says_its_rule_reads_no_masks_is_refused_on_a_masked_env() -> None:
+    class NewAlgorithm(TabularQ):
         supports_masks = False
 
-    class NewAlgorithm(TabularQ):
-        def _make_rule(self, explorer: Any, write: Any) -> Any:
-            return Unmasked(self, explorer, write)
-
     model = NewAlgorithm(ChainEnv(), seed=0)
-    with pytest.raises(ValueError, match=r"does not learn under action masks yet.*use_masking=False"):
+    refusal = r"NewAlgorithm does not learn under action masks yet.*use_masking=False"
+    with pytest.raises(ValueError, match=refusal):
         model.learn(5)
     assert model._active_explorer is None
     assert model.q_table.sum() == 0.0
+    assert model.num_timesteps == 0
 
 
 def test_maskable_ppo_style_user_code_runs_as_written() -> None:
@@ -331,14 +327,23 @@ def test_maskable_ppo_style_user_code_runs_as_written() -> None:
         obs, _, _, _ = vec_env.step(action)
 
 
+@pytest.mark.parametrize("use_masking", [True, "info"])
+@pytest.mark.parametrize("reset_num_timesteps", [True, False])
 @pytest.mark.parametrize("algorithm", [DynaQ, NStepSARSA])
-def test_an_algorithm_without_masks_refuses_a_masked_env_and_learns_with_masking_off(algorithm: type) -> None:
+def test_an_algorithm_without_masks_refuses_a_masked_env_and_learns_with_masking_off(
+    algorithm: type, reset_num_timesteps: bool, use_masking: bool | str
+) -> None:
     # Dyna-Q's model keeps next rows, not their valid actions; n-step SARSA's windows likewise.
     model = algorithm(make_vec_env("Taxi-v4", n_envs=1, seed=0, wrapper_class=ActionMasker), seed=0)
-    before = model.q_table.copy()
-    with pytest.raises(ValueError, match=r"does not learn under action masks yet.*use_masking=False"):
-        model.learn(100)
-    assert model.num_timesteps == 0
-    np.testing.assert_array_equal(model.q_table, before)
     model.learn(100, use_masking=False)
-    assert model.num_timesteps == 100
+    before = (model.q_table.copy(), model._last_obs.copy(), model._rng.bit_generator.state)
+    counters = (model.num_timesteps, model._episode_num, model._n_updates)
+    with pytest.raises(ValueError, match=r"does not learn under action masks yet.*use_masking=False"):
+        model.learn(100, reset_num_timesteps=reset_num_timesteps, use_masking=use_masking)
+    # Refused before learn changed anything: the counters, the env's episode, the table, the stream.
+    assert (model.num_timesteps, model._episode_num, model._n_updates) == counters
+    np.testing.assert_array_equal(model.q_table, before[0])
+    np.testing.assert_array_equal(model._last_obs, before[1])
+    assert model._rng.bit_generator.state == before[2]
+    model.learn(100, reset_num_timesteps=False, use_masking=False)
+    assert model.num_timesteps == 200

@@ -37,8 +37,6 @@ class DoubleQLearning(TDRule):
     """Double Q-learning's rule on the SB3 path: one draw of the model's stream picks the table a
     transition teaches (A when it is below 0.5)."""
 
-    supports_masks = True
-
     table: StepWrite
 
     def __init__(self, model: DoubleQ, explorer: EpsilonGreedy, write: StepWrite) -> None:
@@ -85,8 +83,6 @@ class BatchedDoubleQLearning(TDRule):
     the SB3 path's rule), all of a batch's in one ``rng.random(n_envs)`` call made after its actions
     were chosen; the duplicate rule applies per (table, entry).
     """
-
-    supports_masks = True
 
     batch: BatchedWrite
 

@@ -181,10 +181,6 @@ class DynaQLearning(QLearning):
     updates, real and simulated (a per-visit step size decays with both).
     """
 
-    #: Not under action masks yet: the model keeps a next state's row, not its valid actions, so a
-    #: planned bootstrap could not keep to them (a masked env is refused, naming use_masking=False).
-    supports_masks = False
-
     def __init__(self, model: DynaQ, explorer: EpsilonGreedy, write: ScalarWrite) -> None:
         super().__init__(model, explorer, write)
         self.dyna = model.dyna_model
@@ -266,6 +262,9 @@ class DynaQ(TabularQ):
     algorithm_name: ClassVar[str] = "dyna_q"
     supports_traces: ClassVar[bool] = False
     batched_rule: ClassVar[bool] = False
+    #: Not under action masks yet: the model keeps a next state's row, not its valid actions, so a
+    #: planned bootstrap could not keep to them.
+    supports_masks: ClassVar[bool] = False
     extra_fields: ClassVar[dict[str, Field]] = {
         "planning_steps": Field("planning_steps", _planning_steps_field, int, "planning_steps"),
         "kappa": Field("kappa", _kappa_field, float, "kappa"),

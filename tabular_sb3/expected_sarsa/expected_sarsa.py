@@ -30,8 +30,6 @@ __all__ = ["ExpectedSARSA", "ExpectedSARSARule"]
 class ExpectedSARSARule(TDRule):
     """Expected SARSA's TD target: the reward plus the discounted epsilon-greedy expectation."""
 
-    supports_masks = True
-
     def target(self, reward: float, next_rows: list[int]) -> float:
         return reward + self.gamma * expected_value(self.bootstrap_values(next_rows), self.epsilon())
 

@@ -170,6 +170,8 @@ class NStepSARSA(TabularAlgorithm):
 
     algorithm_name: ClassVar[str] = "n_step_sarsa"
     batched_rule: ClassVar[bool] = False
+    #: Not under action masks yet: a window's bootstrap would need its last state's valid actions.
+    supports_masks: ClassVar[bool] = False
     extra_fields: ClassVar[dict[str, Field]] = {
         "n_steps": Field(
             "n_steps",

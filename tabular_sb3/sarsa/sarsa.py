@@ -38,8 +38,6 @@ class SARSA(TDRule):
     not cut after exploratory actions: SARSA follows its own policy.
     """
 
-    supports_masks = True
-
     hooks_choice = True
 
     def __init__(self, model: TabularAlgorithm, explorer: EpsilonGreedy, write: ScalarWrite) -> None:
@@ -108,8 +106,6 @@ class BatchedSARSA(TDRule):
     :meth:`finish` learns the episodes' last transitions, and the others stay waiting (kept and
     saved in one-env SARSA's form, for the first actions of a next ``learn(reset_num_timesteps=False)``).
     """
-
-    supports_masks = True
 
     hooks_choice = True
     batch: BatchedWrite

@@ -29,8 +29,6 @@ __all__ = ["QLearning", "TabularQ", "WatkinsQLambda"]
 class QLearning(TDRule):
     """Q-learning's TD target: the reward plus the discounted greedy value of the next state."""
 
-    supports_masks = True
-
     def target(self, reward: float, next_rows: list[int]) -> float:
         return reward + self.gamma * max(self.bootstrap_values(next_rows))
 

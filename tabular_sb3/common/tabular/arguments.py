@@ -17,11 +17,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, check_for_correct_spaces
 
+from tabular_sb3.common import masks
 from tabular_sb3.common.checks import MAX_VISITS, check_int, check_range, shown
 from tabular_sb3.common.env_spec import EnvSpec
 from tabular_sb3.common.presets import get_preset
 from tabular_sb3.common.schedules import check_schedule, check_step_size
 from tabular_sb3.common.table_spaces import check_spaces
+from tabular_sb3.common.tabular.masked_vector import vector_mask_source
 from tabular_sb3.common.tabular.policies import TabularPolicy
 from tabular_sb3.common.tabular.vector_path import vector_env_for_table
 from tabular_sb3.common.tile_coding import find_tile_coder
@@ -34,6 +36,7 @@ __all__ = [
     "check_env",
     "check_learn_arguments",
     "check_load_overrides",
+    "check_masks_supported",
     "check_plain_arguments",
     "exploration_schedule",
     "hyperparameters",
@@ -353,3 +356,23 @@ def check_q_init(q_init: Any) -> float | tuple[float, float]:
         return float(low), float(high)
     check_range("q_init", q_init, -np.inf, None)
     return float(q_init)
+
+
+def check_masks_supported(model: Any, use_masking: bool | str, on_vector_env: bool) -> None:
+    """Refuse, before ``learn`` changes anything, an env with action masks (under ``use_masking``)
+    for an algorithm whose rule does not keep its bootstraps to the valid actions.
+
+    :param model: the model about to learn (its class's ``supports_masks``)
+    :param use_masking: ``learn``'s checked choice
+    :param on_vector_env: whether the env is a Gymnasium vector env's adapter
+    :raises ValueError: naming ``use_masking=False``
+    """
+    if type(model).supports_masks:
+        return
+    env = model.env
+    source = vector_mask_source(env, use_masking) if on_vector_env else masks.mask_source(env, use_masking)
+    if source is not None:
+        raise ValueError(
+            f"{type(model).__name__} does not learn under action masks yet, and the env has them: "
+            "call learn(..., use_masking=False) to ignore them"
+        )

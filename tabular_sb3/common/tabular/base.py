@@ -70,6 +70,8 @@ class TabularAlgorithm(BaseAlgorithm):
     supports_traces: ClassVar[bool] = False
     #: Whether the rule has a batched form, for the vector path (a Gymnasium VectorEnv).
     batched_rule: ClassVar[bool] = True
+    #: Whether the rule learns under action masks (False: ``learn`` refuses a masked env up front).
+    supports_masks: ClassVar[bool] = True
     #: Arrays of ``q_table``'s shape and dtype, attributes of the model, saved and loaded beside it.
     extra_tables: ClassVar[tuple[str, ...]] = ()
     #: The algorithm's own ``data`` fields, for the state its rule keeps across ``learn`` calls.
@@ -292,6 +294,7 @@ class TabularAlgorithm(BaseAlgorithm):
         on_vector_env = isinstance(self.env, VectorEnvAdapter)
         if on_vector_env:
             vector_path.check_supported(self)
+        args.check_masks_supported(self, masking, on_vector_env)
         self._use_masking = masking
         # Every argument is checked: from here on, learning changes the model.
         # The env is reset unless this call continues the last one's episodes: no episode goes on

@@ -49,9 +49,6 @@ class TDRule:
     #: Whether :meth:`after_actions` reads whether each action was greedy (the explorer then
     #: looks at a state's values after a random action too).
     reads_greedy: ClassVar[bool] = False
-    #: Whether the rule's bootstraps read :attr:`bootstrap_values` (and, batched,
-    #: :attr:`next_masks`), so that it learns under action masks; others are refused there.
-    supports_masks: ClassVar[bool] = False
 
     table: ScalarWrite
     batch: BatchedWrite
@@ -83,13 +80,8 @@ class TDRule:
         """Bootstrap over valid actions only, for this ``learn`` call: on the SB3 path a state's
         rows carry their valid actions (:class:`~tabular_sb3.common.masks.MaskedRows`), on the
         vector path :attr:`next_masks` holds the batch's. A rule that reads values another way
-        (Double Q's tables) extends it."""
-        if not self.supports_masks:
-            name = type(self.model).__name__
-            raise ValueError(
-                f"{name} does not learn under action masks yet, and the env has them: "
-                "call learn(..., use_masking=False) to ignore them"
-            )
+        (Double Q's tables) extends it; an algorithm whose rule cannot says so with
+        ``supports_masks = False`` on its class, and ``learn`` refuses masked envs."""
         if hasattr(self, "table"):
             self.bootstrap_values = masks.valid_values(self.values)
 

@@ -49,11 +49,7 @@ def learn_vec_env(
     # Masks are chosen once per call: the unmasked loop below stays as it was without them.
     source = masks.mask_source(env, model._use_masking)
     if source is not None:
-        try:
-            rule.use_masks()
-        except ValueError:
-            model._active_explorer = None  # refused before anything changed
-            raise
+        rule.use_masks()
     else:
         model._last_masks = None
     # The write's row caches must see every write: refuse writes from elsewhere meanwhile.
