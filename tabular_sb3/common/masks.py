@@ -219,11 +219,8 @@ def masked_expected_values(values: np.ndarray, epsilon: float, masks: np.ndarray
     :param epsilon: the probability of a random (valid) action
     :param masks: the ``(batch, n_actions)`` valid actions
     """
-    values = np.asarray(values, dtype=np.float64)
-    count = masks.sum(axis=1)
-    best = np.where(masks, values, -np.inf).max(axis=1, initial=-np.inf)
-    mean = np.where(masks, values, 0.0).sum(axis=1) / np.maximum(count, 1)
-    return np.where(count > 0, (1.0 - epsilon) * best + epsilon * mean, 0.0)
+    best, mean = row_best_and_mean(np.asarray(values, dtype=np.float64), masks)
+    return (1.0 - epsilon) * best + epsilon * mean  # 0 where both are
 
 
 def state_masks(env: Any, given: Any, n_states: int, n_actions: int) -> np.ndarray | None:
