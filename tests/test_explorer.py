@@ -75,3 +75,25 @@ def test_draws_and_choices_read_one_stream_across_blocks(pending):
     rest = explorer.pending()  # what a saved model keeps: the stream's next draws
     assert rest == stream[position : position + len(rest)]
     assert explorer.draw() == stream[position]
+
+
+@pytest.mark.parametrize("n_actions", [2, 3, 6])
+def test_a_greedy_tie_takes_the_tied_action_its_draw_points_at(n_actions):
+    rng = np.random.default_rng(n_actions)
+    table = rng.integers(0, 2, size=(200, n_actions)).astype(float).tolist()  # ties of every size
+    stream = rng.random(2 * DRAW_BLOCK).tolist()
+    explorer = EpsilonGreedy(n_actions, np.random.default_rng(0), list(stream))
+    position, sizes = 0, set()
+    for state in rng.integers(0, 200, size=DRAW_BLOCK // 2).tolist():
+        values = table[state]
+        ties = [action for action, value in enumerate(values) if value == max(values)]
+        chosen = explorer.choose([state], 0.0, lambda rows: table[rows[0]])
+        if len(ties) == 1:
+            assert chosen == ties[0]
+            position += 1
+        else:
+            assert chosen == ties[int(stream[position + 1] * len(ties))]
+            position += 2
+        sizes.add(len(ties))
+    assert explorer.pending()[:10] == stream[position : position + 10]
+    assert sizes == set(range(1, n_actions + 1))  # every size of tie was met

@@ -91,12 +91,16 @@ class EpsilonGreedy:
         values = values_of(state)
         best = max(values)
         self.was_greedy = True
-        if values.count(best) == 1:
+        ties = values.count(best)
+        action = values.index(best)
+        if ties == 1:
             self._position = position + 1
-            return values.index(best)
-        ties = [index for index, value in enumerate(values) if value == best]
+            return action
         self._position = position + 2
-        return ties[int(draws[position + 1] * len(ties))]
+        # the tied actions in order, one of them uniformly: skip to the n-th best
+        for _ in range(int(draws[position + 1] * ties)):
+            action = values.index(best, action + 1)
+        return action
 
     def choose_valid(
         self, state: Any, epsilon: float, values_of: Callable[[Any], list[float]], valid: list[int]
