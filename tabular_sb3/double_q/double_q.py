@@ -27,12 +27,6 @@ from tabular_sb3.common.tabular.td_write import StepWrite
 __all__ = ["BatchedDoubleQLearning", "DoubleQ", "DoubleQLearning"]
 
 
-def mean(a: float, b: float) -> float:
-    """The mean of two table values, finite whenever both are (their sum may overflow)."""
-    total = (a + b) * 0.5
-    return total if math.isfinite(total) else a * 0.5 + b * 0.5
-
-
 class DoubleQLearning(TDRule):
     """Double Q-learning's rule on the SB3 path: one draw of the model's stream picks the table a
     transition teaches (A when it is below 0.5)."""
@@ -67,8 +61,10 @@ class DoubleQLearning(TDRule):
             next_values = own_values(next_rows)
             target = reward + self.gamma * other.values(next_rows)[next_values.index(max(next_values))]
         own.write(env, rows, action, target, lr, next_rows)
-        for row in rows:  # the acting table holds the mean
-            self.table.put(row, action, mean(own.rows[row][action], other.rows[row][action]))
+        for row in rows:  # the acting table holds the mean, halved first where the sum overflows
+            mine, theirs = own.rows[row][action], other.rows[row][action]
+            mean = (mine + theirs) * 0.5
+            self.table.put(row, action, mean if math.isfinite(mean) else mine * 0.5 + theirs * 0.5)
 
     def learn_final(
         self, env: int, rows: list[int], action: int, reward: float, next_rows: list[int] | None, lr: float

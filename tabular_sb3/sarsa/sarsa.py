@@ -79,7 +79,7 @@ class SARSA(TDRule):
         for env, transition in enumerate(waiting):
             if transition is not None:
                 self._next_action = None if chosen is None else chosen[env]
-                super().learn(env, *transition)  # at once, as the base rule learns
+                TDRule.learn(self, env, *transition)  # at once, as the base rule learns
                 waiting[env] = None
 
     def pending_state(self) -> list[Any] | None:

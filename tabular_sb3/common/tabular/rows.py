@@ -248,10 +248,10 @@ class ObservationRows:
 
         :param observation: a batch of one observation
         """
-        if type(observation) is np.ndarray and self._batch_of:
+        if self._batch_of:
             try:
                 value = observation.item()
-            except ValueError:  # not one element: rows() names what is wrong with it
+            except (AttributeError, ValueError):  # not one element: rows() names what is wrong
                 return self.rows(observation)
             if type(value) is int:  # a float or bool is no int here
                 batch = self._batch_of.get(value)

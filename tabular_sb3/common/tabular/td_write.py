@@ -186,7 +186,7 @@ class StepWrite:
         :param lr: the step size (unused with per-visit step sizes)
         :param next_rows: the state reached (unused here)
         """
-        if len(rows) > 1:
+        if not self._one_row and len(rows) > 1:
             self._write_tilings(rows, action, target, lr)
             return
         row = rows[0]

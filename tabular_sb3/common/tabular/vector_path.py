@@ -258,7 +258,12 @@ def _at_timestep(model: TabularAlgorithm, call: Callable[..., None], *arguments:
     try:
         call(*arguments)
     except ValueError as error:
-        raise ValueError(f"at timestep {model.num_timesteps}: {error}") from None
+        raise _timestep_error(model, error) from None
+
+
+def _timestep_error(model: TabularAlgorithm, error: ValueError) -> ValueError:
+    """A rule's refusal of a non-finite update, naming the timestep."""
+    return ValueError(f"at timestep {model.num_timesteps}: {error}")
 
 
 def _learn_batch(
@@ -284,8 +289,12 @@ def _learn_batch(
     if step.terminal_obs is not None:  # SAME_STEP or DISABLED: bootstrap from the last observation
         next_rows = new_rows.copy()
         next_rows[done_index] = rows_of(step.terminal_obs)
-    arguments = (cells, step.rewards, next_rows, step.terminated, step.dones, step.real, step.n_real, lr)
-    _at_timestep(model, rule.learn_batch, *arguments)
+    try:
+        rule.learn_batch(
+            cells, step.rewards, next_rows, step.terminated, step.dones, step.real, step.n_real, lr
+        )
+    except ValueError as error:
+        raise _timestep_error(model, error) from None
     model._n_updates += step.n_real
     return new_rows
 
