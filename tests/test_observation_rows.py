@@ -84,8 +84,8 @@ def test_the_one_env_entry_gives_the_rows_of_a_batch_of_one(name):
 
 @pytest.mark.parametrize(
     "observation",
-    [np.array([2.0]), np.array([True]), np.array([7]), np.array([1, 2]), [3]],
-    ids=["float", "bool", "out of range", "two envs", "a list"],
+    [np.array([2.0]), np.array([True]), np.array([7]), np.array([1, 2]), [3], np.int64(3), np.array([[3]])],
+    ids=["float", "bool", "out of range", "two envs", "a list", "a numpy scalar", "a 2-D batch"],
 )
 def test_the_one_env_entry_refuses_or_reads_what_rows_does(observation):
     policy = _policy(SPACES["Discrete(5)"])
