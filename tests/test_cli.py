@@ -99,6 +99,17 @@ def test_compare_refuses_before_any_run(args, message, capsys, tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("algos", ["dyna_q", "tabular_q,dyna_q"])
+def test_compare_refuses_an_algorithm_that_refuses_the_env_before_any_run(algos, capsys, tmp_path):
+    # MountainCar's preset tile-codes it, which Dyna-Q refuses: each of its runs would fail alike.
+    out = tmp_path / "out"
+    assert cli.main(["compare", "MountainCar-v0", "--algos", algos, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--algos dyna_q: it cannot learn MountainCar-v0 here:" in err
+    assert "tile" in err
+    assert not (out / "runs").exists() and not (out / "summary.md").exists()
+
+
 def test_an_unknown_env_id_is_refused_before_any_run(capsys, tmp_path):
     with pytest.raises(SystemExit):
         cli.main(["compare", "NoSuchEnv-v0", "--out", str(tmp_path)])

@@ -227,6 +227,21 @@ def test_box_observations_search_a_grid_or_tile_coding_over_the_presets_bounds()
     }
 
 
+@pytest.mark.parametrize("env_id", ["MountainCar-v0", "CartPole-v1"])
+def test_an_algorithm_without_tile_coding_searches_grids_only(env_id):
+    assert tune.SearchSpace.for_env(env_id, "tabular_q").representations == ("grid", "tiles")
+    assert tune.SearchSpace.for_env(env_id, "dyna_q").representations == ("grid",)
+
+
+def test_a_dyna_q_study_on_mountain_car_finishes_every_trial(tmp_path):
+    # With tiles in its space, the first trial that drew them failed and stopped the study.
+    args = ["tune", "MountainCar-v0", "--algo", "dyna_q", "--n-trials", "3", "--seed", "1"]
+    assert cli.main([*args, *TINY, "--out", str(tmp_path)]) == 0
+    study = optuna().load_study(study_name="dyna_q-MountainCar-v0", storage=journal(tmp_path / "journal.log"))
+    assert [trial.state.name for trial in study.get_trials()] == ["COMPLETE"] * 3
+    assert {trial.params["bins"] >= 2 for trial in study.get_trials()} == {True}
+
+
 @pytest.mark.parametrize("env_id", ["MountainCar-v0", "Acrobot-v1", "CartPole-v1"])
 def test_the_largest_tables_searched_fit_the_limit(env_id):
     space = tune.SearchSpace.for_env(env_id)

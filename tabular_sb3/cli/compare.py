@@ -54,7 +54,7 @@ def _compare(args: argparse.Namespace) -> int:
         args.parser.error(str(error))
     try:
         done = run_compare(config, command=args.command_line)
-    except (MissingExtraError, ValueError) as error:  # no extra; a link in --out, before any run
+    except (MissingExtraError, ValueError) as error:  # no extra, a link in --out, a refused env
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -12,7 +12,7 @@ from rich.markup import escape
 
 from tabular_sb3.common.files import real_folder
 from tabular_sb3.compare.config import CompareConfig, RunSpec
-from tabular_sb3.compare.execute import run_folders
+from tabular_sb3.compare.execute import check_builds, run_folders
 from tabular_sb3.compare.extras import check_extra
 from tabular_sb3.compare.markdown import results_table
 from tabular_sb3.compare.progress import StepProgress, progress_display
@@ -105,7 +105,8 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
     :param command: the command line, recorded in the summary
     :param console: where to print (default: stderr)
     :return: what was done; ``exit_code`` says whether some runs failed
-    :raises ValueError: for a link in the output folder (:func:`check_folders`), before any run
+    :raises ValueError: for a link in the output folder (:func:`check_folders`) or an algorithm
+        that refuses the env (:func:`~tabular_sb3.compare.execute.check_builds`), before any run
     """
     check_extra()
     # Built first, so that a backend's missing extra stops the command before any training.
@@ -113,6 +114,7 @@ def run_compare(config: CompareConfig, command: str = "", console: Console | Non
     console = console or Console(stderr=True)
     specs = config.run_specs()
     check_folders(config, specs)
+    check_builds(specs)
     stored = {spec.run_id: read_result(spec) for spec in specs}
     for run_id, (_, problem) in stored.items():
         if problem is not None:

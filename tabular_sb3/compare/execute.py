@@ -43,6 +43,7 @@ __all__ = [
     "PROGRESS_REPORTS",
     "OnSteps",
     "build_model",
+    "check_builds",
     "execute_run",
     "failure_outcome",
     "run_folders",
@@ -138,17 +139,19 @@ class _Clock(BaseCallback):
             self.progress = None
 
 
-def build_model(spec: RunSpec) -> BaseAlgorithm:
+def build_model(spec: RunSpec, seeded: bool = True) -> BaseAlgorithm:
     """The model of a run, from its spec's hyperparameters only (the spec is the whole truth).
 
     A registry algorithm (TabularQ, ...): ``Class(env_id, preset=..., **preset hyperparameters)``,
     which equals ``Class(env_id)``; DQN: ``DQN(policy, env_id, **rl-zoo hyperparameters)``.
 
     :param spec: the run
+    :param seeded: seed the model with the run's seed (False: no seed, for a model that is only
+        built to see that it can be; SB3 seeds the global generators with a model's seed)
     :return: the model, logging under ``spec.tensorboard_root`` (``learn`` names its folder)
     """
     common: dict[str, Any] = {
-        "seed": spec.seed,
+        "seed": spec.seed if seeded else None,
         "verbose": 0,
         "tensorboard_log": str(spec.tensorboard_root),
     }
@@ -165,6 +168,28 @@ def build_model(spec: RunSpec) -> BaseAlgorithm:
     if spec.algo == "dqn":
         return DQN(spec.settings["policy"], spec.env_id, **hyperparameters, **common)
     raise ValueError(f"unknown algorithm {spec.algo!r}")
+
+
+def check_builds(specs: Sequence[RunSpec]) -> None:
+    """Refuse, before any run starts, a registry algorithm that refuses its env with these
+    settings (Dyna-Q and a tile-coded preset, say): every one of its runs would fail alike. Each
+    one's model is built once, without a seed, and its env closed; nothing is written.
+
+    :param specs: the comparison's runs
+    :raises ValueError: naming ``--algos``, the algorithm and its own reason
+    """
+    checked: set[str] = set()
+    for spec in specs:
+        if spec.algo in checked or not is_tabular(spec.algo):
+            continue
+        checked.add(spec.algo)
+        try:
+            model = build_model(spec, seeded=False)
+        except (ValueError, TypeError) as error:
+            raise ValueError(f"--algos {spec.algo}: it cannot learn {spec.env_id} here: {error}") from None
+        env = model.get_env()
+        if env is not None:
+            env.close()
 
 
 def _jsonable(value: Any) -> Any:

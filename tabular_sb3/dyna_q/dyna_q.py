@@ -265,6 +265,8 @@ class DynaQ(TabularQ):
     #: Not under action masks yet: the model keeps a next state's row, not its valid actions, so a
     #: planned bootstrap could not keep to them.
     supports_masks: ClassVar[bool] = False
+    #: Its model records the next state of each (state, action) pair: one state per observation.
+    supports_tile_coding: ClassVar[bool] = False
     extra_fields: ClassVar[dict[str, Field]] = {
         "planning_steps": Field("planning_steps", _planning_steps_field, int, "planning_steps"),
         "kappa": Field("kappa", _kappa_field, float, "kappa"),
@@ -297,13 +299,6 @@ class DynaQ(TabularQ):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        if self.policy.tiled or self.tile_coder is not None:
-            raise ValueError(
-                f"{type(self).__name__} needs discrete states (observations or a grid): its model "
-                "records the next state of each (state, action) pair, and a tile-coded observation "
-                "is several overlapping tiles, not one state; use DiscretizeObservation instead of "
-                "TileCoding"
-            )
         self.dyna_model = DynaModel(self.policy.n_actions)
 
     def _make_rule(

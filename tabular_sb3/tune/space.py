@@ -118,7 +118,8 @@ class SearchSpace:
         :raises ValueError: for an unknown ``algo``, if a tabular algorithm cannot learn the env, or
             a ``Box`` observation has infinite bounds that no preset replaces
         """
-        lambdas = TRACE_LAMBDAS if supports_traces(get_algorithm(algo)) else (0.0,)
+        algorithm = get_algorithm(algo)
+        lambdas = TRACE_LAMBDAS if supports_traces(algorithm) else (0.0,)
         preset = get_preset(env_id)
         base = EnvSpec(env_id=env_id)
         if preset is not None:
@@ -140,7 +141,8 @@ class SearchSpace:
             return cls(env_id, base, ("table",), {}, (), 0, 0, lambdas)
         if not isinstance(action_space, spaces.Discrete):
             raise ValueError(f"{env_id}: a tabular algorithm needs Discrete actions, got {action_space}")
-        return cls._of_box(env_id, base, preset, observation_space, int(action_space.n), lambdas)
+        n_actions, tiles = int(action_space.n), algorithm.supports_tile_coding
+        return cls._of_box(env_id, base, preset, observation_space, n_actions, lambdas, tiles)
 
     @classmethod
     def _of_box(
@@ -151,8 +153,10 @@ class SearchSpace:
         observation_space: spaces.Box,
         n_actions: int,
         lambdas: tuple[float, ...],
+        tile_coding: bool,
     ) -> SearchSpace:
-        """A ``Box`` observation's space: grid or tiles over the preset's bounds, capped in size."""
+        """A ``Box`` observation's space: grid or tiles over the preset's bounds, capped in size
+        (a grid only for an algorithm without tile coding: Dyna-Q)."""
         given = dict((preset.discretize or preset.tile_code or {}) if preset is not None else {})
         if preset is not None and preset.observation_wrapper is not None:
             given = {}  # its bounds are those of the wrapper's observations, not the env's
@@ -171,7 +175,9 @@ class SearchSpace:
         max_bins = _largest(MAX_BINS, lambda b: b ** (n_dims - sum(ignored)) * n_actions)
         max_tiles = _largest(MAX_TILES, lambda t: (t + 1) ** n_dims * max(N_TILINGS) * n_actions)
         representations = tuple(
-            name for name, largest in (("grid", max_bins), ("tiles", max_tiles)) if largest >= 2
+            name
+            for name, largest in (("grid", max_bins), ("tiles", max_tiles if tile_coding else 0))
+            if largest >= 2
         )
         if not representations:
             raise ValueError(

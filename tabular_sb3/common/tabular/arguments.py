@@ -38,6 +38,7 @@ __all__ = [
     "check_load_overrides",
     "check_masks_supported",
     "check_plain_arguments",
+    "check_tile_coding",
     "exploration_schedule",
     "hyperparameters",
     "parameters_dict",
@@ -375,4 +376,19 @@ def check_masks_supported(model: Any, use_masking: bool | str, on_vector_env: bo
         raise ValueError(
             f"{type(model).__name__} does not learn under action masks yet, and the env has them: "
             "call learn(..., use_masking=False) to ignore them"
+        )
+
+
+def check_tile_coding(model: Any) -> None:
+    """Refuse tile-coded observations for an algorithm that learns on one state per observation
+    (its class's ``supports_tile_coding`` is False: Dyna-Q's model of each pair's next state).
+
+    :param model: the model whose table was just built
+    :raises ValueError: naming ``DiscretizeObservation`` as the way out
+    """
+    if not type(model).supports_tile_coding and (model.policy.tiled or model.tile_coder is not None):
+        raise ValueError(
+            f"{type(model).__name__} needs discrete states (observations or a grid): a tile-coded "
+            "observation is several overlapping tiles, not one state; use DiscretizeObservation "
+            "instead of TileCoding"
         )

@@ -72,6 +72,8 @@ class TabularAlgorithm(BaseAlgorithm):
     batched_rule: ClassVar[bool] = True
     #: Whether the rule learns under action masks (False: ``learn`` refuses a masked env up front).
     supports_masks: ClassVar[bool] = True
+    #: Whether it learns on tile-coded observations (False: refused as the table is built).
+    supports_tile_coding: ClassVar[bool] = True
     #: Arrays of ``q_table``'s shape and dtype, attributes of the model, saved and loaded beside it.
     extra_tables: ClassVar[tuple[str, ...]] = ()
     #: The algorithm's own ``data`` fields, for the state its rule keeps across ``learn`` calls.
@@ -130,7 +132,6 @@ class TabularAlgorithm(BaseAlgorithm):
             support_multi_env=True,
             seed=seed,
         )
-        self.device = th.device("cpu")
         self._init_state(values, seed)
         if _init_setup_model:
             self._setup_model()
@@ -171,6 +172,7 @@ class TabularAlgorithm(BaseAlgorithm):
             self.policy.q_table[...] = self._rng.uniform(low, high, size=self.policy.q_table.shape)
         else:
             self.policy.q_table.fill(self.q_init)
+        args.check_tile_coding(self)
         self.exploration_schedule = args.exploration_schedule(
             self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
         )
@@ -285,8 +287,7 @@ class TabularAlgorithm(BaseAlgorithm):
             Taxi-v4); False: no masks
         :return: the model itself
         """
-        name = type(self).__name__
-        tb_log_name = name if tb_log_name is None else tb_log_name
+        tb_log_name = type(self).__name__ if tb_log_name is None else tb_log_name
         args.check_learn_arguments(
             self, total_timesteps, log_interval, callback, tb_log_name, reset_num_timesteps, progress_bar
         )
@@ -450,9 +451,8 @@ class TabularAlgorithm(BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             given = args.parameters_dict(load_path_or_dict, exact_match)
         else:
-            arrays = model_load.read_model_file(
-                load_path_or_dict, type(self), None, self.policy.max_table_bytes
-            ).arrays
+            limit = self.policy.max_table_bytes
+            arrays = model_load.read_model_file(load_path_or_dict, type(self), None, limit).arrays
             given = {name: arrays[name] for name in ("q_table", "visits")}
         self.policy.set_arrays(given)
         # Tables derived from q_table (Double Q's) start again from it.
