@@ -107,7 +107,8 @@ def test_compare_refuses_an_algorithm_that_refuses_the_env_before_any_run(algos,
     err = capsys.readouterr().err
     assert "--algos dyna_q: it cannot learn MountainCar-v0 here:" in err
     assert "tile" in err
-    assert not (out / "runs").exists() and not (out / "summary.md").exists()
+    assert not (out / "runs").exists()
+    assert not (out / "summary.md").exists()
 
 
 def test_an_unknown_env_id_is_refused_before_any_run(capsys, tmp_path):
