@@ -220,7 +220,7 @@ def masked_expected_values(values: np.ndarray, epsilon: float, masks: np.ndarray
     :param masks: the ``(batch, n_actions)`` valid actions
     """
     best, mean = row_best_and_mean(np.asarray(values, dtype=np.float64), masks)
-    return (1.0 - epsilon) * best + epsilon * mean  # 0 where both are
+    return (1.0 - epsilon) * best + epsilon * mean  # a row with no valid action: 0, as both are
 
 
 def state_masks(env: Any, given: Any, n_states: int, n_actions: int) -> np.ndarray | None:

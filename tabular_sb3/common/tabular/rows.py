@@ -251,7 +251,7 @@ class ObservationRows:
         if self._batch_of:
             try:
                 value = observation.item()
-            except (AttributeError, ValueError):  # not one element: rows() names what is wrong
+            except (AttributeError, ValueError):  # not an array of one: rows() names what is wrong
                 return self.rows(observation)
             if type(value) is int:  # a float or bool is no int here
                 batch = self._batch_of.get(value)
